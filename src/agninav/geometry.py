@@ -1,0 +1,165 @@
+"""Pinhole geometry: back-projection, heights above the floor, camera-to-base transform, rectification.
+
+Frames (``docs/conventions.md``): the optical frame has x right, y down, z forward (depth is z, metres);
+the base frame (REP-103) has x forward, y left, z up with its origin on the floor under the footprint
+centre. A level camera at height z_cam sees a point of image row v and depth d at height
+h = z_cam - (v - c_y) d / f_y (paper Eq. 9).
+
+Pitched or rolled frames are handled in two ways, both here: :func:`pixel_heights` uses the full
+extrinsic rotation; :func:`rectify_depth` and :func:`rectify_image` warp a frame to the nominal level
+frame with H = K R_imu^-1 K^-1 so that the level formulas apply. Label generation uses rectification,
+because the network is trained and deployed in the level frame (paper IV-A).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from agninav.config import CalibratedCamera, CameraMount, PinholeCamera
+
+OPTICAL_TO_BASE = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+"""Rotation taking optical-frame coordinates (x right, y down, z forward) to base-aligned coordinates
+(x forward, y left, z up) for a level camera."""
+
+
+def attitude_matrix(pitch: float, roll: float) -> np.ndarray:
+    """Rotation of the camera body relative to level, in base-aligned axes: R = R_y(pitch) R_x(roll).
+
+    Args:
+        pitch: radians, positive tilts the optical axis down (REP-103).
+        roll: radians, positive lifts the camera's left side (REP-103).
+
+    Returns:
+        (3, 3) float64 rotation mapping camera-body coordinates to level (base-aligned) coordinates.
+    """
+    cp, sp, cr, sr = math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll)
+    r_pitch = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    r_roll = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])
+    return r_pitch @ r_roll
+
+
+def optical_to_base(mount: CameraMount) -> np.ndarray:
+    """Homogeneous transform T_base_optical (4, 4): optical-frame points to base-frame points, metres."""
+    t = np.eye(4)
+    t[:3, :3] = attitude_matrix(mount.pitch, mount.roll) @ OPTICAL_TO_BASE
+    t[:3, 3] = (mount.x_cam, 0.0, mount.z_cam)
+    return t
+
+
+def imu_rotation(pitch: float, roll: float) -> np.ndarray:
+    """R_imu of the paper: maps coordinates in the nominal (level) optical frame to the measured one.
+
+    With it, ``K @ inv(R_imu) @ inv(K)`` maps measured pixels to nominal pixels (see
+    :func:`rectification_homography`).
+    """
+    r_nominal_from_measured = OPTICAL_TO_BASE.T @ attitude_matrix(pitch, roll) @ OPTICAL_TO_BASE
+    return r_nominal_from_measured.T
+
+
+def rectification_homography(intrinsics: PinholeCamera, pitch: float, roll: float) -> np.ndarray:
+    """H_imu = K R_imu^-1 K^-1 (paper IV-A): measured pixel (u, v, 1) -> nominal level pixel, (3, 3)."""
+    k = intrinsics.matrix
+    return k @ imu_rotation(pitch, roll).T @ np.linalg.inv(k)
+
+
+def backproject(u: np.ndarray, v: np.ndarray, depth: np.ndarray, intrinsics: PinholeCamera) -> np.ndarray:
+    """Optical-frame points of pixels (u, v) with z-depth ``depth`` (metres): (..., 3) float64 metres."""
+    depth = np.asarray(depth, dtype=np.float64)
+    x = (np.asarray(u, dtype=np.float64) - intrinsics.cx) * depth / intrinsics.fx
+    y = (np.asarray(v, dtype=np.float64) - intrinsics.cy) * depth / intrinsics.fy
+    return np.stack([x, y, depth], axis=-1)
+
+
+def pixel_grid(intrinsics: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (u, v), each (H, W) float64, of every pixel centre of the image."""
+    v, u = np.mgrid[0 : intrinsics.height, 0 : intrinsics.width].astype(np.float64)
+    return u, v
+
+
+def level_height(v: np.ndarray, depth: np.ndarray, intrinsics: PinholeCamera, z_cam: float) -> np.ndarray:
+    """Height above the floor (metres) of row-``v`` pixels with z-depth ``depth`` for a level camera (Eq. 9)."""
+    return z_cam - (np.asarray(v, dtype=np.float64) - intrinsics.cy) * depth / intrinsics.fy
+
+
+def pixel_heights(depth: np.ndarray, camera: CalibratedCamera) -> np.ndarray:
+    """Height above the floor of every pixel, with the full extrinsic rotation (any pitch and roll).
+
+    Args:
+        depth: (H, W) z-depth, metres; non-finite or zero entries give NaN.
+        camera: intrinsics and mount (z_cam, x_cam, pitch, roll).
+
+    Returns:
+        (H, W) float64 heights, metres, NaN where depth is missing.
+    """
+    camera.intrinsics.check_image(depth.shape, "depth")
+    u, v = pixel_grid(camera.intrinsics)
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
+    points = backproject(u, v, d, camera.intrinsics)
+    row_z = optical_to_base(camera.mount)[2]
+    return points @ row_z[:3] + row_z[3]
+
+
+def optical_to_base_points(points: np.ndarray, mount: CameraMount) -> np.ndarray:
+    """Optical-frame points (..., 3) to base-frame points (..., 3), metres."""
+    t = optical_to_base(mount)
+    return points @ t[:3, :3].T + t[:3, 3]
+
+
+def rectify_image(
+    image: np.ndarray, intrinsics: PinholeCamera, pitch: float, roll: float, *, nearest: bool = False
+) -> np.ndarray:
+    """Warp an image taken with attitude (pitch, roll) to the nominal level frame (same K and size).
+
+    Pixels that fall outside the measured image are zero. ``nearest=True`` keeps label values intact.
+    """
+    intrinsics.check_image(image.shape, "image")
+    h = rectification_homography(intrinsics, pitch, roll)
+    flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+    return cv2.warpPerspective(
+        image, h, (intrinsics.width, intrinsics.height), flags=flags, borderMode=cv2.BORDER_CONSTANT
+    )
+
+
+def rectify_depth(
+    depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera
+) -> tuple[np.ndarray, np.ndarray, CalibratedCamera]:
+    """Depth and ground mask of a pitched/rolled frame, resampled into the nominal level frame.
+
+    Each level pixel takes its nearest measured pixel (no blending across depth edges) and that pixel's
+    3D point is re-expressed in the level frame, so the returned depth is the level frame's z-depth.
+
+    Args:
+        depth: (H, W) float z-depth in metres of the measured frame (0/NaN/inf = no measurement).
+        ground_mask: (H, W) bool, True = traversable ground.
+        camera: the measured frame's calibration; its mount's pitch and roll are undone.
+
+    Returns:
+        (depth_level float32 metres with 0 = no measurement, ground_mask_level bool, levelled camera).
+        Level pixels whose ray leaves the measured image have no depth and are marked ground, so that
+        they count neither as obstacle evidence nor as invalid obstacle pixels.
+    """
+    k = camera.intrinsics
+    if camera.mount.is_level:
+        return depth, ground_mask, camera
+    # Level pixel -> measured pixel is the inverse homography.
+    h_inv = np.linalg.inv(rectification_homography(k, camera.mount.pitch, camera.mount.roll))
+    u, v = pixel_grid(k)
+    src = np.stack([u, v, np.ones_like(u)], axis=-1) @ h_inv.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        us = np.rint(src[..., 0] / src[..., 2])
+        vs = np.rint(src[..., 1] / src[..., 2])
+    inside = (src[..., 2] > 0) & (us >= 0) & (us < k.width) & (vs >= 0) & (vs < k.height)
+    ui = np.where(inside, us, 0).astype(np.intp)
+    vi = np.where(inside, vs, 0).astype(np.intp)
+    d = np.asarray(depth, dtype=np.float64)[vi, ui]
+    d = np.where(inside & np.isfinite(d) & (d > 0), d, np.nan)
+    points_measured = backproject(ui, vi, d, k)
+    r_nominal_from_measured = imu_rotation(camera.mount.pitch, camera.mount.roll).T
+    z_level = points_measured @ r_nominal_from_measured[2]
+    depth_level = np.where(np.isfinite(z_level) & (z_level > 0), z_level, 0.0).astype(np.float32)
+    mask_level = np.where(inside, np.asarray(ground_mask, dtype=bool)[vi, ui], True)
+    level_camera = CalibratedCamera(k, camera.mount.levelled())
+    return depth_level, mask_level, level_camera

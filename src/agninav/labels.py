@@ -1,0 +1,545 @@
+"""Height-conditioned pseudo-scan labels from RGB-D frames (paper IV-B, Eq. 8-10; DESIGN.md section 3).
+
+For image column u of a level camera, the obstacle candidates are
+
+    Z_u = { d(v, u) : mask(v, u) = non-ground, d in [r_min, r_max], 0 <= h(v, d) <= H_max },
+    h(v, d) = z_cam - (v - c_y) d / f_y.
+
+A column is an *obstacle* (state 1) when Z_u is non-empty, with z_u = min Z_u and x_u = (u - c_x) z_u / f_x.
+Otherwise it is *confirmed free* (state 0) only when the protected band [0, H_max] was observed: the
+column has valid depth on at least a fraction ``eta_d`` of its pixels, invalid non-ground pixels on at most
+a fraction ``eta_o``, and the depth intervals over which its rays pass through the band, each ending where
+the ray hits a surface, cover the band without a gap from the column's *blind depth* out to ``r_max``.
+Every other column is *unknown* (state -1) and is excluded from supervision.
+
+The blind depth is the nearest forward depth at which any ray of the column is inside the band. A camera
+above H_max cannot see the band closer than (z_cam - H_max) f_y / (v_bottom - c_y); a surface seen only
+above the band (a close wall, a table top) hides the band behind it.
+
+Pitched or rolled frames are first rectified to the level frame (:func:`agninav.geometry.rectify_depth`),
+because the network is trained and deployed in that frame.
+
+Two implementations of the same rule live in this package: this module's compiled kernel (one pass over
+the image, row-major) and :mod:`agninav.reference` (a per-column Python loop, the oracle of the tests).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from agninav.config import H_MAX_LIMIT_M, CalibratedCamera
+from agninav.errors import InputError
+from agninav.geometry import rectify_depth
+
+log = logging.getLogger(__name__)
+
+OBSTACLE, FREE, UNKNOWN = 1, 0, -1
+"""Label states: obstacle (v* = 1), confirmed free (v* = 0), unknown (supervision mask m* = 0)."""
+
+
+@dataclass(frozen=True)
+class LabelParams:
+    """Parameters of the column-minimum rule (all keyword arguments of :func:`column_min`)."""
+
+    r_min: float = 0.1
+    """Nearest valid depth, metres (depth sensor minimum)."""
+    r_max: float = 5.0
+    """Farthest valid depth, metres; a free column's band must be observed out to here."""
+    eta_d: float = 0.5
+    """Minimum fraction of a column's pixels with valid depth for it to be confirmed free."""
+    eta_o: float = 0.05
+    """Maximum fraction of a column's pixels that are non-ground without valid depth for it to be free."""
+
+    def __post_init__(self) -> None:
+        check_range_limits(self.r_min, self.r_max)
+        for name in ("eta_d", "eta_o"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
+                raise InputError(f"{name} = {value!r}: must be a fraction in [0, 1]")
+
+
+@dataclass(frozen=True)
+class ScanLabels:
+    """Per-column pseudo-scan of one frame in the level camera frame (x right, z forward, metres).
+
+    Arrays have one entry per image column u = 0..W-1, in image order (left to right).
+    """
+
+    z: np.ndarray
+    """(W,) float32 forward depth of the nearest collision-relevant obstacle; +inf free, NaN unknown."""
+    x: np.ndarray
+    """(W,) float32 lateral coordinate (optical x, right positive) of that obstacle; NaN elsewhere."""
+    range: np.ndarray
+    """(W,) float32 horizontal range hypot(x, z) from the camera; +inf free, NaN unknown, -inf too close
+    (center-row strategy only, REP-117)."""
+    state: np.ndarray
+    """(W,) int8: 1 obstacle, 0 confirmed free, -1 unknown."""
+    blind_depth: np.ndarray
+    """(W,) float32 forward depth from which the band [0, H_max] is observed; NaN where never observed
+    (and for the center-row strategy, which has no visibility rule)."""
+    h_max: float
+    """The H_max the labels were made for, metres (NaN for center-row labels)."""
+
+    @property
+    def width(self) -> int:
+        """Number of columns W."""
+        return int(self.state.shape[0])
+
+    @property
+    def supervised(self) -> np.ndarray:
+        """(W,) bool supervision mask m*: the column has a known label (obstacle or free)."""
+        return self.state != UNKNOWN
+
+    @property
+    def validity(self) -> np.ndarray:
+        """(W,) float32 validity target v*: 1 obstacle, 0 otherwise."""
+        return (self.state == OBSTACLE).astype(np.float32)
+
+
+def check_range_limits(r_min: float, r_max: float) -> None:
+    """Raise InputError unless 0 <= r_min < r_max < inf (metres)."""
+    if not (math.isfinite(r_min) and r_min >= 0.0):
+        raise InputError(f"r_min = {r_min!r}: must be a finite distance >= 0 m")
+    if not (math.isfinite(r_max) and r_max > r_min):
+        raise InputError(f"r_max = {r_max!r}: must be finite and greater than r_min = {r_min!r} m")
+
+
+def check_h_max(h_max: float) -> float:
+    """Raise InputError unless H_max lies in (0, 3] m; return it as float."""
+    if not (isinstance(h_max, (int, float, np.floating)) and 0.0 < float(h_max) <= H_MAX_LIMIT_M):
+        raise InputError(f"h_max = {h_max!r}: must be in (0, {H_MAX_LIMIT_M}] m")
+    return float(h_max)
+
+
+def depth_metres_divisor(depth: np.ndarray) -> float:
+    """Divisor that turns ``depth`` into metres: 1000 for uint16 millimetres, 1 for float metres.
+
+    (For every uint16 value, float32(raw / 1000) == float32(raw * 0.001), so kernels multiply.)
+
+    Raises:
+        InputError: for any other dtype or a non-2D array.
+    """
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2:
+        shape = getattr(depth, "shape", None)
+        raise InputError(f"depth must be a 2-D (H, W) array, got shape {shape}")
+    if depth.dtype == np.uint16:
+        return 1000.0
+    if depth.dtype in (np.float32, np.float64):
+        return 1.0
+    raise InputError(f"depth dtype {depth.dtype} is not supported: use float32 metres or uint16 millimetres")
+
+
+def depth_to_metres(depth: np.ndarray) -> np.ndarray:
+    """(H, W) float32 metres from float metres or uint16 millimetres; missing values stay 0/NaN/inf."""
+    divisor = depth_metres_divisor(depth)
+    if divisor == 1.0:
+        return depth.astype(np.float32, copy=False)
+    return (depth.astype(np.float64) / divisor).astype(np.float32)
+
+
+def _check_frame(depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera) -> None:
+    depth_metres_divisor(depth)
+    camera.intrinsics.check_image(depth.shape, "depth")
+    if not isinstance(ground_mask, np.ndarray) or ground_mask.dtype != np.bool_:
+        dtype = getattr(ground_mask, "dtype", type(ground_mask).__name__)
+        raise InputError(f"ground_mask must be a bool array (True = ground), got dtype {dtype}")
+    if ground_mask.shape != depth.shape:
+        raise InputError(f"ground_mask has shape {ground_mask.shape}, depth has shape {depth.shape}")
+
+
+class EmptyDepthError(InputError):
+    """A depth frame without a single valid measurement (raised only when asked for with ``strict``)."""
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The compiled kernel: two passes over the image in row-major order, with per-column accumulators.
+
+
+@numba.njit(cache=True, nogil=True)
+def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
+    """One pass over the image, bottom row first, with per-column accumulators.
+
+    Bottom-up, the rays of a level camera come in order of increasing band-entry depth, so the first
+    interval that does not touch the running stretch ends the contiguous stretch from the blind depth.
+    The inner loop is branch-free over columns so that it vectorises.
+    """
+    rows, cols = depth.shape
+    z = np.full(cols, np.inf)
+    blind = np.full(cols, np.inf)
+    reach = np.full(cols, -np.inf)
+    open_stretch = np.ones(cols, np.bool_)
+    n_valid = np.zeros(cols, np.int64)
+    n_invalid_obstacle = np.zeros(cols, np.int64)
+    above = z_cam > h_max
+    entry_height = z_cam - h_max
+    for v in range(rows - 1, -1, -1):
+        slope = (v - cy) / fy
+        inv_slope = 1.0 / slope if slope != 0.0 else np.inf
+        down_cap = z_cam * inv_slope if slope > 0.0 else np.inf
+        for u in range(cols):
+            d = np.float64(np.float32(depth[v, u] * to_metres))
+            g = ground[v, u]
+            valid = (d > 0.0) & (d < np.inf)
+            n_valid[u] += valid
+            n_invalid_obstacle[u] += (not valid) & (not g)
+            # Obstacle candidate (Eq. 8): non-ground, depth in range, height in [0, H_max].
+            h = z_cam - slope * d
+            candidate = valid & (not g) & (d >= r_min) & (d <= r_max) & (h >= 0.0) & (h <= h_max[u])
+            z[u] = min(z[u], d if candidate else np.inf)
+            # Depth interval [enter, leave] over which this ray is inside the band.
+            if slope > 0.0:
+                enter = entry_height[u] * inv_slope if above[u] else 0.0
+                leave = min(d, down_cap)
+            else:
+                enter = np.inf if above[u] else 0.0
+                leave = min(d, entry_height[u] * inv_slope) if slope < 0.0 else d
+            present = valid & (enter <= leave) & open_stretch[u]
+            first = present & (blind[u] == np.inf)
+            joins = present & (enter <= reach[u])
+            blind[u] = enter if first else blind[u]
+            reach[u] = leave if first else (max(reach[u], leave) if joins else reach[u])
+            open_stretch[u] = open_stretch[u] & ~(present & ~first & ~joins)
+    return z, blind, reach, n_valid, n_invalid_obstacle
+
+
+def _classify(z, blind, reach, n_valid, n_invalid_obstacle, rows, params: LabelParams):
+    obstacle = np.isfinite(z)
+    observed = np.isfinite(blind) & (reach >= params.r_max)
+    covered = (n_valid >= params.eta_d * rows) & (n_invalid_obstacle <= params.eta_o * rows)
+    return np.where(obstacle, OBSTACLE, np.where(observed & covered, FREE, UNKNOWN)).astype(np.int8)
+
+
+def _labels_from_columns(z, state, blind, camera: CalibratedCamera, h_max: float) -> ScanLabels:
+    k = camera.intrinsics
+    u = np.arange(k.width, dtype=np.float64)
+    obstacle = state == OBSTACLE
+    z_out = np.where(obstacle, z, np.where(state == FREE, np.inf, np.nan))
+    x_out = np.where(obstacle, (u - k.cx) * z / k.fx, np.nan)
+    with np.errstate(invalid="ignore"):
+        r_out = np.where(obstacle, np.hypot(x_out, z_out), z_out)
+    return ScanLabels(
+        z=z_out.astype(np.float32),
+        x=x_out.astype(np.float32),
+        range=r_out.astype(np.float32),
+        state=state,
+        blind_depth=np.where(np.isfinite(blind), blind, np.nan).astype(np.float32),
+        h_max=h_max,
+    )
+
+
+def _level_frame(depth, ground_mask, camera: CalibratedCamera):
+    if camera.mount.is_level:
+        return depth, ground_mask, camera
+    return rectify_depth(depth_to_metres(depth), ground_mask, camera)
+
+
+def column_min(
+    depth: np.ndarray,
+    ground_mask: np.ndarray,
+    camera: CalibratedCamera,
+    h_max: float,
+    *,
+    r_min: float = LabelParams.r_min,
+    r_max: float = LabelParams.r_max,
+    eta_d: float = LabelParams.eta_d,
+    eta_o: float = LabelParams.eta_o,
+    strict: bool = False,
+) -> ScanLabels:
+    """Visibility-aware tri-state column-minimum labels of one RGB-D frame for one H_max.
+
+    Args:
+        depth: (H, W) z-depth, float32/float64 metres or uint16 millimetres; 0, NaN and inf mean
+            no measurement.
+        ground_mask: (H, W) bool, True where the pixel is traversable ground.
+        camera: calibration of the frame; a non-zero pitch/roll is rectified to the level frame first.
+        h_max: collision-relevant height H_max, metres, in (0, 3].
+        r_min, r_max: valid depth interval, metres (Eq. 8).
+        eta_d: minimum valid-depth fraction of a free column.
+        eta_o: maximum fraction of invalid non-ground pixels of a free column.
+        strict: raise :class:`EmptyDepthError` when no pixel has valid depth (otherwise the result is
+            all unknown).
+
+    Returns:
+        ScanLabels in the level camera frame, one entry per image column.
+
+    Raises:
+        InputError: mismatched shapes, an unsupported depth dtype, a camera that does not fit the image,
+            H_max outside (0, 3], r_min >= r_max, or eta outside [0, 1].
+    """
+    params = LabelParams(r_min=r_min, r_max=r_max, eta_d=eta_d, eta_o=eta_o)
+    h_max = check_h_max(h_max)
+    _check_frame(depth, ground_mask, camera)
+    depth, ground_mask, camera = _level_frame(depth, ground_mask, camera)
+    k = camera.intrinsics
+    h_columns = np.full(k.width, h_max)
+    z, blind, reach, n_valid, n_inv = _column_min_kernel(
+        depth, 1.0 / depth_metres_divisor(depth), ground_mask, k.fy, k.cy, camera.mount.z_cam, h_columns,
+        params.r_min, params.r_max,
+    )  # fmt: skip
+    if strict and not n_valid.any():
+        raise EmptyDepthError("depth has no valid measurement (all 0, NaN or inf)")
+    state = _classify(z, blind, reach, n_valid, n_inv, k.height, params)
+    return _labels_from_columns(z, state, blind, camera, h_max)
+
+
+def center_row(
+    depth: np.ndarray,
+    camera: CalibratedCamera,
+    *,
+    scan_height: int = 1,
+    r_min: float = LabelParams.r_min,
+    r_max: float = LabelParams.r_max,
+) -> ScanLabels:
+    """Center-row baseline: the nearest return in a band of rows around c_y, like depthimage_to_laserscan.
+
+    The band is rows ``int(c_y - scan_height / 2)`` to that plus ``scan_height - 1``. Value semantics follow
+    depthimage_to_laserscan and REP-117 for float input: NaN and 0 are no measurement, +inf is "no return"
+    (free), -inf is "too close"; a finite range hypot(x, z) outside [r_min, r_max] counts as +inf beyond
+    r_max and -inf below r_min. Per column the priority is: smallest in-range range > -inf > +inf > NaN.
+    There is no H_max and no visibility rule (blind_depth is NaN).
+
+    Args:
+        depth: (H, W) z-depth, float metres or uint16 millimetres (0 = no measurement).
+        camera: calibration (only the intrinsics are used).
+        scan_height: number of rows in the band, 1..H.
+        r_min, r_max: valid range interval, metres.
+
+    Raises:
+        InputError: an unsupported dtype, a camera that does not fit, a band that leaves the image, or
+            r_min >= r_max.
+    """
+    check_range_limits(r_min, r_max)
+    divisor = depth_metres_divisor(depth)
+    k = camera.intrinsics
+    k.check_image(depth.shape, "depth")
+    first = int(k.cy - scan_height / 2)
+    if not (
+        isinstance(scan_height, int) and scan_height >= 1 and first >= 0 and first + scan_height <= k.height
+    ):
+        raise InputError(
+            f"scan_height = {scan_height!r}: the band of rows around c_y = {k.cy} must lie inside the "
+            f"{k.height}-row image"
+        )
+    band = depth[first : first + scan_height].astype(np.float64) / divisor
+    band[band == 0] = np.nan  # 0 is "no measurement" in 16UC1 and in our float convention
+    u = np.arange(k.width, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        ranges = np.where(np.isfinite(band), np.hypot((u - k.cx) * band / k.fx, band), band)
+        ranges = np.where(np.isfinite(ranges) & (ranges > r_max), np.inf, ranges)
+        ranges = np.where(np.isfinite(ranges) & (ranges < r_min), -np.inf, ranges)
+    finite = np.isfinite(ranges)
+    nearest = np.where(finite, ranges, np.inf).min(axis=0)
+    has_finite = finite.any(axis=0)
+    z_band = np.where(finite, band, np.inf)
+    z_nearest = np.take_along_axis(z_band, np.argmin(np.where(finite, ranges, np.inf), axis=0)[None], 0)[0]
+    too_close = (ranges == -np.inf).any(axis=0)
+    no_return = (ranges == np.inf).any(axis=0)
+    state = np.where(has_finite, OBSTACLE, np.where(too_close, UNKNOWN, np.where(no_return, FREE, UNKNOWN)))
+    r_out = np.where(has_finite, nearest, np.where(too_close, -np.inf, np.where(no_return, np.inf, np.nan)))
+    z_out = np.where(has_finite, z_nearest, r_out)
+    x_out = np.where(has_finite, (u - k.cx) * z_nearest / k.fx, np.nan)
+    return ScanLabels(
+        z=z_out.astype(np.float32),
+        x=x_out.astype(np.float32),
+        range=r_out.astype(np.float32),
+        state=state.astype(np.int8),
+        blind_depth=np.full(k.width, np.nan, np.float32),
+        h_max=math.nan,
+    )
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Breakpoint store: labels for any H_max from a per-column summary, without the depth.
+
+
+@numba.njit(cache=True, nogil=True)
+def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h_limit):  # pragma: no cover
+    """Per column: obstacle breakpoints (h ascending, z strictly descending) and blind-depth breakpoints
+    (entry height ascending, ray slope strictly ascending), as flat arrays with column offsets."""
+    rows, cols = depth.shape
+    cand_h = np.empty((cols, rows))
+    cand_d = np.empty((cols, rows))
+    n_cand = np.zeros(cols, np.int64)
+    ray_h = np.empty((cols, rows))
+    ray_s = np.empty((cols, rows))
+    n_ray = np.zeros(cols, np.int64)
+    has_valid = np.zeros(cols, np.bool_)
+    for v in range(rows):
+        slope = (v - cy) / fy
+        for u in range(cols):
+            d = np.float64(np.float32(depth[v, u] * to_metres))
+            if not (d > 0.0 and d < np.inf):
+                continue
+            has_valid[u] = True
+            if slope > 0.0:
+                # The ray enters the band [0, H] before it ends iff H >= the height where it ends.
+                ray_h[u, n_ray[u]] = max(0.0, z_cam - slope * d)
+                ray_s[u, n_ray[u]] = slope
+                n_ray[u] += 1
+            if ground[v, u] or d < r_min or d > r_max:
+                continue
+            h = z_cam - slope * d
+            if 0.0 <= h <= h_limit:
+                cand_h[u, n_cand[u]] = h
+                cand_d[u, n_cand[u]] = d
+                n_cand[u] += 1
+    obst_off = np.zeros(cols + 1, np.int64)
+    blind_off = np.zeros(cols + 1, np.int64)
+    obst_h = np.empty(cols * rows)
+    obst_z = np.empty(cols * rows)
+    blind_h = np.empty(cols * rows)
+    blind_s = np.empty(cols * rows)
+    no, nb = 0, 0
+    for u in range(cols):
+        order = np.argsort(cand_h[u, : n_cand[u]], kind="mergesort")
+        best = np.inf
+        for i in order:
+            if cand_d[u, i] < best:
+                best = cand_d[u, i]
+                if no > obst_off[u] and obst_h[no - 1] == cand_h[u, i]:
+                    obst_z[no - 1] = best
+                else:
+                    obst_h[no] = cand_h[u, i]
+                    obst_z[no] = best
+                    no += 1
+        obst_off[u + 1] = no
+        order = np.argsort(ray_h[u, : n_ray[u]], kind="mergesort")
+        steepest = 0.0
+        for i in order:
+            if ray_s[u, i] > steepest:
+                steepest = ray_s[u, i]
+                if nb > blind_off[u] and blind_h[nb - 1] == ray_h[u, i]:
+                    blind_s[nb - 1] = steepest
+                else:
+                    blind_h[nb] = ray_h[u, i]
+                    blind_s[nb] = steepest
+                    nb += 1
+        blind_off[u + 1] = nb
+    return (
+        obst_h[:no].copy(), obst_z[:no].copy(), obst_off,
+        blind_h[:nb].copy(), blind_s[:nb].copy(), blind_off, has_valid,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _last_at_or_below(keys, lo, hi, value):  # pragma: no cover
+    """Index of the last key in keys[lo:hi] (ascending) that is <= value, or -1."""
+    found = -1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if keys[mid] <= value:
+            found = mid
+            lo = mid + 1
+        else:
+            hi = mid
+    return found
+
+
+@numba.njit(cache=True, nogil=True)
+def _query_kernel(
+    h_max, obst_h, obst_z, obst_off, blind_h, blind_s, blind_off, has_valid, free_from, z_cam, cx, fx
+):  # pragma: no cover
+    """ScanLabels arrays (z, x, range, state, blind depth) of every column at one H_max."""
+    cols = obst_off.shape[0] - 1
+    z = np.empty(cols, np.float32)
+    x = np.empty(cols, np.float32)
+    r = np.empty(cols, np.float32)
+    state = np.empty(cols, np.int8)
+    blind = np.empty(cols, np.float32)
+    for u in range(cols):
+        i = _last_at_or_below(obst_h, obst_off[u], obst_off[u + 1], h_max)
+        if i >= 0:
+            zu = obst_z[i]
+            xu = (u - cx) * zu / fx
+            z[u], x[u], r[u], state[u] = zu, xu, np.hypot(xu, zu), 1
+        elif h_max >= free_from[u]:
+            z[u], x[u], r[u], state[u] = np.inf, np.nan, np.inf, 0
+        else:
+            z[u], x[u], r[u], state[u] = np.nan, np.nan, np.nan, -1
+        if z_cam <= h_max:
+            blind[u] = 0.0 if has_valid[u] else np.nan
+        else:
+            j = _last_at_or_below(blind_h, blind_off[u], blind_off[u + 1], h_max)
+            blind[u] = (z_cam - h_max) / blind_s[j] if j >= 0 else np.nan
+    return z, x, r, state, blind
+
+
+@dataclass(frozen=True)
+class LabelStore:
+    """Labels of one frame for any H_max, from per-column breakpoints (DESIGN.md section 3).
+
+    z_u(H) is a non-increasing step function of H: the store keeps, per column, the heights at which it
+    steps down and the new depth, and answers z_u, x_u and the blind depth exactly in O(log n) per
+    column. Whether a column without obstacles is *free* depends on visibility, which only grows with
+    H; the store keeps the smallest H (found by bisection to ``free_resolution``, rounded up) at which
+    the column passes the visibility and coverage tests, so it may call a column unknown within one
+    resolution step above that threshold where :func:`column_min` calls it free, never the reverse.
+
+    Build with :meth:`from_frame`; query with :meth:`query`. Arrays are flat with column offsets.
+    """
+
+    camera: CalibratedCamera
+    """The level-frame calibration of the frame."""
+    obstacle_h: np.ndarray
+    obstacle_z: np.ndarray
+    obstacle_offsets: np.ndarray
+    blind_h: np.ndarray
+    blind_slope: np.ndarray
+    blind_offsets: np.ndarray
+    has_valid: np.ndarray
+    free_from_h: np.ndarray
+    """(W,) float64 smallest H_max at which the column is confirmed free (inf: never)."""
+
+    @classmethod
+    def from_frame(
+        cls,
+        depth: np.ndarray,
+        ground_mask: np.ndarray,
+        camera: CalibratedCamera,
+        params: LabelParams | None = None,
+        *,
+        free_resolution: float = 0.002,
+    ) -> LabelStore:
+        """Summarise one frame (same inputs as :func:`column_min`) for queries at any H_max in (0, 3] m."""
+        params = params or LabelParams()
+        _check_frame(depth, ground_mask, camera)
+        depth, ground_mask, camera = _level_frame(depth, ground_mask, camera)
+        k, z_cam = camera.intrinsics, camera.mount.z_cam
+        to_metres = 1.0 / depth_metres_divisor(depth)
+        arrays = _breakpoints_kernel(
+            depth, to_metres, ground_mask, k.fy, k.cy, z_cam, params.r_min, params.r_max, H_MAX_LIMIT_M
+        )
+
+        def free_at(h_columns: np.ndarray) -> np.ndarray:
+            z, blind, reach, n_valid, n_inv = _column_min_kernel(
+                depth, to_metres, ground_mask, k.fy, k.cy, z_cam, h_columns, params.r_min, params.r_max
+            )
+            observed = _classify(np.full_like(z, np.inf), blind, reach, n_valid, n_inv, k.height, params)
+            return observed == FREE
+
+        lo = np.zeros(k.width)
+        hi = np.full(k.width, H_MAX_LIMIT_M)
+        ever_free = free_at(hi)
+        while np.max(hi - lo) > free_resolution:
+            mid = 0.5 * (lo + hi)
+            ok = free_at(mid)
+            hi = np.where(ok, mid, hi)
+            lo = np.where(ok, lo, mid)
+        free_from = np.where(ever_free, hi, np.inf)
+        return cls(camera, *arrays, free_from_h=free_from)
+
+    def query(self, h_max: float) -> ScanLabels:
+        """Labels for ``h_max`` (metres, in (0, 3]), as :func:`column_min` would give them."""
+        h_max = check_h_max(h_max)
+        k = self.camera.intrinsics
+        z, x, r, state, blind = _query_kernel(
+            h_max, self.obstacle_h, self.obstacle_z, self.obstacle_offsets, self.blind_h,
+            self.blind_slope, self.blind_offsets, self.has_valid, self.free_from_h, self.camera.mount.z_cam,
+            k.cx, k.fx,
+        )  # fmt: skip
+        return ScanLabels(z=z, x=x, range=r, state=state, blind_depth=blind, h_max=h_max)

@@ -1,0 +1,267 @@
+"""Per-column scans (predicted or labelled) to a LaserScan in the base frame and to the planner's bins.
+
+Paper IV-A: each scan column is a horizontal ray of the camera; its point (x, z) in the level optical
+frame (x right, z forward) moves to the base frame (REP-103: x forward, y left) as
+(z + x_cam, -x). A LaserScan cell takes the minimum valid range among the columns that fall in it;
+the planner scan downsamples the LaserScan to K = 64 uniform polar bins with the same nearest-obstacle
+rule.
+
+Values follow REP-117: a finite range is an obstacle, +inf is confirmed free space ("no return within
+range_max"), NaN is unknown, -inf is an obstacle closer than range_min. When the columns of a cell
+disagree, the cell takes the nearest obstacle if there is one, otherwise -inf if any column is too
+close, otherwise NaN if any column is unknown, and +inf only when every column is free.
+
+Columns are assigned to cells by their angular *footprint* (the wedge between the column's pixel
+edges), not by their centre ray alone, so no cell can stay empty because of the non-uniform angular
+spacing of image columns (the defect of depthimage_to_laserscan, whose uniform bins over atan-spaced
+columns leave some bins never filled).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agninav.config import CalibratedCamera
+from agninav.errors import InputError
+from agninav.labels import ScanLabels, check_range_limits
+
+PLANNER_BINS = 64
+"""K, the number of polar bins of the DRL-DCLP scan."""
+
+_UNKNOWN_KEY = 1e30  # orders NaN between every finite range and +inf in a min-reduction
+
+
+@dataclass(frozen=True)
+class LaserScan:
+    """A sensor_msgs/LaserScan-like record in the robot base frame (REP-103 angles, REP-117 values).
+
+    ``ranges[i]`` is at angle ``angle_min + i * angle_increment`` (radians, counter-clockwise from the
+    base x axis, so the image's rightmost column has the most negative angle).
+    """
+
+    angle_min: float
+    angle_max: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    ranges: np.ndarray
+    """(n,) float32 metres: finite obstacle, +inf free, NaN unknown, -inf too close."""
+    blind_ranges: np.ndarray
+    """(n,) float32 metres: range from which the protected band was observed in the cell (the largest
+    of its columns'), NaN where unknown. Space closer than this was not seen by the camera."""
+    frame_id: str = "base_link"
+    scan_time: float = 0.0
+    time_increment: float = 0.0
+
+    @property
+    def angles(self) -> np.ndarray:
+        """(n,) float64 angle of every range, radians."""
+        return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+    def points(self) -> np.ndarray:
+        """(m, 2) base-frame (x, y) of the finite ranges, metres."""
+        finite = np.isfinite(self.ranges)
+        a, r = self.angles[finite], self.ranges[finite].astype(np.float64)
+        return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+
+
+@dataclass(frozen=True)
+class PlannerScan:
+    """The planner's K-bin scan: every bin holds a range in [range_min, range_max] (empty = range_max)."""
+
+    ranges: np.ndarray
+    """(K,) float32 metres, nearest obstacle per bin; free, unknown or empty bins hold range_max."""
+    observed: np.ndarray
+    """(K,) bool, False where every contributing LaserScan cell was unknown (NaN)."""
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+
+    @property
+    def angles(self) -> np.ndarray:
+        """(K,) float64 bin-centre angles, radians (REP-103)."""
+        return self.angle_min + self.angle_increment * np.arange(len(self.ranges))
+
+
+def camera_fov(camera: CalibratedCamera) -> tuple[float, float]:
+    """(angle_min, angle_max) of the camera's horizontal field of view in the base frame, radians.
+
+    The limits are the outer pixel edges u = -0.5 and u = W - 0.5 of a level camera, seen from far away.
+    """
+    k = camera.intrinsics
+    return -math.atan((k.width - 0.5 - k.cx) / k.fx), math.atan((k.cx + 0.5) / k.fx)
+
+
+def column_edges(camera: CalibratedCamera, n_columns: int) -> np.ndarray:
+    """(n_columns + 1,) pixel-u edges of scan columns that split the image width evenly.
+
+    With ``n_columns == width`` these are the pixel edges u - 0.5 and u + 0.5; with fewer columns each scan
+    column stands for a group of image columns (as for I2S presets with fewer queries).
+    """
+    return np.linspace(-0.5, camera.intrinsics.width - 0.5, n_columns + 1)
+
+
+def columns_from_prediction(
+    x: np.ndarray, z: np.ndarray, validity: np.ndarray, tau: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """I2S output (x, z, validity) per column -> (x, z) with z = +inf ("no return") where validity < tau.
+
+    Args:
+        x, z: (W_s,) predicted lateral and forward coordinates in the level optical frame, metres.
+        validity: (W_s,) predicted confidence in [0, 1].
+        tau: confidence threshold (paper Eq. 6, tau = 0.5).
+    """
+    x, z, validity = (np.asarray(a, dtype=np.float64) for a in (x, z, validity))
+    if not (x.shape == z.shape == validity.shape and x.ndim == 1):
+        raise InputError(
+            f"x, z, validity must be equal 1-D arrays, got {x.shape}, {z.shape}, {validity.shape}"
+        )
+    keep = (validity >= tau) & np.isfinite(x) & np.isfinite(z) & (z > 0)
+    return np.where(keep, x, np.nan), np.where(keep, z, np.where(np.isnan(validity), np.nan, np.inf))
+
+
+def _interval_reduce(lo, hi, values, start, inc, n, reduce):
+    """Reduce ``values`` of sources spanning angle intervals [lo, hi) into n uniform cells from ``start``.
+
+    Returns the reduced cell values and the number of sources per cell.
+    """
+    i0 = np.clip(np.floor((lo - start) / inc), 0, n - 1).astype(np.intp)
+    i1 = np.clip(np.ceil((hi - start) / inc) - 1, 0, n - 1).astype(np.intp)
+    i1 = np.maximum(i1, i0)
+    span = i1 - i0 + 1
+    source = np.repeat(np.arange(len(lo)), span)
+    offset = np.arange(span.sum()) - np.repeat(np.cumsum(span) - span, span)
+    cell = i0[source] + offset
+    out = np.full(n, np.inf if reduce is np.minimum else -np.inf)
+    reduce.at(out, cell, values[source])
+    return out, np.bincount(cell, minlength=n)
+
+
+def _encode(ranges: np.ndarray) -> np.ndarray:
+    return np.where(np.isnan(ranges), _UNKNOWN_KEY, ranges)
+
+
+def _decode(keys: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    return np.where((keys == _UNKNOWN_KEY) | (counts == 0), np.nan, keys)
+
+
+def columns_to_laser_scan(
+    x: np.ndarray,
+    z: np.ndarray,
+    camera: CalibratedCamera,
+    *,
+    blind_depth: np.ndarray | None = None,
+    n_cells: int | None = None,
+    range_min: float = 0.1,
+    range_max: float = 5.0,
+    no_return: str = "inf",
+    frame_id: str = "base_link",
+    scan_time: float = 0.0,
+) -> LaserScan:
+    """Per-column points in the level optical frame -> LaserScan in the base frame.
+
+    Args:
+        x: (W_s,) lateral coordinate of each column's obstacle, metres (optical x, right positive).
+        z: (W_s,) forward depth, metres: finite obstacle, +inf free, NaN unknown, -inf too close.
+            Column i covers image pixels between ``column_edges(camera, W_s)[i]`` and ``[i + 1]``.
+        camera: level-frame calibration (intrinsics, x_cam).
+        blind_depth: (W_s,) optional forward depth from which each column's band was observed, metres.
+        n_cells: number of LaserScan cells; default W_s.
+        range_min, range_max: metres; obstacles farther than range_max count as free (+inf), nearer than
+            range_min as too close (-inf).
+        no_return: ``"inf"`` (REP-117) or ``"range_max"`` (the paper: free cells report range_max).
+        frame_id, scan_time: copied to the record.
+
+    Raises:
+        InputError: mismatched lengths, an unknown ``no_return`` or bad range limits.
+    """
+    check_range_limits(range_min, range_max)
+    x = np.asarray(x, dtype=np.float64)
+    z = np.asarray(z, dtype=np.float64)
+    if x.shape != z.shape or x.ndim != 1 or len(x) == 0:
+        raise InputError(f"x and z must be equal non-empty 1-D arrays, got {x.shape} and {z.shape}")
+    if no_return not in ("inf", "range_max"):
+        raise InputError(f"no_return = {no_return!r}: must be 'inf' or 'range_max'")
+    n_columns = len(z)
+    n_cells = n_columns if n_cells is None else int(n_cells)
+    if n_cells < 1:
+        raise InputError(f"n_cells = {n_cells}: must be >= 1")
+    k, x_cam = camera.intrinsics, camera.mount.x_cam
+    edges = column_edges(camera, n_columns)
+    lateral = (edges - k.cx) / k.fx  # x / z of each pixel edge
+    obstacle = np.isfinite(z)
+    with np.errstate(invalid="ignore"):
+        depth = np.where(obstacle, z, 1e9)  # non-obstacles take the wedge seen from far away
+        bx, by = depth + x_cam, -np.where(obstacle, x, (lateral[:-1] + lateral[1:]) / 2 * depth)
+        centre = np.arctan2(by, bx)
+        left = np.arctan2(-lateral[:-1] * depth, depth + x_cam)
+        right = np.arctan2(-lateral[1:] * depth, depth + x_cam)
+        half = np.abs(left - right) / 2.0
+        r = np.hypot(bx, by)
+    ranges = np.where(obstacle, np.where(r > range_max, np.inf, np.where(r < range_min, -np.inf, r)), z)
+    fov_min, fov_max = camera_fov(camera)
+    inc = (fov_max - fov_min) / n_cells
+    cells, counts = _interval_reduce(
+        centre - half, centre + half, _encode(ranges), fov_min, inc, n_cells, np.minimum
+    )
+    cell_ranges = _decode(cells, counts)
+    if no_return == "range_max":
+        cell_ranges = np.where(cell_ranges == np.inf, range_max, cell_ranges)
+    if blind_depth is None:
+        blind = np.full(n_cells, np.nan)
+    else:
+        b = np.asarray(blind_depth, dtype=np.float64)
+        b_lat = (lateral[:-1] + lateral[1:]) / 2 * b
+        b_range = np.where(np.isfinite(b), np.hypot(b + x_cam, b_lat), -np.inf)
+        blind, _ = _interval_reduce(centre - half, centre + half, b_range, fov_min, inc, n_cells, np.maximum)
+        blind = np.where(np.isfinite(blind), blind, np.nan)
+    return LaserScan(
+        angle_min=fov_min + inc / 2,
+        angle_max=fov_max - inc / 2,
+        angle_increment=inc,
+        range_min=range_min,
+        range_max=range_max,
+        ranges=cell_ranges.astype(np.float32),
+        blind_ranges=blind.astype(np.float32),
+        frame_id=frame_id,
+        scan_time=scan_time,
+    )
+
+
+def labels_to_laser_scan(labels: ScanLabels, camera: CalibratedCamera, **kwargs) -> LaserScan:
+    """:func:`columns_to_laser_scan` of labels (z carries their REP-117 values; blind depth included)."""
+    z = np.where(labels.range == -np.inf, -np.inf, labels.z)
+    return columns_to_laser_scan(labels.x, z, camera, blind_depth=labels.blind_depth, **kwargs)
+
+
+def planner_scan(scan: LaserScan, k: int = PLANNER_BINS) -> PlannerScan:
+    """Downsample a LaserScan to K uniform polar bins over the same field of view (nearest obstacle).
+
+    Too-close cells give range_min; free, unknown and empty bins give range_max (the paper's rule); the
+    ``observed`` mask tells unknown bins apart so that a safety layer can treat them differently.
+    """
+    if k < 1:
+        raise InputError(f"k = {k}: the planner scan needs at least one bin")
+    half = scan.angle_increment / 2
+    fov_min, fov_max = scan.angle_min - half, scan.angle_max + half
+    inc = (fov_max - fov_min) / k
+    a = scan.angles
+    keys, counts = _interval_reduce(
+        a - half, a + half, _encode(scan.ranges.astype(np.float64)), fov_min, inc, k, np.minimum
+    )
+    bins = _decode(keys, counts)
+    observed = np.isfinite(bins) | (bins == np.inf) | (bins == -np.inf)
+    ranges = np.where(bins == -np.inf, scan.range_min, bins)
+    ranges = np.where(np.isfinite(ranges), np.clip(ranges, scan.range_min, scan.range_max), scan.range_max)
+    return PlannerScan(
+        ranges=ranges.astype(np.float32),
+        observed=observed,
+        angle_min=fov_min + inc / 2,
+        angle_increment=inc,
+        range_min=scan.range_min,
+        range_max=scan.range_max,
+    )
