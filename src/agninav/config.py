@@ -13,7 +13,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import tempfile
 import types
 import typing
 from dataclasses import dataclass, field
@@ -24,6 +23,7 @@ from typing import Any, TypeVar
 import numpy as np
 import yaml
 
+from agninav.atomic import atomic_write_bytes
 from agninav.errors import ConfigError, InputError
 
 H_MAX_LIMIT_M = 3.0
@@ -146,8 +146,7 @@ class PinholeCamera:
             _finite(self.cy) and -0.5 <= self.cy <= self.height - 0.5,
             "cy",
             self.cy,
-            f"principal point must lie inside the image of height {self.height} "
-            f"([-0.5, {self.height - 0.5}])",
+            f"principal point must lie inside the image of height {self.height} ([-0.5, {self.height - 0.5}])",
         )
 
     @classmethod
@@ -251,6 +250,10 @@ class CalibratedCamera:
 
     intrinsics: PinholeCamera
     mount: CameraMount
+
+    def levelled(self) -> CalibratedCamera:
+        """The same camera in the nominal level frame (zero pitch and roll)."""
+        return CalibratedCamera(self.intrinsics, self.mount.levelled())
 
 
 @dataclass(frozen=True)
@@ -368,20 +371,7 @@ def load_yaml(cls: type[T], path: str | os.PathLike) -> T:
 def save_yaml(obj: Any, path: str | os.PathLike) -> None:
     """Write a config dataclass to YAML atomically (temporary file, then rename)."""
     text = yaml.safe_dump(to_dict(obj), sort_keys=False, allow_unicode=True)
-    atomic_write_text(Path(path), text)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(path, text.encode())
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -161,5 +161,4 @@ def rectify_depth(
     z_level = points_measured @ r_nominal_from_measured[2]
     depth_level = np.where(np.isfinite(z_level) & (z_level > 0), z_level, 0.0).astype(np.float32)
     mask_level = np.where(inside, np.asarray(ground_mask, dtype=bool)[vi, ui], True)
-    level_camera = CalibratedCamera(k, camera.mount.levelled())
-    return depth_level, mask_level, level_camera
+    return depth_level, mask_level, camera.levelled()

@@ -318,9 +318,7 @@ def center_row(
     k = camera.intrinsics
     k.check_image(depth.shape, "depth")
     first = int(k.cy - scan_height / 2)
-    if not (
-        isinstance(scan_height, int) and scan_height >= 1 and first >= 0 and first + scan_height <= k.height
-    ):
+    if not (isinstance(scan_height, int) and scan_height >= 1 and first >= 0 and first + scan_height <= k.height):
         raise InputError(
             f"scan_height = {scan_height!r}: the band of rows around c_y = {k.cy} must lie inside the "
             f"{k.height}-row image"

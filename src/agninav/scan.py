@@ -117,9 +117,7 @@ def columns_from_prediction(
     """
     x, z, validity = (np.asarray(a, dtype=np.float64) for a in (x, z, validity))
     if not (x.shape == z.shape == validity.shape and x.ndim == 1):
-        raise InputError(
-            f"x, z, validity must be equal 1-D arrays, got {x.shape}, {z.shape}, {validity.shape}"
-        )
+        raise InputError(f"x, z, validity must be equal 1-D arrays, got {x.shape}, {z.shape}, {validity.shape}")
     keep = (validity >= tau) & np.isfinite(x) & np.isfinite(z) & (z > 0)
     return np.where(keep, x, np.nan), np.where(keep, z, np.where(np.isnan(validity), np.nan, np.inf))
 
@@ -205,9 +203,7 @@ def columns_to_laser_scan(
     ranges = np.where(obstacle, np.where(r > range_max, np.inf, np.where(r < range_min, -np.inf, r)), z)
     fov_min, fov_max = camera_fov(camera)
     inc = (fov_max - fov_min) / n_cells
-    cells, counts = _interval_reduce(
-        centre - half, centre + half, _encode(ranges), fov_min, inc, n_cells, np.minimum
-    )
+    cells, counts = _interval_reduce(centre - half, centre + half, _encode(ranges), fov_min, inc, n_cells, np.minimum)
     cell_ranges = _decode(cells, counts)
     if no_return == "range_max":
         cell_ranges = np.where(cell_ranges == np.inf, range_max, cell_ranges)

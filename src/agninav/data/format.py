@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ import cv2
 import numpy as np
 import yaml
 
+from agninav.atomic import atomic_write_bytes
 from agninav.config import CalibratedCamera, from_dict, to_dict
 from agninav.errors import ConfigError, DatasetError
 
@@ -90,22 +90,11 @@ def depth_to_millimetres(depth_m: np.ndarray) -> np.ndarray:
     return np.clip(mm, 0, DEPTH_MAX_MM).astype(np.uint16)
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _write_png(path: Path, image: np.ndarray) -> None:
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise DatasetError(f"{path}: PNG encoding failed for {image.dtype}{list(image.shape)}")
-    _atomic_write_bytes(path, buf.tobytes())
+    atomic_write_bytes(path, buf.tobytes())
 
 
 def _read_png(path: Path, flags: int) -> np.ndarray:
@@ -135,7 +124,7 @@ class DatasetWriter:
                 {"format": FORMAT_NAME, "version": FORMAT_VERSION, "name": name, "description": description},
                 sort_keys=False,
             )
-            _atomic_write_bytes(header, text.encode())
+            atomic_write_bytes(header, text.encode())
 
     def has_frame(self, frame_id: str) -> bool:
         """True when the frame was written completely."""
@@ -155,7 +144,7 @@ class DatasetWriter:
             "source": frame.source,
             "extra": frame.extra,
         }
-        _atomic_write_bytes(self.root / "frames" / f"{fid}.json", json.dumps(meta, indent=1).encode())
+        atomic_write_bytes(self.root / "frames" / f"{fid}.json", json.dumps(meta, indent=1).encode())
 
 
 def _read_header(path: Path) -> dict:
@@ -166,9 +155,7 @@ def _read_header(path: Path) -> dict:
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         raise DatasetError(f"{path}: format = {header!r}: not an {FORMAT_NAME} dataset")
     if header.get("version") != FORMAT_VERSION:
-        raise DatasetError(
-            f"{path}: version = {header.get('version')!r}: this AgniNav reads version {FORMAT_VERSION}"
-        )
+        raise DatasetError(f"{path}: version = {header.get('version')!r}: this AgniNav reads version {FORMAT_VERSION}")
     return header
 
 
@@ -236,9 +223,7 @@ class Dataset:
         depth_path = self.root / "depth" / f"{frame_id}.png"
         depth = _read_png(depth_path, cv2.IMREAD_UNCHANGED)
         if depth.dtype != np.uint16 or depth.ndim != 2:
-            raise DatasetError(
-                f"{depth_path}: depth must be 16-bit single-channel millimetres, got {depth.dtype}"
-            )
+            raise DatasetError(f"{depth_path}: depth must be 16-bit single-channel millimetres, got {depth.dtype}")
         mask = _read_png(self.root / "mask" / f"{frame_id}.png", cv2.IMREAD_GRAYSCALE)
         try:
             return Frame(

@@ -3,7 +3,9 @@
 The scene is a room of axis-aligned boxes on a floor, in a world frame that coincides with the robot
 base frame at the origin (x forward, y left, z up, metres). It holds one obstacle of each hazard class
 the paper cares about: a table top at 0.70-0.74 m on thin legs and a hanging bar at 0.50-0.56 m
-(overhanging), a 6 cm box (low-lying), and walls, a pole and a cabinet (ordinary). Because depth, the
+(overhanging), a 6 cm box (low-lying), and walls, a pole and a cabinet (ordinary); a doorway in the
+front wall opens onto a second room whose far wall lies beyond the default r_max (5 m), so some
+columns are confirmed free. Because depth, the
 ground mask and the obstacle extents are known exactly, tests can check labels against geometry.
 
 Procedural MuJoCo scenes (``agninav.sim``) replace this for training data.
@@ -41,12 +43,16 @@ def _table(x0: float, x1: float, y0: float, y1: float, top: float, leg: float = 
 
 
 SAMPLE_SCENE: tuple[Box, ...] = (
-    Box("wall_front", "ordinary", (4.5, -3.0, 0.0), (4.6, 3.0, 2.5), (200, 200, 190)),
-    Box("wall_left", "ordinary", (-1.0, 2.5, 0.0), (4.6, 2.6, 2.5), (190, 200, 205)),
-    Box("wall_right", "ordinary", (-1.0, -2.6, 0.0), (4.6, -2.5, 2.5), (205, 195, 190)),
+    Box("wall_front_left", "ordinary", (4.5, 0.7, 0.0), (4.6, 3.0, 2.5), (200, 200, 190)),
+    Box("wall_front_right", "ordinary", (4.5, -3.0, 0.0), (4.6, -0.5, 2.5), (200, 200, 190)),
+    Box("door_lintel", "overhanging", (4.5, -0.5, 2.0), (4.6, 0.7, 2.5), (200, 200, 190)),
+    Box("wall_left", "ordinary", (-1.0, 2.5, 0.0), (9.1, 2.6, 2.5), (190, 200, 205)),
+    Box("wall_right", "ordinary", (-1.0, -2.6, 0.0), (9.1, -2.5, 2.5), (205, 195, 190)),
+    Box("wall_far", "ordinary", (9.0, -2.6, 0.0), (9.1, 2.6, 2.5), (180, 185, 200)),
+    Box("ceiling", "overhanging", (-1.0, -2.6, 2.5), (9.1, 2.6, 2.6), (235, 235, 230)),
     *_table(1.6, 2.4, -1.4, -0.4, top=0.74),
     Box("hanging_bar", "overhanging", (1.5, 0.3, 0.50), (1.56, 1.3, 0.56), (60, 60, 180)),
-    Box("low_box", "low-lying", (1.0, 0.9, 0.0), (1.3, 1.3, 0.06), (200, 60, 40)),
+    Box("low_box", "low-lying", (0.9, 0.1, 0.0), (1.2, 0.5, 0.06), (200, 60, 40)),
     Box("pole", "ordinary", (2.8, 0.2, 0.0), (2.88, 0.28, 2.0), (90, 90, 90)),
     Box("cabinet", "ordinary", (3.0, 1.6, 0.0), (3.6, 2.4, 1.0), (120, 150, 90)),
 )
@@ -110,9 +116,7 @@ def render_sample_frame(
     t_base = optical_to_base(camera.mount)
     u, v = pixel_grid(k)
     dirs_optical = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], axis=-1)
-    points = t_base[:3, 3] + np.where(np.isfinite(depth), depth, 0.0)[..., None] * (
-        dirs_optical @ t_base[:3, :3].T
-    )
+    points = t_base[:3, 3] + np.where(np.isfinite(depth), depth, 0.0)[..., None] * (dirs_optical @ t_base[:3, :3].T)
     rgb = np.zeros((*depth.shape, 3))
     tiles = (np.floor(points[..., 0] / 0.5) + np.floor(points[..., 1] / 0.5)) % 2
     floor_rgb = np.where(tiles[..., None] > 0, [170.0, 160.0, 140.0], [120.0, 110.0, 95.0])

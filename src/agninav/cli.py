@@ -1,0 +1,163 @@
+"""The ``agninav`` command. Each sub-command parses its options and calls one library function."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from agninav import __version__
+from agninav.errors import AgniNavError
+
+log = logging.getLogger("agninav")
+
+
+def _cmd_robots(args: argparse.Namespace) -> int:
+    from agninav.config import BUILTIN_ROBOTS, builtin_robot_path, load_robot
+
+    if args.show:
+        robot = load_robot(args.show)
+        path = builtin_robot_path(args.show) if args.show in BUILTIN_ROBOTS else Path(args.show)
+        print(path.read_text())
+        del robot  # loaded only to validate
+        return 0
+    print("| robot | platform | H_max | L1 | L2 | W/2 | z_cam | x_cam | v_max | w_max | a_max | alpha_max | rectify |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for name in BUILTIN_ROBOTS:
+        r = load_robot(name)
+        e, k, m = r.embodiment, r.kinematics, r.camera.mount
+        print(
+            f"| {name} | {r.platform} | {e.h_max} | {e.l1} | {e.l2} | {e.half_width} | {m.z_cam} | {m.x_cam} | "
+            f"{k.v_max} | {k.w_max} | {k.a_max} | {k.alpha_max} | {'IMU' if r.rectify_with_imu else 'no'} |"
+        )
+    print("\nLengths in m, speeds in m/s and rad/s, accelerations in m/s^2 and rad/s^2. "
+          "`agninav robots --show dmr4` prints one profile as YAML.")  # fmt: skip
+    return 0
+
+
+def _cmd_labels(args: argparse.Namespace) -> int:
+    from agninav.config import load_robot
+    from agninav.data.format import Dataset
+    from agninav.labeling import LabelJob, label_dataset
+    from agninav.labels import LabelParams
+
+    embodiment = None
+    if args.robot:
+        embodiment = load_robot(args.robot).embodiment
+    h_max = args.h_max if args.h_max is not None else (embodiment.h_max if embodiment else None)
+    if args.strategy == "colmin" and h_max is None:
+        raise AgniNavError("labels: give --robot NAME or --h-max METRES for the colmin strategy")
+    dataset = Dataset(args.dataset)
+    params = LabelParams(r_min=args.r_min, r_max=args.r_max, eta_d=args.eta_d, eta_o=args.eta_o)
+    job = LabelJob(h_max=h_max, strategy=args.strategy, params=params, scan_height=args.scan_height, strict=args.strict)
+    suffix = f"h{h_max:.2f}" if args.strategy == "colmin" else f"center_row{args.scan_height}"
+    out = Path(args.out) if args.out else Path(args.dataset) / f"labels_{args.strategy}_{suffix}.npz"
+    plot_dir = None
+    if args.plot:
+        plot_dir = Path(args.plot_dir) if args.plot_dir else out.with_suffix("").with_name(out.stem + "_plots")
+    counts = label_dataset(dataset, job, out, plot_dir=plot_dir, embodiment=embodiment, progress=not args.quiet)
+    total = max(1, counts["obstacle"] + counts["free"] + counts["unknown"])
+    print(f"wrote {out} ({counts['frames']} frames)")
+    print("| obstacle | free | unknown | frames without depth |\n|---|---|---|---|")
+    print(f"| {counts['obstacle'] / total:.1%} | {counts['free'] / total:.1%} | {counts['unknown'] / total:.1%} | "
+          f"{counts['empty_frames']} |")  # fmt: skip
+    if plot_dir:
+        print(f"pictures in {plot_dir}/")
+    return 0
+
+
+def _cmd_sample(args: argparse.Namespace) -> int:
+    from agninav.demo import write_sample_dataset
+
+    robots = tuple(r.strip() for r in args.robots.split(",") if r.strip())
+    dataset = write_sample_dataset(args.out, robots, seed=args.seed)
+    print(f"wrote {len(dataset)} frames to {args.out}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from agninav.demo import run_demo
+
+    lines = run_demo(args.out, seed=args.seed)
+    print("\n".join(lines))
+    print(f"\noutputs in {args.out}/ (dataset/, pictures/, labels_h0.42.npz)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``agninav`` and all its sub-commands."""
+    parser = argparse.ArgumentParser(
+        prog="agninav",
+        description="AgniNav: monocular local navigation across robot bodies, configured by "
+        "c_e = (H_max, L1, L2, W/2). Units: metres, radians, seconds.",
+    )
+    parser.add_argument("--version", action="version", version=f"agninav {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("robots", help="list the built-in robot profiles (DMR1-DMR5)",
+                       description="List the built-in robot profiles as a markdown table, or print one.")  # fmt: skip
+    p.add_argument("--show", metavar="NAME|FILE", help="print one profile (built-in name or YAML file) as YAML")
+    p.set_defaults(func=_cmd_robots)
+
+    p = sub.add_parser(
+        "labels",
+        help="make pseudo-scan labels for every frame of a dataset",
+        description="Make height-conditioned pseudo-scan labels (column-min, paper IV-B) or the center-row "
+        "baseline for every frame of an AgniNav dataset, written to one .npz label file. "
+        "States: 1 obstacle, 0 confirmed free, -1 unknown.",
+    )
+    p.add_argument("dataset", help="dataset folder (docs/dataset.md)")
+    who = p.add_mutually_exclusive_group()
+    who.add_argument("--robot", metavar="NAME|FILE", help="take H_max (and the footprint for pictures) from a profile")
+    who.add_argument("--h-max", type=float, metavar="M", help="collision-relevant height H_max, metres, in (0, 3]")
+    p.add_argument("--strategy", choices=("colmin", "center-row"), default="colmin",
+                   help="colmin: nearest obstacle in [0, H_max] over the whole column (default); "
+                   "center-row: rows around c_y only, like depthimage_to_laserscan")  # fmt: skip
+    p.add_argument("--scan-height", type=int, default=1, metavar="ROWS", help="rows of the center-row band (default 1)")
+    p.add_argument("--r-min", type=float, default=0.1, metavar="M", help="nearest valid depth, m (default 0.1)")
+    p.add_argument("--r-max", type=float, default=5.0, metavar="M", help="farthest valid depth, m (default 5.0)")
+    p.add_argument("--eta-d", type=float, default=0.5, metavar="FRAC",
+                   help="min valid-depth fraction of a free column (default 0.5)")  # fmt: skip
+    p.add_argument("--eta-o", type=float, default=0.05, metavar="FRAC",
+                   help="max fraction of invalid non-ground pixels of a free column (default 0.05)")  # fmt: skip
+    p.add_argument("--out", metavar="FILE.npz", help="label file (default: inside the dataset folder)")
+    p.add_argument("--plot", action="store_true", help="also write one PNG per frame (scan over image, top-down)")
+    p.add_argument("--plot-dir", metavar="DIR", help="where the PNGs go (default: beside the label file)")
+    p.add_argument("--strict", action="store_true", help="fail on a frame without any valid depth")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_labels)
+
+    p = sub.add_parser("sample", help="write the built-in sample dataset",
+                       description="Write the built-in sample room (exact ray casting), one frame per robot "
+                       "camera.")  # fmt: skip
+    p.add_argument("--out", required=True, metavar="DIR", help="dataset folder to create")
+    p.add_argument("--robots", default="dmr1,dmr2,dmr3,dmr4,dmr5", help="comma-separated profiles (default: all five)")
+    p.add_argument("--seed", type=int, default=0, help="image-noise seed (default 0)")
+    p.set_defaults(func=_cmd_sample)
+
+    p = sub.add_parser("demo", help="run the most complete pipeline on built-in data (what `make demo` runs)",
+                       description="Sample room -> labels for DMR1-DMR5 and the center-row baseline "
+                       "-> pictures.")  # fmt: skip
+    p.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder (default runs/demo)")
+    p.add_argument("--seed", type=int, default=0, help="image-noise seed (default 0)")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``agninav`` console script."""
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
+    )
+    try:
+        return args.func(args)
+    except AgniNavError as exc:
+        print(f"agninav {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

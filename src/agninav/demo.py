@@ -1,0 +1,71 @@
+"""``agninav demo``: the most complete pipeline that exists so far, on built-in data.
+
+Renders the built-in sample room from the camera of every built-in robot (DMR1-DMR5), labels each frame
+with that robot's H_max (column-min) and with the center-row baseline, and writes the label files and
+pictures. The closed-loop demo replaces this once perception and planning exist.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from agninav.config import BUILTIN_ROBOTS, load_robot
+from agninav.data.format import Dataset, DatasetWriter
+from agninav.data.sample import render_sample_frame
+from agninav.labeling import LabelJob, label_dataset, label_frame, plot_frame
+from agninav.labels import ScanLabels
+
+log = logging.getLogger(__name__)
+
+
+def write_sample_dataset(out: str | os.PathLike, robots: tuple[str, ...] = BUILTIN_ROBOTS, seed: int = 0) -> Dataset:
+    """A dataset with one sample-room frame per robot, seen from that robot's camera (frame id = robot)."""
+    writer = DatasetWriter(out, name="agninav-sample", description="Built-in sample room, one frame per robot camera")
+    for i, name in enumerate(robots):
+        robot = load_robot(name)
+        writer.write(render_sample_frame(robot.camera, frame_id=name, seed=seed + i))
+    return Dataset(out)
+
+
+def missed_by_baseline(labels: ScanLabels, baseline: ScanLabels, margin_m: float = 0.25) -> np.ndarray:
+    """(W,) bool: columns where ``labels`` has an obstacle that ``baseline`` misses or puts farther than
+    its range + ``margin_m`` (the FN rule of DESIGN.md section 5)."""
+    obstacle = labels.state == 1
+    with np.errstate(invalid="ignore"):
+        farther = ~(baseline.range <= labels.range + margin_m)
+    return obstacle & farther
+
+
+def run_demo(out: str | os.PathLike, seed: int = 0) -> list[str]:
+    """Write the sample dataset, per-robot labels and pictures under ``out``; return summary lines."""
+    out = Path(out)
+    dataset = write_sample_dataset(out / "dataset", seed=seed)
+    lines = ["| robot | H_max (m) | z_cam (m) | obstacle | free | unknown | missed by center-row | picture |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name in dataset.frame_ids:
+        robot = load_robot(name)
+        frame = dataset.frame(name)
+        h = robot.embodiment.h_max
+        labels, scan = label_frame(frame, LabelJob(h_max=h))
+        baseline, baseline_scan = label_frame(frame, LabelJob(h_max=None, strategy="center-row"))
+        picture = out / "pictures" / f"{name}_colmin.png"
+        plot_frame(picture, frame, labels, scan, robot.embodiment, f"{name}: column-min")
+        plot_frame(out / "pictures" / f"{name}_center_row.png", frame, baseline, baseline_scan, robot.embodiment,
+                   f"{name}: center-row baseline")  # fmt: skip
+        n = {s: int((labels.state == s).sum()) for s in (1, 0, -1)}
+        lines.append(
+            f"| {name} | {h:.2f} | {robot.camera.mount.z_cam:.2f} | {n[1]} | {n[0]} | {n[-1]} | "
+            f"{int(missed_by_baseline(labels, baseline).sum())} | {picture} |"
+        )
+    # A training-style label: the tall robot's frame labelled for a short robot. The camera (0.90 m) is above
+    # H_max (0.42 m), so the band near the robot is not visible: the blind depth shows where it starts.
+    frame = dataset.frame("dmr5")
+    labels, scan = label_frame(frame, LabelJob(h_max=0.42))
+    plot_frame(out / "pictures" / "dmr5_camera_h0.42_colmin.png", frame, labels, scan,
+               load_robot("dmr1").embodiment, "dmr5 camera, H_max of dmr1: column-min")  # fmt: skip
+    label_dataset(dataset, LabelJob(h_max=0.42), out / "labels_h0.42.npz", progress=False)
+    return lines

@@ -1,0 +1,104 @@
+"""Pictures a person looks at to trust a label: the scan over the image, and the scan seen from above.
+
+Colours: red = obstacle, green = confirmed free, grey = unknown, blue = the robot footprint.
+"""
+
+from __future__ import annotations
+
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from agninav.atomic import atomic_output
+from agninav.config import CalibratedCamera, Embodiment
+from agninav.labels import FREE, OBSTACLE, ScanLabels
+from agninav.scan import LaserScan, camera_fov
+
+_COLOURS = {"obstacle": "#d62728", "free": "#2ca02c", "unknown": "#7f7f7f", "robot": "#1f77b4"}
+
+
+def draw_scan_on_image(ax, rgb: np.ndarray, labels: ScanLabels, camera: CalibratedCamera) -> None:
+    """Image with, per column, the row where the obstacle meets the floor (red), the top of the protected
+    band at that depth (thin red), and free/unknown columns marked along the bottom edge."""
+    k, z_cam = camera.intrinsics, camera.mount.z_cam
+    ax.imshow(rgb)
+    u = np.arange(labels.width)
+    obstacle = labels.state == OBSTACLE
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v_floor = k.cy + k.fy * z_cam / labels.z
+        v_top = k.cy + k.fy * (z_cam - labels.h_max) / labels.z
+    floor = np.where(obstacle, np.clip(v_floor, 0, k.height - 1), np.nan)
+    ax.plot(u, floor, ".", color=_COLOURS["obstacle"], ms=1.5, label="obstacle (floor contact)")
+    if np.isfinite(labels.h_max):
+        top = np.where(obstacle, np.clip(v_top, 0, k.height - 1), np.nan)
+        ax.plot(u, top, ".", color=_COLOURS["obstacle"], ms=0.6, alpha=0.6, label="band top at obstacle")
+    for state, name in ((FREE, "free"), (-1, "unknown")):
+        cols = u[labels.state == state]
+        ax.plot(cols, np.full(len(cols), k.height - 3), "|", color=_COLOURS[name], ms=6, label=name)
+    ax.set_xlim(-0.5, k.width - 0.5)
+    ax.set_ylim(k.height - 0.5, -0.5)
+    ax.set_axis_off()
+    ax.legend(loc="upper right", fontsize=6, markerscale=4)
+
+
+def draw_top_down(ax, scan: LaserScan, camera: CalibratedCamera, embodiment: Embodiment | None) -> None:
+    """Top-down view in the base frame (forward up, left to the left): scan, field of view, footprint."""
+    a = scan.angles
+    r = scan.ranges.astype(np.float64)
+    far = scan.range_max
+
+    def to_plot(angle, rng):  # base (x forward, y left) -> plot (right, up)
+        return -rng * np.sin(angle), rng * np.cos(angle)
+
+    fov_min, fov_max = camera_fov(camera)
+    for edge in (fov_min, fov_max):
+        ax.plot(*to_plot(np.array([edge, edge]), np.array([0.0, far])), color="k", lw=0.5, alpha=0.4)
+    for mask, name in ((r == np.inf, "free"), (np.isnan(r), "unknown")):
+        for angle in a[mask]:
+            ax.plot(*to_plot(np.array([angle, angle]), np.array([0.0, far])), color=_COLOURS[name], lw=0.3, alpha=0.25)
+    finite = np.isfinite(r)
+    ax.plot(*to_plot(a[finite], r[finite]), ".", color=_COLOURS["obstacle"], ms=2, label="obstacle")
+    blind = np.isfinite(scan.blind_ranges)
+    if blind.any():
+        ax.plot(*to_plot(a[blind], scan.blind_ranges[blind]), "--", color="k", lw=0.8, label="blind depth")
+    if embodiment is not None:
+        corners = np.vstack([embodiment.footprint_corners(), embodiment.footprint_corners()[:1]])
+        ax.plot(-corners[:, 1], corners[:, 0], color=_COLOURS["robot"], lw=1.5, label="footprint")
+    ax.plot(0.0, camera.mount.x_cam, "^", color=_COLOURS["robot"], ms=5)
+    ax.set_aspect("equal")
+    ax.set_xlim(-far * 0.8, far * 0.8)
+    ax.set_ylim(-0.6, far)
+    ax.set_xlabel("y (m, left is left)")
+    ax.set_ylabel("x forward (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=6)
+
+
+def plot_labels(
+    path: str | os.PathLike,
+    rgb: np.ndarray,
+    labels: ScanLabels,
+    scan: LaserScan,
+    camera: CalibratedCamera,
+    *,
+    embodiment: Embodiment | None = None,
+    title: str = "",
+) -> None:
+    """Write a PNG with the scan over the image (left) and from above (right)."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.6), gridspec_kw={"width_ratios": [1.35, 1]})
+    draw_scan_on_image(left, rgb, labels, camera)
+    draw_top_down(right, scan, camera, embodiment)
+    counts = {name: int((labels.state == s).sum()) for s, name in ((1, "obstacle"), (0, "free"), (-1, "unknown"))}
+    h = f"H_max = {labels.h_max:.2f} m, " if np.isfinite(labels.h_max) else ""
+    fig.suptitle(
+        f"{title}\n{h}z_cam = {camera.mount.z_cam:.2f} m; columns: " + ", ".join(f"{v} {k}" for k, v in counts.items()),
+        fontsize=9,
+    )
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
