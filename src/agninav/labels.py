@@ -314,7 +314,7 @@ def center_row(
             r_min >= r_max.
     """
     check_range_limits(r_min, r_max)
-    divisor = depth_metres_divisor(depth)
+    depth_metres_divisor(depth)
     k = camera.intrinsics
     k.check_image(depth.shape, "depth")
     first = int(k.cy - scan_height / 2)
@@ -323,7 +323,7 @@ def center_row(
             f"scan_height = {scan_height!r}: the band of rows around c_y = {k.cy} must lie inside the "
             f"{k.height}-row image"
         )
-    band = depth[first : first + scan_height].astype(np.float64) / divisor
+    band = depth_to_metres(depth[first : first + scan_height]).astype(np.float64)
     band[band == 0] = np.nan  # 0 is "no measurement" in 16UC1 and in our float convention
     u = np.arange(k.width, dtype=np.float64)
     with np.errstate(invalid="ignore"):

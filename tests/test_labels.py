@@ -1,0 +1,252 @@
+"""Column-minimum labels: the rule, its visibility safeguard, the breakpoint store and bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from agninav.data.format import depth_to_millimetres
+from agninav.data.sample import Box
+from agninav.errors import InputError
+from agninav.labels import (
+    FREE,
+    OBSTACLE,
+    UNKNOWN,
+    EmptyDepthError,
+    LabelParams,
+    LabelStore,
+    center_row,
+    column_min,
+    depth_to_metres,
+)
+from agninav.reference import column_min_reference
+from conftest import far_room, render, small_camera
+
+
+def assert_same_labels(a, b):
+    np.testing.assert_array_equal(a.state, b.state)
+    for name in ("z", "x", "range", "blind_depth"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-6, atol=1e-6, err_msg=name)
+
+
+boxes = st.builds(
+    lambda x, y, w, d, z0, hgt: Box("b", "ordinary", (x, y, z0), (x + d, y + w, z0 + hgt), (100, 100, 100)),
+    x=st.floats(0.3, 4.0),
+    y=st.floats(-2.0, 1.5),
+    w=st.floats(0.03, 1.0),
+    d=st.floats(0.03, 1.0),
+    z0=st.sampled_from([0.0, 0.0, 0.2, 0.45, 0.7]),
+    hgt=st.floats(0.02, 1.2),
+)
+scenes = st.lists(boxes, min_size=0, max_size=5).map(lambda b: (*b, *far_room()))
+z_cams = st.sampled_from([0.42, 0.6, 0.9])
+
+
+@given(scene=scenes, z_cam=z_cams, h_max=st.floats(0.05, 1.5))
+def test_kernel_matches_the_per_column_reference(scene, z_cam, h_max):
+    cam = small_camera(z_cam)
+    depth, ground = render(cam, scene)
+    assert_same_labels(column_min(depth, ground, cam, h_max), column_min_reference(depth, ground, cam, h_max))
+
+
+@given(scene=scenes, z_cam=z_cams, h1=st.floats(0.05, 1.5), h2=st.floats(0.05, 1.5))
+def test_z_never_increases_when_h_max_grows(scene, z_cam, h1, h2):
+    lo, hi = sorted((h1, h2))
+    cam = small_camera(z_cam)
+    depth, ground = render(cam, scene)
+    z_lo = column_min(depth, ground, cam, lo)
+    z_hi = column_min(depth, ground, cam, hi)
+    as_obstacle = lambda lab: np.where(lab.state == OBSTACLE, lab.z, np.inf)  # noqa: E731
+    assert (as_obstacle(z_hi) <= as_obstacle(z_lo)).all()
+    store = LabelStore.from_frame(depth, ground, cam)
+    assert (as_obstacle(store.query(hi)) <= as_obstacle(store.query(lo))).all()
+
+
+@given(scene=scenes, z_cam=z_cams, h_max=st.floats(0.05, 1.5), seed=st.integers(0, 2**16))
+def test_ground_pixels_are_never_obstacles(scene, z_cam, h_max, seed):
+    cam = small_camera(z_cam)
+    depth, ground = render(cam, scene)
+    # Relabel random obstacle pixels as ground: they must drop out of the candidates.
+    ground = ground | (np.random.default_rng(seed).random(ground.shape) < 0.5)
+    labels = column_min(depth, ground, cam, h_max)
+    for u in np.flatnonzero(labels.state == OBSTACLE):
+        assert labels.z[u] in depth[~ground[:, u], u]
+    assert not (column_min(depth, np.ones_like(ground), cam, h_max).state == OBSTACLE).any()
+
+
+@given(bottom=st.floats(0.15, 1.2), h_max=st.floats(0.05, 1.5), z_cam=z_cams)
+def test_overhang_above_h_max_is_ignored_and_below_is_kept(bottom, h_max, z_cam):
+    # A slab from x = 1.5 m to 3 m across the whole view, hanging in the air (no legs).
+    slab = Box("slab", "overhanging", (1.5, -10.0, bottom), (3.0, 10.0, bottom + 0.04), (0, 0, 255))
+    cam = small_camera(z_cam, width=64, height=48)
+    depth, ground = render(cam, (slab, *far_room()))
+    labels = column_min(depth, ground, cam, h_max)
+    if h_max < bottom - 1e-6:
+        assert not (labels.state == OBSTACLE).any()
+    elif h_max > bottom + 0.04 and bottom + 0.04 < z_cam:
+        # The slab's underside or front face is seen inside the band: an obstacle at 1.5-3 m depth.
+        hits = labels.state == OBSTACLE
+        assert hits.all()
+        assert ((labels.z[hits] >= 1.5 - 1e-6) & (labels.z[hits] <= 3.0 + 1e-6)).all()
+
+
+def test_center_row_misses_the_low_box_that_column_min_catches(sample_frames, robots):
+    frame = sample_frames["dmr1"]
+    low_box = (0.9, 0.1, 1.2, 0.5)  # x0, y0, x1, y1 of the 6 cm box in the sample scene
+    cam = frame.camera
+    colmin = column_min(frame.depth, frame.ground_mask, cam, robots["dmr1"].embodiment.h_max)
+    baseline = center_row(frame.depth, cam)
+    # Columns whose column-min point lies on the box's footprint.
+    x_fwd, y_left = colmin.z + cam.mount.x_cam, -colmin.x
+    on_box = (colmin.state == OBSTACLE) & (x_fwd >= low_box[0] - 0.01) & (x_fwd <= low_box[2] + 0.01)
+    on_box &= (y_left >= low_box[1] - 0.01) & (y_left <= low_box[3] + 0.01)
+    assert on_box.sum() >= 20
+    assert (baseline.range[on_box] > colmin.range[on_box] + 1.0).all()
+
+
+def test_uint16_millimetres_and_float_metres_give_identical_labels(sample_frames):
+    frame = sample_frames["dmr4"]
+    mm = depth_to_millimetres(frame.depth)
+    a = column_min(mm, frame.ground_mask, frame.camera, 0.6)
+    b = column_min(depth_to_metres(mm), frame.ground_mask, frame.camera, 0.6)
+    for name in ("z", "x", "range", "blind_depth", "state"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    c = center_row(mm, frame.camera, scan_height=5)
+    d = center_row(depth_to_metres(mm), frame.camera, scan_height=5)
+    np.testing.assert_array_equal(c.range, d.range)
+
+
+def test_wall_close_to_a_high_camera_is_unknown_not_free():
+    """A wall 0.5 m in front of a 0.9 m camera, H_max 0.3: the band is never seen, so no column is free."""
+    wall = Box("wall", "ordinary", (0.5, -10.0, 0.0), (0.6, 10.0, 2.5), (200, 200, 200))
+    cam = small_camera(0.9, hfov_deg=90.0, width=80, height=60)
+    depth, ground = render(cam, (wall,))
+    labels = column_min(depth, ground, cam, 0.3)
+    assert (labels.state == UNKNOWN).all()
+    assert np.isnan(labels.blind_depth).all()
+    # The naive rule (no obstacle, full coverage -> free) would have called every column free:
+    assert (depth > 0).all() and not (labels.state == OBSTACLE).any()
+    # A tall robot's band reaches the wall's lower part: the wall is an obstacle at 0.5 m.
+    tall = column_min(depth, ground, cam, 0.6)
+    np.testing.assert_allclose(tall.z[tall.state == OBSTACLE], 0.5, atol=1e-5)
+    assert (tall.state == OBSTACLE).mean() > 0.9
+
+
+def test_open_floor_is_free_from_the_blind_depth_of_a_high_camera():
+    cam = small_camera(0.9, width=80, height=60)
+    depth, ground = render(cam, far_room())
+    labels = column_min(depth, ground, cam, 0.3)
+    k = cam.intrinsics
+    expected = (0.9 - 0.3) * k.fy / (k.height - 1 - k.cy)  # DESIGN.md section 3
+    central = slice(10, 70)
+    assert (labels.state[central] == FREE).all()
+    np.testing.assert_allclose(labels.blind_depth[central], expected, rtol=1e-6)
+    # A camera inside the band sees it from the lens on.
+    low = column_min(*render(small_camera(0.42), far_room()), small_camera(0.42), 0.6)
+    assert (low.state == FREE).all() and (low.blind_depth == 0).all()
+
+
+def test_table_top_hides_the_band_behind_it():
+    """Camera 0.9 m, H_max 0.3: a table top (no legs) at 0.7 m from 1-3 m hides the band from ~4 m on."""
+    top = Box("top", "overhanging", (1.0, -10.0, 0.70), (3.0, 10.0, 0.74), (150, 100, 60))
+    cam = small_camera(0.9)
+    depth, ground = render(cam, (top, *far_room()))
+    assert (column_min(depth, ground, cam, 0.3, r_max=8.0).state == UNKNOWN).all()
+    # Within a 3.5 m range the band is seen under the table top all the way.
+    assert (column_min(depth, ground, cam, 0.3, r_max=3.5).state == FREE).all()
+
+
+def test_coverage_thresholds_turn_free_into_unknown():
+    cam = small_camera(0.6)
+    depth, ground = render(cam, far_room())
+    holes = depth.copy()
+    holes[:, :40] = 0.0  # no depth at all in the left half
+    labels = column_min(holes, ground, cam, 0.6)
+    assert (labels.state[:40] == UNKNOWN).all() and (labels.state[40:] == FREE).all()
+    # Invalid non-ground pixels (e.g. a mirror) above eta_o: unknown.
+    mirror = depth.copy()
+    mirror[10:20, 60:] = np.nan
+    labels = column_min(mirror, ground, cam, 0.6, eta_o=0.1)
+    assert (labels.state[60:] == UNKNOWN).all() and (labels.state[:60] == FREE).all()
+
+
+def test_all_nan_depth_is_all_unknown_and_strict_raises():
+    cam = small_camera()
+    depth = np.full((60, 80), np.nan, np.float32)
+    labels = column_min(depth, np.zeros((60, 80), bool), cam, 0.5)
+    assert (labels.state == UNKNOWN).all() and np.isnan(labels.z).all()
+    with pytest.raises(EmptyDepthError, match="no valid measurement"):
+        column_min(depth, np.zeros((60, 80), bool), cam, 0.5, strict=True)
+
+
+def test_pitched_frames_are_rectified_before_labelling():
+    scene = (Box("box", "ordinary", (2.0, -0.5, 0.0), (2.3, 0.5, 0.3), (0, 0, 0)), *far_room())
+    level = small_camera(0.6, width=160, height=120)
+    tilted = small_camera(0.6, pitch=0.12, roll=0.04, width=160, height=120)
+    a = column_min(*render(level, scene), level, 0.5)
+    b = column_min(*render(tilted, scene), tilted, 0.5)
+    both = (a.state == OBSTACLE) & (b.state == OBSTACLE)
+    assert both.sum() > 30
+    np.testing.assert_allclose(b.z[both], a.z[both], atol=0.03)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"h_max": 0.0}, "h_max = 0.0"),
+        ({"h_max": 3.2}, "h_max = 3.2"),
+        ({"r_min": 2.0, "r_max": 1.0}, "r_max = 1.0"),
+        ({"r_min": -1.0}, "r_min = -1.0"),
+        ({"eta_d": 1.5}, "eta_d = 1.5"),
+    ],
+)
+def test_bad_parameters_name_the_value(kwargs, needle):
+    cam = small_camera()
+    depth, ground = render(cam, far_room())
+    args = {"h_max": 0.5, **kwargs}
+    h_max = args.pop("h_max")
+    with pytest.raises(InputError, match=needle.replace(".", r"\.")):
+        column_min(depth, ground, cam, h_max, **args)
+
+
+def test_bad_arrays_name_the_problem():
+    cam = small_camera()
+    depth, ground = render(cam, far_room())
+    with pytest.raises(InputError, match=r"ground_mask has shape \(60, 79\)"):
+        column_min(depth, ground[:, :79], cam, 0.5)
+    with pytest.raises(InputError, match="camera is 80x60"):
+        column_min(depth[:, :70], ground[:, :70], cam, 0.5)
+    with pytest.raises(InputError, match="dtype int32"):
+        column_min(depth.astype(np.int32), ground, cam, 0.5)
+    with pytest.raises(InputError, match="bool"):
+        column_min(depth, ground.astype(np.uint8), cam, 0.5)
+    with pytest.raises(InputError, match="2-D"):
+        column_min(np.dstack([depth] * 3), ground, cam, 0.5)
+
+
+@given(scene=scenes, z_cam=z_cams, h_max=st.floats(0.05, 1.5))
+def test_store_answers_like_column_min(scene, z_cam, h_max):
+    cam = small_camera(z_cam)
+    depth, ground = render(cam, scene)
+    params = LabelParams()
+    store = LabelStore.from_frame(depth, ground, cam, params, free_resolution=0.002)
+    direct = column_min(depth, ground, cam, h_max)
+    answer = store.query(h_max)
+    for name in ("z", "x", "range", "blind_depth"):
+        np.testing.assert_allclose(getattr(answer, name), getattr(direct, name), rtol=1e-6, atol=1e-6)
+    same = answer.state == direct.state
+    # The store may be more cautious (unknown) just above a column's free threshold, never less.
+    assert ((answer.state == UNKNOWN) & (direct.state == FREE) | same).all()
+    assert (same | (store.free_from_h - h_max > -0.002)).all()
+
+
+def test_store_on_a_real_frame(sample_frames):
+    frame = sample_frames["dmr5"]
+    store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera)
+    for h_max in (0.2, 0.42, 0.6, 0.9, 0.95):
+        direct = column_min(frame.depth, frame.ground_mask, frame.camera, h_max)
+        answer = store.query(h_max)
+        np.testing.assert_allclose(answer.z, direct.z, rtol=1e-6)
+        assert (answer.state == direct.state).mean() > 0.99
