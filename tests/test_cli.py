@@ -1,0 +1,89 @@
+"""The ``agninav`` command end to end: help texts, robots, sample data, labels with pictures, demo."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from agninav.cli import build_parser, main
+from agninav.data.labelfile import load_labels
+
+COMMANDS = ("robots", "labels", "sample", "demo")
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_explains_itself(command, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main([command, "--help"])
+    assert exit_.value.code == 0
+    assert len(capsys.readouterr().out) > 200
+
+
+def test_console_script_runs_without_torch():
+    code = "import sys, agninav.cli, agninav.labels, agninav.scan, agninav.viz; sys.exit('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+    out = subprocess.run([sys.executable, "-m", "agninav.cli", "--help"], capture_output=True, text=True, check=True)
+    assert all(c in out.stdout for c in COMMANDS)
+
+
+def test_robots_lists_the_five_profiles(capsys):
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out
+    assert all(f"| dmr{i} |" in out for i in range(1, 6))
+    assert "| dmr5 | humanoid | 0.95 | 0.3 | 0.3 | 0.2 | 0.9 | 0.0 | 0.7 |" in out
+    assert main(["robots", "--show", "dmr4"]) == 0
+    assert "h_max: 0.6" in capsys.readouterr().out
+
+
+def test_sample_then_labels_with_pictures(tmp_path, capsys):
+    data = tmp_path / "data"
+    assert main(["sample", "--out", str(data), "--robots", "dmr1,dmr5"]) == 0
+    out = tmp_path / "labels.npz"
+    assert main(["labels", str(data), "--robot", "dmr5", "--out", str(out), "--plot", "-q"]) == 0
+    labels = load_labels(out)
+    assert labels.frame_ids == ["dmr1", "dmr5"]
+    assert labels.meta["h_max"] == 0.95 and labels.meta["strategy"] == "colmin"
+    assert sorted(p.name for p in (tmp_path / "labels_plots").glob("*.png")) == ["dmr1.png", "dmr5.png"]
+    assert (tmp_path / "labels_plots" / "dmr5.png").stat().st_size > 20_000
+    assert main(["labels", str(data), "--strategy", "center-row", "--scan-height", "3", "-q"]) == 0
+    baseline = load_labels(data / "labels_center-row_center_row3.npz")
+    assert np.isnan(baseline.labels("dmr1").h_max)
+    assert "obstacle" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["labels", "DATA"], "give --robot NAME or --h-max"),
+        (["labels", "DATA", "--h-max", "4"], "h_max = 4.0"),
+        (["labels", "DATA", "--h-max", "0.5", "--r-min", "3", "--r-max", "2"], "r_max = 2.0"),
+        (["labels", "NOWHERE", "--h-max", "0.5"], "no such dataset folder"),
+        (["labels", "DATA", "--robot", "dmr9"], "not a built-in profile"),
+    ],
+)
+def test_bad_input_is_a_clear_error(tmp_path, capsys, argv, needle):
+    data = tmp_path / "data"
+    main(["sample", "--out", str(data), "--robots", "dmr1"])
+    argv = [str(data) if a == "DATA" else str(tmp_path / a) if a == "NOWHERE" else a for a in argv]
+    assert main(argv) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_demo_writes_labels_and_pictures(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("| dmr") == 5
+    pictures = sorted(p.name for p in (tmp_path / "pictures").glob("*.png"))
+    assert "dmr5_colmin.png" in pictures and "dmr1_center_row.png" in pictures and len(pictures) == 11
+    assert len(load_labels(tmp_path / "labels_h0.42.npz")) == 5
+
+
+def test_parser_has_no_undocumented_options():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name, p in sub.choices.items():
+        for action in p._actions:
+            assert action.help, f"{name} {action.option_strings or action.dest} has no help"
