@@ -10,17 +10,14 @@ from pathlib import Path
 from agninav import __version__
 from agninav.errors import AgniNavError
 
-log = logging.getLogger("agninav")
-
 
 def _cmd_robots(args: argparse.Namespace) -> int:
     from agninav.config import BUILTIN_ROBOTS, builtin_robot_path, load_robot
 
     if args.show:
-        robot = load_robot(args.show)
+        load_robot(args.show)  # validates before printing
         path = builtin_robot_path(args.show) if args.show in BUILTIN_ROBOTS else Path(args.show)
         print(path.read_text())
-        del robot  # loaded only to validate
         return 0
     print("| robot | platform | H_max | L1 | L2 | W/2 | z_cam | x_cam | v_max | w_max | a_max | alpha_max | rectify |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -87,6 +84,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``agninav`` and all its sub-commands."""
+    from agninav.labels import LabelParams
+
     parser = argparse.ArgumentParser(
         prog="agninav",
         description="AgniNav: monocular local navigation across robot bodies, configured by "
@@ -116,12 +115,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="colmin: nearest obstacle in [0, H_max] over the whole column (default); "
                    "center-row: rows around c_y only, like depthimage_to_laserscan")  # fmt: skip
     p.add_argument("--scan-height", type=int, default=1, metavar="ROWS", help="rows of the center-row band (default 1)")
-    p.add_argument("--r-min", type=float, default=0.1, metavar="M", help="nearest valid depth, m (default 0.1)")
-    p.add_argument("--r-max", type=float, default=5.0, metavar="M", help="farthest valid depth, m (default 5.0)")
-    p.add_argument("--eta-d", type=float, default=0.5, metavar="FRAC",
-                   help="min valid-depth fraction of a free column (default 0.5)")  # fmt: skip
-    p.add_argument("--eta-o", type=float, default=0.05, metavar="FRAC",
-                   help="max fraction of invalid non-ground pixels of a free column (default 0.05)")  # fmt: skip
+    for option, metavar, what in (
+        ("r_min", "M", "nearest valid depth, m"),
+        ("r_max", "M", "farthest valid depth, m"),
+        ("eta_d", "FRAC", "min valid-depth fraction of a free column"),
+        ("eta_o", "FRAC", "max fraction of invalid non-ground pixels of a free column"),
+    ):
+        default = getattr(LabelParams, option)
+        p.add_argument(f"--{option.replace('_', '-')}", type=float, default=default, metavar=metavar,
+                       help=f"{what} (default {default})")  # fmt: skip
     p.add_argument("--out", metavar="FILE.npz", help="label file (default: inside the dataset folder)")
     p.add_argument("--plot", action="store_true", help="also write one PNG per frame (scan over image, top-down)")
     p.add_argument("--plot-dir", metavar="DIR", help="where the PNGs go (default: beside the label file)")

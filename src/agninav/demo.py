@@ -7,7 +7,6 @@ pictures. The closed-loop demo replaces this once perception and planning exist.
 
 from __future__ import annotations
 
-import logging
 import os
 from pathlib import Path
 
@@ -18,8 +17,6 @@ from agninav.data.format import Dataset, DatasetWriter
 from agninav.data.sample import render_sample_frame
 from agninav.labeling import LabelJob, label_dataset, label_frame, plot_frame
 from agninav.labels import ScanLabels
-
-log = logging.getLogger(__name__)
 
 
 def write_sample_dataset(out: str | os.PathLike, robots: tuple[str, ...] = BUILTIN_ROBOTS, seed: int = 0) -> Dataset:

@@ -25,7 +25,6 @@ the image, row-major) and :mod:`agninav.reference` (a per-column Python loop, th
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass
 
@@ -35,8 +34,6 @@ import numpy as np
 from agninav.config import H_MAX_LIMIT_M, CalibratedCamera
 from agninav.errors import InputError
 from agninav.geometry import rectify_depth
-
-log = logging.getLogger(__name__)
 
 OBSTACLE, FREE, UNKNOWN = 1, 0, -1
 """Label states: obstacle (v* = 1), confirmed free (v* = 0), unknown (supervision mask m* = 0)."""

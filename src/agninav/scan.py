@@ -26,7 +26,7 @@ import numpy as np
 
 from agninav.config import CalibratedCamera
 from agninav.errors import InputError
-from agninav.labels import ScanLabels, check_range_limits
+from agninav.labels import LabelParams, ScanLabels, check_range_limits
 
 PLANNER_BINS = 64
 """K, the number of polar bins of the DRL-DCLP scan."""
@@ -154,8 +154,8 @@ def columns_to_laser_scan(
     *,
     blind_depth: np.ndarray | None = None,
     n_cells: int | None = None,
-    range_min: float = 0.1,
-    range_max: float = 5.0,
+    range_min: float = LabelParams.r_min,
+    range_max: float = LabelParams.r_max,
     no_return: str = "inf",
     frame_id: str = "base_link",
     scan_time: float = 0.0,

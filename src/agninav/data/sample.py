@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from agninav.config import CalibratedCamera
@@ -58,6 +59,38 @@ SAMPLE_SCENE: tuple[Box, ...] = (
 )
 
 
+@numba.njit(cache=True, nogil=True)
+def _ray_cast_kernel(dirs, origin, lo, hi):  # pragma: no cover
+    """Nearest hit of each ray (slab method): depth, hit index (-1 none, 0 floor, 1 + box) and face axis."""
+    rows, cols = dirs.shape[:2]
+    depth = np.full((rows, cols), np.inf)
+    hit = np.full((rows, cols), -1, np.int64)
+    axis = np.full((rows, cols), 2, np.int64)
+    for v in range(rows):
+        for u in range(cols):
+            if dirs[v, u, 2] < 0.0:
+                depth[v, u] = -origin[2] / dirs[v, u, 2]
+                hit[v, u] = 0
+            for b in range(lo.shape[0]):
+                t_near, t_far, near_axis = -np.inf, np.inf, 2
+                for a in range(3):
+                    d = dirs[v, u, a]
+                    if d == 0.0:
+                        if origin[a] < lo[b, a] or origin[a] > hi[b, a]:
+                            t_near, t_far = np.inf, -np.inf
+                        continue
+                    t1 = (lo[b, a] - origin[a]) / d
+                    t2 = (hi[b, a] - origin[a]) / d
+                    if t1 > t2:
+                        t1, t2 = t2, t1
+                    if t1 > t_near:
+                        t_near, near_axis = t1, a
+                    t_far = min(t_far, t2)
+                if t_near <= t_far and t_near > 0.0 and t_near < depth[v, u]:
+                    depth[v, u], hit[v, u], axis[v, u] = t_near, b + 1, near_axis
+    return depth, hit, axis
+
+
 def ray_cast(camera: CalibratedCamera, boxes: tuple[Box, ...] = SAMPLE_SCENE) -> tuple[np.ndarray, ...]:
     """Cast one ray per pixel centre from a camera at the base origin's mount pose.
 
@@ -70,27 +103,10 @@ def ray_cast(camera: CalibratedCamera, boxes: tuple[Box, ...] = SAMPLE_SCENE) ->
     # Directions with unit optical z, so the ray parameter is the z-depth.
     dirs_optical = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], axis=-1)
     t_base = optical_to_base(camera.mount)
-    dirs = dirs_optical @ t_base[:3, :3].T
-    origin = t_base[:3, 3]
-    depth = np.full(u.shape, np.inf)
-    hit = np.full(u.shape, -1)
-    axis = np.full(u.shape, 2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_floor = np.where(dirs[..., 2] < 0, -origin[2] / dirs[..., 2], np.inf)
-    depth, hit = np.minimum(depth, t_floor), np.where(np.isfinite(t_floor), 0, -1)
-    for i, box in enumerate(boxes):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1 = (np.asarray(box.lo) - origin) / dirs
-            t2 = (np.asarray(box.hi) - origin) / dirs
-        t_lo, t_hi = np.minimum(t1, t2), np.maximum(t1, t2)
-        t_lo = np.where(np.isnan(t_lo), -np.inf, t_lo)
-        t_hi = np.where(np.isnan(t_hi), np.inf, t_hi)
-        t_near, t_far = t_lo.max(axis=-1), t_hi.min(axis=-1)
-        closer = (t_near <= t_far) & (t_near > 0) & (t_near < depth)
-        depth = np.where(closer, t_near, depth)
-        hit = np.where(closer, i + 1, hit)
-        axis = np.where(closer, t_lo.argmax(axis=-1), axis)
-    return depth, hit, axis
+    dirs = np.ascontiguousarray(dirs_optical @ t_base[:3, :3].T)
+    lo = np.array([b.lo for b in boxes], dtype=np.float64).reshape(-1, 3)
+    hi = np.array([b.hi for b in boxes], dtype=np.float64).reshape(-1, 3)
+    return _ray_cast_kernel(dirs, t_base[:3, 3].copy(), lo, hi)
 
 
 def render_sample_frame(

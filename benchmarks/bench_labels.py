@@ -1,0 +1,119 @@
+"""Label-generation speed on 640x480 frames, against the per-column Python reference in the same run.
+
+    .venv/bin/python benchmarks/bench_labels.py [--repeats 3] [--seconds 1.0]
+
+Prints a markdown table (mean +- std over repeats). Everything runs on one core: numba kernels are
+single-threaded and BLAS threads are pinned to 1 before numpy loads. Frames are the built-in sample
+room seen from the DMR1, DMR4 and DMR5 cameras.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from agninav.config import load_robot  # noqa: E402
+from agninav.data.format import depth_to_millimetres  # noqa: E402
+from agninav.data.sample import render_sample_frame  # noqa: E402
+from agninav.labels import LabelStore, _column_min_kernel, center_row, column_min  # noqa: E402
+from agninav.reference import column_min_reference  # noqa: E402
+from agninav.scan import labels_to_laser_scan, planner_scan  # noqa: E402
+
+
+def rate(fn: Callable[[int], object], seconds: float) -> float:
+    """Calls per second of fn(i), run for about ``seconds`` after one warm-up call."""
+    fn(0)
+    n, start = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < seconds:
+        fn(n)
+        n += 1
+    return n / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--repeats", type=int, default=3, help="repeats per measurement (default 3)")
+    parser.add_argument("--seconds", type=float, default=1.0, help="seconds per repeat (default 1.0)")
+    args = parser.parse_args()
+
+    frames = [render_sample_frame(load_robot(name).camera, frame_id=name) for name in ("dmr1", "dmr4", "dmr5")]
+    depth_mm = [depth_to_millimetres(f.depth) for f in frames]
+    heights = np.random.default_rng(0).uniform(0.2, 0.9, 1024)  # H_max ~ U(0.20, 0.90) as in training
+    stores = [LabelStore.from_frame(f.depth, f.ground_mask, f.camera) for f in frames]
+    k = frames[0].camera.intrinsics
+
+    def pick(i: int):
+        return frames[i % 3], heights[i % 1024]
+
+    def colmin_f32(i):
+        f, h = pick(i)
+        return column_min(f.depth, f.ground_mask, f.camera, h)
+
+    def colmin_u16(i):
+        f, h = pick(i)
+        return column_min(depth_mm[i % 3], f.ground_mask, f.camera, h)
+
+    def kernel_only(i):
+        f, h = pick(i)
+        m = f.camera.mount
+        return _column_min_kernel(f.depth, 1.0, f.ground_mask, k.fy, k.cy, m.z_cam, np.full(k.width, h), 0.1, 5.0)
+
+    def reference(i):
+        f, h = pick(i)
+        return column_min_reference(f.depth, f.ground_mask, f.camera, h)
+
+    def baseline(i):
+        return center_row(frames[i % 3].depth, frames[i % 3].camera)
+
+    def store_build(i):
+        f = frames[i % 3]
+        return LabelStore.from_frame(f.depth, f.ground_mask, f.camera)
+
+    def store_query(i):
+        return stores[i % 3].query(heights[i % 1024])
+
+    labels = [column_min(f.depth, f.ground_mask, f.camera, 0.5) for f in frames]
+
+    def to_scans(i):
+        return planner_scan(labels_to_laser_scan(labels[i % 3], frames[i % 3].camera))
+
+    rows = [
+        ("column_min, float32 m (API)", colmin_f32, "frames/s"),
+        ("column_min, uint16 mm (API)", colmin_u16, "frames/s"),
+        ("column_min kernel alone", kernel_only, "frames/s"),
+        ("per-column Python reference", reference, "frames/s"),
+        ("center_row (1 row)", baseline, "frames/s"),
+        ("LabelStore.from_frame (build)", store_build, "frames/s"),
+        ("LabelStore.query (all 640 columns)", store_query, "queries/s"),
+        ("LaserScan + 64-bin planner scan", to_scans, "frames/s"),
+    ]
+    results = {}
+    for name, fn, _unit in rows:
+        seconds = args.seconds * (3 if fn is reference else 1)
+        results[name] = [rate(fn, seconds) for _ in range(args.repeats)]
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    print(f"640x480 frames, one core, {args.repeats} repeats x {args.seconds:.1f} s, commit {commit or 'unknown'}\n")
+    print("| measurement | rate | per call |\n|---|---|---|")
+    for name, _, unit in rows:
+        values = results[name]
+        mean, std = statistics.mean(values), statistics.pstdev(values)
+        print(f"| {name} | {mean:,.0f} +- {std:,.0f} {unit} | {1e3 / mean:.3f} ms |")
+    ref = statistics.mean(results["per-column Python reference"])
+    fast = statistics.mean(results["column_min, float32 m (API)"])
+    print(f"\ncolumn_min speed-up over the reference: {fast / ref:,.0f}x")
+    q = statistics.mean(results["LabelStore.query (all 640 columns)"])
+    print(f"breakpoint-store column queries: {q * k.width:,.0f} columns/s")
+
+
+if __name__ == "__main__":
+    main()

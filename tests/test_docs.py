@@ -1,0 +1,32 @@
+"""The documentation states the same defaults and robot values as the code."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from agninav.config import BUILTIN_ROBOTS, load_robot
+from agninav.labels import LabelParams
+
+DOCS = Path(__file__).parents[1] / "docs"
+
+
+@pytest.mark.parametrize("name", ["r_min", "r_max", "eta_d", "eta_o"])
+def test_label_parameter_defaults_match_the_code(name):
+    row = re.search(rf"^\| `{name}` \| ([^|]+) \|", (DOCS / "labels.md").read_text(), re.MULTILINE)
+    assert row is not None, f"docs/labels.md has no row for {name}"
+    assert float(row.group(1)) == getattr(LabelParams(), name)
+
+
+@pytest.mark.parametrize("name", BUILTIN_ROBOTS)
+def test_robot_table_matches_the_profiles(name):
+    r = load_robot(name)
+    e, k, m = r.embodiment, r.kinematics, r.camera.mount
+    row = re.search(rf"^\| {name} \|(.+)$", (DOCS / "robots.md").read_text(), re.MULTILINE)
+    assert row is not None
+    cells = [c.strip() for c in row.group(1).split("|")]
+    numbers = [float(c) for c in cells[1:12]]
+    assert numbers == [e.h_max, e.l1, e.l2, e.half_width, m.z_cam, m.x_cam, k.v_max, k.w_max, k.a_max, k.alpha_max,
+                       r.camera.intrinsics.fx]  # fmt: skip
