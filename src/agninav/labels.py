@@ -353,6 +353,26 @@ def center_row(
 
 
 @numba.njit(cache=True, nogil=True)
+def _append_running_min_steps(keys, values, out_keys, out_values, n):  # pragma: no cover
+    """Append (key, running minimum of values) in ascending key order wherever the minimum drops.
+
+    Equal keys collapse into one step. Writes from index n of the outputs and returns the new count.
+    """
+    start = n
+    best = np.inf
+    for i in np.argsort(keys, kind="mergesort"):
+        if values[i] < best:
+            best = values[i]
+            if n > start and out_keys[n - 1] == keys[i]:
+                out_values[n - 1] = best
+            else:
+                out_keys[n] = keys[i]
+                out_values[n] = best
+                n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
 def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h_limit):  # pragma: no cover
     """Per column: obstacle breakpoints (h ascending, z strictly descending) and blind-depth breakpoints
     (entry height ascending, ray slope strictly ascending), as flat arrays with column offsets."""
@@ -391,30 +411,12 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
     blind_s = np.empty(cols * rows)
     no, nb = 0, 0
     for u in range(cols):
-        order = np.argsort(cand_h[u, : n_cand[u]], kind="mergesort")
-        best = np.inf
-        for i in order:
-            if cand_d[u, i] < best:
-                best = cand_d[u, i]
-                if no > obst_off[u] and obst_h[no - 1] == cand_h[u, i]:
-                    obst_z[no - 1] = best
-                else:
-                    obst_h[no] = cand_h[u, i]
-                    obst_z[no] = best
-                    no += 1
+        no = _append_running_min_steps(cand_h[u, : n_cand[u]], cand_d[u, : n_cand[u]], obst_h, obst_z, no)
         obst_off[u + 1] = no
-        order = np.argsort(ray_h[u, : n_ray[u]], kind="mergesort")
-        steepest = 0.0
-        for i in order:
-            if ray_s[u, i] > steepest:
-                steepest = ray_s[u, i]
-                if nb > blind_off[u] and blind_h[nb - 1] == ray_h[u, i]:
-                    blind_s[nb - 1] = steepest
-                else:
-                    blind_h[nb] = ray_h[u, i]
-                    blind_s[nb] = steepest
-                    nb += 1
+        # The steepest present ray sets the blind depth: a running maximum, kept as a minimum of -slope.
+        nb = _append_running_min_steps(ray_h[u, : n_ray[u]], -ray_s[u, : n_ray[u]], blind_h, blind_s, nb)
         blind_off[u + 1] = nb
+    blind_s = -blind_s
     return (
         obst_h[:no].copy(), obst_z[:no].copy(), obst_off,
         blind_h[:nb].copy(), blind_s[:nb].copy(), blind_off, has_valid,

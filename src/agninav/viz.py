@@ -21,7 +21,7 @@ from agninav.scan import LaserScan, camera_fov
 _COLOURS = {"obstacle": "#d62728", "free": "#2ca02c", "unknown": "#7f7f7f", "robot": "#1f77b4"}
 
 
-def draw_scan_on_image(ax, rgb: np.ndarray, labels: ScanLabels, camera: CalibratedCamera) -> None:
+def draw_scan_on_image(ax: Axes, rgb: np.ndarray, labels: ScanLabels, camera: CalibratedCamera) -> None:
     """Image with, per column, the row where the obstacle meets the floor (red), the top of the protected
     band at that depth (thin red), and free/unknown columns marked along the bottom edge."""
     k, z_cam = camera.intrinsics, camera.mount.z_cam
@@ -45,7 +45,7 @@ def draw_scan_on_image(ax, rgb: np.ndarray, labels: ScanLabels, camera: Calibrat
     ax.legend(loc="upper right", fontsize=6, markerscale=4)
 
 
-def draw_top_down(ax, scan: LaserScan, camera: CalibratedCamera, embodiment: Embodiment | None) -> None:
+def draw_top_down(ax: Axes, scan: LaserScan, camera: CalibratedCamera, embodiment: Embodiment | None) -> None:
     """Top-down view in the base frame (forward up, left to the left): scan, field of view, footprint."""
     a = scan.angles
     r = scan.ranges.astype(np.float64)
