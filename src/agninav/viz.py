@@ -12,6 +12,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
 
 from agninav.atomic import atomic_output
 from agninav.config import CalibratedCamera, Embodiment
