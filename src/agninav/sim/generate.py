@@ -56,7 +56,7 @@ class _Builder:
                 float(yaw),
                 rgb,
                 texture,
-            )  # fmt: skip
+            )
         )
 
     def wall(self, x0: float, y0: float, x1: float, y1: float, doors: int = 0) -> None:

@@ -82,7 +82,7 @@ def _template_xml(width: int, height: int, n_box: int, n_cyl: int, n_light: int,
         f'<geom name="cyl{i}" type="cylinder" size=".001 .001" pos="0 0 {_HIDDEN_Z}"/>' for i in range(n_cyl)
     )
     lights = "\n".join(
-        f'<light name="light{i}" directional="true" dir="0 0 -1" pos="0 0 6" castshadow="{"true" if i == 0 else "false"}"/>'
+        f'<light name="light{i}" directional="true" dir="0 0 -1" pos="0 0 6" castshadow="{str(i == 0).lower()}"/>'
         for i in range(n_light)
     )
     return f"""
@@ -278,6 +278,6 @@ def _camera_effects(rgb: np.ndarray, scene: Scene, rng: np.random.Generator) -> 
     gain = 1.0 + rng.normal(0.0, look.exposure_noise) if look.exposure_noise > 0 else 1.0
     out = rgb.astype(np.float32) * gain + rng.normal(0.0, 2.0, rgb.shape).astype(np.float32)
     if look.motion_blur_px >= 1.0:
-        n = int(round(look.motion_blur_px))
+        n = round(look.motion_blur_px)
         out = cv2.filter2D(out, -1, np.full((1, n), 1.0 / n, np.float32))
     return np.clip(out, 0, 255).astype(np.uint8)
