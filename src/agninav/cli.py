@@ -7,6 +7,8 @@ import logging
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from agninav import __version__
 from agninav.errors import AgniNavError
 
@@ -61,6 +63,57 @@ def _cmd_labels(args: argparse.Namespace) -> int:
           f"{counts['empty_frames']} |")  # fmt: skip
     if plot_dir:
         print(f"pictures in {plot_dir}/")
+    return 0
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(v.strip() for v in text.split(",") if v.strip())
+
+
+def _cmd_synth(args: argparse.Namespace) -> int:
+    if args.synth_command == "stats":
+        return _cmd_synth_stats(args)
+    from agninav.sim.synth import SynthConfig, synthesize
+
+    if not args.out:
+        raise AgniNavError("synth: give --out DIR (or use `agninav synth stats DIR`)")
+    options = {k: getattr(args, k) for k in ("scenes", "frames_per_scene", "camera_heights", "seed", "width", "height",
+                                              "hfov_deg", "pitch_std_deg", "roll_std_deg", "val_fraction",
+                                              "test_fraction", "motion_blur", "shadow_size")}  # fmt: skip
+    if args.layouts:
+        options["layouts"] = args.layouts
+    if args.workers:
+        options["workers"] = args.workers
+    counts = synthesize(SynthConfig(out=args.out, **options), progress=not args.quiet)
+    print(f"{args.out}: {counts['frames']} frames ({counts['written']} written now, {counts['skipped']} already there)")
+    return 0
+
+
+def _cmd_synth_stats(args: argparse.Namespace) -> int:
+    from agninav.data.format import Dataset, check_scene_splits
+    from agninav.data.stats import dataset_stats
+    from agninav.viz import contact_sheet
+
+    dataset = Dataset(args.dataset)
+    check_scene_splits(dataset)
+    print(dataset_stats(dataset, progress=not args.quiet).table())
+    sheet = Path(args.sheet) if args.sheet else Path(args.dataset) / "contact_sheet.png"
+    by_height: dict[float, list[str]] = {}
+    for fid in dataset.frame_ids:
+        by_height.setdefault(round(dataset.info(fid).camera.mount.z_cam, 2), []).append(fid)
+    rng = np.random.default_rng(args.seed)
+    chosen = [
+        str(f) for ids in by_height.values() for f in rng.choice(ids, min(args.per_height, len(ids)), replace=False)
+    ]
+    contact_sheet(sheet, [dataset.frame(f) for f in chosen], title=f"{dataset.root.name}: contact sheet")
+    print(f"\ncontact sheet: {sheet}")
     return 0
 
 
@@ -139,6 +192,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="image-noise seed (default 0)")
     p.set_defaults(func=_cmd_sample)
 
+    p = sub.add_parser(
+        "synth",
+        help="generate a synthetic RGB-D dataset from procedural scenes (MuJoCo), or `synth stats DIR`",
+        description="Render procedural indoor scenes (rooms, corridors, offices, labs, junctions) with MuJoCo "
+        "into an AgniNav dataset: RGB, depth, ground mask, segmentation, calibration, scene descriptions, split "
+        "by scene. Uses worker processes, shows progress, and resumes an interrupted run. "
+        "`agninav synth stats DIR` prints the dataset table and writes a contact sheet.",
+    )
+    p.add_argument("--out", metavar="DIR", help="dataset folder to create or resume")
+    p.add_argument("--scenes", type=int, default=20, help="number of scenes (default 20)")
+    p.add_argument("--frames-per-scene", type=int, default=10, help="frames per scene (default 10)")
+    p.add_argument("--camera-heights", type=_floats, default=(0.42, 0.60, 0.90), metavar="M,M,...",
+                   help="camera heights above the floor, m (default 0.42,0.60,0.90)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default 0)")
+    p.add_argument("--width", type=int, default=224, help="image width, px (default 224)")
+    p.add_argument("--height", type=int, default=224, help="image height, px (default 224)")
+    p.add_argument("--hfov-deg", type=float, default=80.0, help="horizontal field of view, degrees (default 80)")
+    p.add_argument("--pitch-std-deg", type=float, default=0.0, help="random camera pitch std, degrees (default 0)")
+    p.add_argument("--roll-std-deg", type=float, default=0.0, help="random camera roll std, degrees (default 0)")
+    p.add_argument("--layouts", type=_names, metavar="NAME,...", help="layouts to draw from (default: all)")
+    p.add_argument("--val-fraction", type=float, default=0.1, help="share of scenes in val (default 0.1)")
+    p.add_argument("--test-fraction", type=float, default=0.1, help="share of scenes in test (default 0.1)")
+    p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    p.add_argument("--motion-blur", action="store_true", help="allow random horizontal motion blur")
+    p.add_argument("--shadow-size", type=int, default=1024, help="shadow map size (default 1024)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    synth_sub = p.add_subparsers(dest="synth_command", metavar="stats")
+    ps = synth_sub.add_parser("stats", help="dataset table and contact sheet",
+                              description="Print frames per camera height and the share of columns whose label "
+                              "changes with H_max per hazard class; write a contact sheet PNG.")  # fmt: skip
+    ps.add_argument("dataset", help="dataset folder")
+    ps.add_argument("--sheet", metavar="PNG", help="contact sheet path (default DATASET/contact_sheet.png)")
+    ps.add_argument("--per-height", type=int, default=2, help="frames per camera height on the sheet (default 2)")
+    ps.add_argument("--seed", type=int, default=0, help="seed of the frame choice (default 0)")
+    ps.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_synth)
+
     p = sub.add_parser("demo", help="run the most complete pipeline on built-in data (what `make demo` runs)",
                        description="Sample room -> labels for DMR1-DMR5 and the center-row baseline "
                        "-> pictures.")  # fmt: skip
@@ -154,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s"
     )
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL (under MuJoCo) logs accelerator hints
     try:
         return args.func(args)
     except AgniNavError as exc:

@@ -284,6 +284,39 @@ def column_min(
     return _labels_from_columns(z, state, blind, camera, h_max)
 
 
+def column_min_rows(
+    depth: np.ndarray,
+    ground_mask: np.ndarray,
+    camera: CalibratedCamera,
+    h_max: float,
+    *,
+    r_min: float = LabelParams.r_min,
+    r_max: float = LabelParams.r_max,
+) -> np.ndarray:
+    """Row of the pixel that sets z_u in each column of a level frame, (W,) int, -1 where no candidate.
+
+    Used to attribute a label to the object seen there (segmentation, hazard class).
+
+    Raises:
+        InputError: the same input errors as :func:`column_min`, or a camera that is not level (rectify
+            the frame first with :func:`agninav.geometry.rectify_depth`).
+    """
+    check_h_max(h_max)
+    check_range_limits(r_min, r_max)
+    _check_frame(depth, ground_mask, camera)
+    if not camera.mount.is_level:
+        raise InputError("column_min_rows needs a level frame: rectify it first (geometry.rectify_depth)")
+    k = camera.intrinsics
+    d = depth_to_metres(depth).astype(np.float64)
+    rows = np.arange(k.height, dtype=np.float64)[:, None]
+    with np.errstate(invalid="ignore"):
+        h = camera.mount.z_cam - (rows - k.cy) / k.fy * d
+        candidate = ~ground_mask & (d >= r_min) & (d <= r_max) & (h >= 0) & (h <= h_max) & np.isfinite(d)
+    masked = np.where(candidate, d, np.inf)
+    best = np.argmin(masked, axis=0)
+    return np.where(candidate.any(axis=0), best, -1)
+
+
 def center_row(
     depth: np.ndarray,
     camera: CalibratedCamera,

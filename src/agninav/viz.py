@@ -16,6 +16,7 @@ from matplotlib.axes import Axes
 
 from agninav.atomic import atomic_output
 from agninav.config import CalibratedCamera, Embodiment
+from agninav.geometry import rectify_image
 from agninav.labels import FREE, OBSTACLE, ScanLabels
 from agninav.scan import LaserScan, camera_fov
 
@@ -102,4 +103,45 @@ def plot_labels(
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def contact_sheet(
+    path: str | os.PathLike, frames: list, h_values: tuple[float, float] = (0.3, 0.9), *, title: str = ""
+) -> None:
+    """A grid a person can scan: per frame RGB | depth | mask | labels at two H_max (level frames).
+
+    Args:
+        frames: :class:`agninav.data.Frame` objects (tilted frames are rectified for the label panels).
+        h_values: the two H_max of the label panels, metres.
+    """
+    from agninav.labels import column_min
+
+    columns = ("RGB", "depth (0-8 m)", "ground mask", *(f"labels, H_max {h:.2f} m" for h in h_values))
+    fig, axes = plt.subplots(len(frames), len(columns), figsize=(3.0 * len(columns), 2.4 * len(frames)), squeeze=False)
+    for row, frame in zip(axes, frames, strict=True):
+        row[0].imshow(frame.rgb)
+        row[1].imshow(np.where(frame.depth > 0, frame.depth, np.nan), cmap="turbo", vmin=0.0, vmax=8.0)
+        row[2].imshow(frame.ground_mask, cmap="gray")
+        mount = frame.camera.mount
+        rgb = (
+            frame.rgb if mount.is_level else rectify_image(frame.rgb, frame.camera.intrinsics, mount.pitch, mount.roll)
+        )
+        for ax, h in zip(row[3:], h_values, strict=True):
+            labels = column_min(frame.depth, frame.ground_mask, frame.camera, h)
+            draw_scan_on_image(ax, rgb, labels, frame.camera.levelled())
+            ax.get_legend().remove()
+        for ax in row:
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_axis_on()
+        row[0].set_ylabel(f"{frame.frame_id}\nz_cam {mount.z_cam:.2f} m", fontsize=7)
+    for ax, name in zip(axes[0], columns, strict=True):
+        ax.set_title(name, fontsize=9)
+    fig.suptitle(
+        title or "dataset contact sheet (red: obstacle floor contact; green/grey ticks: free/unknown)", fontsize=10
+    )
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)

@@ -6,6 +6,8 @@ Layout of a dataset folder::
     rgb/<id>.png        8-bit RGB image
     depth/<id>.png      16-bit depth in millimetres (ROS 16UC1), 0 = no measurement
     mask/<id>.png       8-bit traversability mask, 255 = traversable ground, 0 = anything else
+    segment/<id>.png    optional 16-bit segmentation: 0 nothing, 1 floor, 2 + i primitive i of the scene
+    scenes/<scene>.json optional scene description (synthetic data: primitives with hazard classes)
     frames/<id>.json    calibration (intrinsics, mount) and provenance; written last, so a frame exists
                         exactly when its JSON does and an interrupted writer leaves no half frame.
 
@@ -52,6 +54,7 @@ class Frame:
         split: ``train``, ``val`` or ``test``.
         source: provenance, e.g. ``sample``, ``mujoco``, or the sensor of a real recording.
         extra: further JSON-serialisable metadata (e.g. robot pose, hazard annotations).
+        segment: optional (H, W) uint16 segmentation: 0 nothing, 1 floor, 2 + i primitive i of the scene.
     """
 
     frame_id: str
@@ -63,6 +66,7 @@ class Frame:
     split: str = "train"
     source: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    segment: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not _FRAME_ID.match(self.frame_id):
@@ -75,6 +79,7 @@ class Frame:
             ("rgb", self.rgb, np.uint8, (*expected, 3)),
             ("depth", self.depth, np.float32, expected),
             ("ground_mask", self.ground_mask, np.bool_, expected),
+            *((("segment", self.segment, np.uint16, expected),) if self.segment is not None else ()),
         ):
             if array.shape != shape or array.dtype != dtype:
                 raise DatasetError(
@@ -114,7 +119,7 @@ class DatasetWriter:
 
     def __init__(self, root: str | os.PathLike, *, name: str = "", description: str = "") -> None:
         self.root = Path(root)
-        for sub in ("rgb", "depth", "mask", "frames"):
+        for sub in ("rgb", "depth", "mask", "segment", "scenes", "frames"):
             (self.root / sub).mkdir(parents=True, exist_ok=True)
         header = self.root / "dataset.yaml"
         if header.exists():
@@ -130,12 +135,22 @@ class DatasetWriter:
         """True when the frame was written completely."""
         return (self.root / "frames" / f"{frame_id}.json").is_file()
 
+    def has_scene(self, scene_id: str) -> bool:
+        """True when the scene description is present."""
+        return (self.root / "scenes" / f"{scene_id}.json").is_file()
+
+    def write_scene(self, scene_id: str, description_json: str) -> None:
+        """Store a scene description (``scenes/<scene_id>.json``) beside the frames that show it."""
+        atomic_write_bytes(self.root / "scenes" / f"{scene_id}.json", description_json.encode())
+
     def write(self, frame: Frame) -> None:
         """Write the frame's images, then its calibration JSON (which marks it complete)."""
         fid = frame.frame_id
         _write_png(self.root / "rgb" / f"{fid}.png", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
         _write_png(self.root / "depth" / f"{fid}.png", depth_to_millimetres(frame.depth))
         _write_png(self.root / "mask" / f"{fid}.png", frame.ground_mask.astype(np.uint8) * 255)
+        if frame.segment is not None:
+            _write_png(self.root / "segment" / f"{fid}.png", frame.segment)
         meta = {
             "frame_id": fid,
             "camera": to_dict(frame.camera),
@@ -225,6 +240,8 @@ class Dataset:
         if depth.dtype != np.uint16 or depth.ndim != 2:
             raise DatasetError(f"{depth_path}: depth must be 16-bit single-channel millimetres, got {depth.dtype}")
         mask = _read_png(self.root / "mask" / f"{frame_id}.png", cv2.IMREAD_GRAYSCALE)
+        segment_path = self.root / "segment" / f"{frame_id}.png"
+        segment = _read_png(segment_path, cv2.IMREAD_UNCHANGED) if segment_path.is_file() else None
         try:
             return Frame(
                 frame_id=frame_id,
@@ -236,9 +253,15 @@ class Dataset:
                 split=info.split,
                 source=info.source,
                 extra=info.extra,
+                segment=segment,
             )
         except DatasetError as exc:
             raise DatasetError(f"{self.root}: {exc}") from None
+
+    def scene_description(self, scene_id: str) -> str | None:
+        """The JSON text of ``scenes/<scene_id>.json``, or None when the dataset has none."""
+        path = self.root / "scenes" / f"{scene_id}.json"
+        return path.read_text() if path.is_file() else None
 
     def splits(self) -> dict[str, list[str]]:
         """Frame ids per split."""

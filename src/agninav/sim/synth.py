@@ -1,0 +1,217 @@
+"""Synthetic RGB-D datasets: procedural scenes rendered with MuJoCo from where a robot could stand.
+
+``synthesize(SynthConfig(...))`` writes a dataset in the project's format (``docs/dataset.md``): RGB,
+depth, traversability mask, segmentation, calibration, the scene description, and the split, assigned
+per scene so that no scene is in two splits. Work is spread over worker processes, one scene at a time;
+every frame is written atomically with its JSON last, so an interrupted run resumes where it stopped.
+
+Everything is a function of the seed: scene i uses seed (seed, i) and frame j of it (seed, i, j), so the
+same configuration gives byte-identical frames whatever the number of workers.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from agninav.config import CalibratedCamera, CameraMount, Embodiment, PinholeCamera
+from agninav.data.format import DatasetWriter, Frame
+from agninav.errors import ConfigError
+from agninav.sim.collision import CollisionWorld, Pose2D
+from agninav.sim.generate import LAYOUTS, generate_scene
+from agninav.sim.scene import Scene
+
+MIN_CAMERA_HEIGHT_M = 0.1
+MIN_CEILING_M = 2.4
+"""The lowest ceiling the generator makes; cameras must sit below it."""
+STAND_CLEARANCE_M = 0.25
+"""Half-size of the square that must be free of obstacles around a sampled camera position."""
+MIN_VIEW_M = 0.8
+"""Nearest obstacle allowed straight ahead of a sampled camera, so that frames do not show only a wall."""
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Options of ``agninav synth`` (all lengths in metres, angles in degrees)."""
+
+    out: str
+    """Dataset folder to create or resume."""
+    scenes: int = 20
+    frames_per_scene: int = 10
+    camera_heights: tuple[float, ...] = (0.42, 0.60, 0.90)
+    """Camera heights above the floor; frame j of a scene uses camera_heights[j % len]."""
+    seed: int = 0
+    width: int = 224
+    height: int = 224
+    hfov_deg: float = 80.0
+    pitch_std_deg: float = 0.0
+    """Standard deviation of a random camera pitch (legged robots, the rectification path)."""
+    roll_std_deg: float = 0.0
+    layouts: tuple[str, ...] = tuple(sorted(LAYOUTS))
+    val_fraction: float = 0.1
+    test_fraction: float = 0.1
+    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    motion_blur: bool = False
+    shadow_size: int = 1024
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.layouts) - set(LAYOUTS))
+        if unknown or not self.layouts:
+            raise ConfigError(f"layouts = {list(self.layouts)}: unknown {unknown}; choose from {sorted(LAYOUTS)}")
+        for h in self.camera_heights:
+            if not (MIN_CAMERA_HEIGHT_M <= h < MIN_CEILING_M):
+                raise ConfigError(
+                    f"camera height {h} m is impossible: it must lie in [{MIN_CAMERA_HEIGHT_M}, {MIN_CEILING_M}) m "
+                    "(above the floor clearance, below the lowest ceiling)"
+                )
+        if not self.camera_heights:
+            raise ConfigError("camera_heights: give at least one height")
+        for name in ("scenes", "frames_per_scene", "width", "height", "workers"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} = {getattr(self, name)}: must be >= 1")
+        if not 10.0 <= self.hfov_deg <= 150.0:
+            raise ConfigError(f"hfov_deg = {self.hfov_deg}: must be in [10, 150] degrees")
+        if not (self.val_fraction >= 0 and self.test_fraction >= 0 and self.val_fraction + self.test_fraction < 1):
+            raise ConfigError(f"val_fraction + test_fraction = {self.val_fraction + self.test_fraction}: must be < 1")
+
+    @property
+    def intrinsics(self) -> PinholeCamera:
+        """Square pixels, centred principal point (what MuJoCo renders)."""
+        return PinholeCamera.from_hfov(self.width, self.height, math.radians(self.hfov_deg))
+
+
+@dataclass(frozen=True)
+class SceneTask:
+    """One scene's share of the work."""
+
+    index: int
+    scene_seed: int
+    layout: str
+    split: str
+    frame_ids: tuple[str, ...]
+
+
+def plan(config: SynthConfig) -> list[SceneTask]:
+    """The scenes of the dataset, with their seeds, layouts, splits and frame ids (no rendering)."""
+    tasks = []
+    for i in range(config.scenes):
+        rng = np.random.default_rng([config.seed, i])
+        layout = str(rng.choice(config.layouts))
+        u = rng.random()
+        split = (
+            "test" if u < config.test_fraction else "val" if u < config.test_fraction + config.val_fraction else "train"
+        )
+        scene_id = f"s{i:05d}-{layout}"
+        frames = tuple(f"{scene_id}_f{j:03d}" for j in range(config.frames_per_scene))
+        tasks.append(SceneTask(i, int(rng.integers(2**31)), layout, split, frames))
+    return tasks
+
+
+def sample_pose(scene: Scene, world: CollisionWorld, z_cam: float, rng: np.random.Generator) -> Pose2D:
+    """A random pose inside the scene's walkable bounds where a robot of height z_cam could stand."""
+    x0, y0, x1, y1 = scene.bounds
+    probe = Embodiment(h_max=z_cam, l1=STAND_CLEARANCE_M, l2=STAND_CLEARANCE_M, half_width=STAND_CLEARANCE_M)
+    for _ in range(500):
+        pose = Pose2D(float(rng.uniform(x0 + 0.3, x1 - 0.3)), float(rng.uniform(y0 + 0.3, y1 - 0.3)),
+                      float(rng.uniform(-math.pi, math.pi)))  # fmt: skip
+        if world.collides(pose, probe):
+            continue
+        ahead, _ = world.ray_cast((pose.x, pose.y), np.array([pose.yaw]), (0.0, z_cam + 0.5))
+        if ahead[0] >= MIN_VIEW_M:
+            return pose
+    raise ConfigError(f"scene {scene.scene_id}: found no free place to stand in 500 tries")
+
+
+_RENDERER = None  # one per worker process
+
+
+def _init_worker(width: int, height: int, shadow_size: int) -> None:
+    global _RENDERER
+    from agninav.sim.render import SceneRenderer
+
+    _RENDERER = SceneRenderer(width, height, shadow_size=shadow_size)
+
+
+def render_scene(config: SynthConfig, task: SceneTask) -> int:
+    """Render and write the frames of one scene that are not on disk yet; returns how many it wrote."""
+    writer = DatasetWriter(config.out)
+    todo = [(j, fid) for j, fid in enumerate(task.frame_ids) if not writer.has_frame(fid)]
+    if not todo:
+        return 0
+    scene_id = task.frame_ids[0].rsplit("_f", 1)[0]
+    scene = generate_scene(task.scene_seed, task.layout, scene_id=scene_id, motion_blur=config.motion_blur)
+    if not writer.has_scene(scene_id):
+        writer.write_scene(scene_id, scene.to_json())
+    world = CollisionWorld(scene)
+    _RENDERER.set_scene(scene)
+    for j, fid in todo:
+        rng = np.random.default_rng([config.seed, task.index, j])
+        z_cam = config.camera_heights[j % len(config.camera_heights)]
+        pose = sample_pose(scene, world, z_cam, rng)
+        mount = CameraMount(
+            z_cam=z_cam,
+            pitch=math.radians(float(rng.normal(0.0, config.pitch_std_deg))) if config.pitch_std_deg else 0.0,
+            roll=math.radians(float(rng.normal(0.0, config.roll_std_deg))) if config.roll_std_deg else 0.0,
+        )
+        camera = CalibratedCamera(config.intrinsics, mount)
+        view = _RENDERER.render(camera, pose, rng)
+        writer.write(
+            Frame(
+                frame_id=fid,
+                rgb=view.rgb,
+                depth=view.depth,
+                ground_mask=view.ground_mask,
+                camera=camera,
+                scene_id=scene_id,
+                split=task.split,
+                source="agninav.sim (MuJoCo)",
+                segment=view.segment,
+                extra={"pose": [pose.x, pose.y, pose.yaw], "layout": task.layout, "scene_seed": task.scene_seed},
+            )
+        )
+    return len(todo)
+
+
+def _work(args: tuple[SynthConfig, SceneTask]) -> int:
+    return render_scene(*args)
+
+
+def synthesize(config: SynthConfig, *, progress: bool = True) -> dict[str, int]:
+    """Generate (or finish) the dataset of ``config``; returns counts of frames written and skipped."""
+    writer = DatasetWriter(config.out, name=Path(config.out).name, description=f"agninav synth, seed {config.seed}")
+    tasks = plan(config)
+    pending = [t for t in tasks if not all(writer.has_frame(f) for f in t.frame_ids)]
+    total = sum(len(t.frame_ids) for t in tasks)
+    done_before = total - sum(sum(not writer.has_frame(f) for f in t.frame_ids) for t in pending)
+    bar = tqdm(total=total, initial=done_before, desc="synth", unit="frame", disable=not progress)
+    written = 0
+    for n in _run(config, pending):
+        written += n
+        bar.update(n)
+    bar.close()
+    return {"frames": total, "written": written, "skipped": done_before}
+
+
+def _run(config: SynthConfig, tasks: list[SceneTask]) -> Iterator[int]:
+    if not tasks:
+        return
+    workers = min(config.workers, len(tasks))
+    init = (config.width, config.height, config.shadow_size)
+    if workers == 1:
+        _init_worker(*init)
+        try:
+            for task in tasks:
+                yield render_scene(config, task)
+        finally:
+            _RENDERER.close()
+        return
+    # spawn, not fork: each worker owns its GL context from a clean process.
+    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=init) as pool:
+        yield from pool.imap_unordered(_work, [(config, t) for t in tasks])
