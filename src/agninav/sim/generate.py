@@ -355,7 +355,7 @@ def _appearance(rng: np.random.Generator, motion_blur: bool) -> Appearance:
         floor_rgb=_colour(rng, 0.25, 0.85),
         floor_texture_scale_m=float(rng.uniform(0.3, 1.2)),
         lights=tuple(lights),
-        ambient=float(rng.uniform(0.2, 0.45)),
+        ambient=float(rng.uniform(0.35, 0.55)),
         exposure_noise=float(rng.uniform(0.0, 0.08)),
         motion_blur_px=float(rng.uniform(0.0, 6.0)) if motion_blur and rng.random() < 0.3 else 0.0,
     )

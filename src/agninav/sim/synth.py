@@ -46,7 +46,7 @@ class SynthConfig:
     scenes: int = 20
     frames_per_scene: int = 10
     camera_heights: tuple[float, ...] = (0.42, 0.60, 0.90)
-    """Camera heights above the floor; frame j of a scene uses camera_heights[j % len]."""
+    """Camera heights above the floor; frame j of scene i uses camera_heights[(i + j) % len], for balance."""
     seed: int = 0
     width: int = 224
     height: int = 224
@@ -153,7 +153,7 @@ def render_scene(config: SynthConfig, task: SceneTask) -> int:
     _RENDERER.set_scene(scene)
     for j, fid in todo:
         rng = np.random.default_rng([config.seed, task.index, j])
-        z_cam = config.camera_heights[j % len(config.camera_heights)]
+        z_cam = config.camera_heights[(task.index + j) % len(config.camera_heights)]
         pose = sample_pose(scene, world, z_cam, rng)
         mount = CameraMount(
             z_cam=z_cam,
