@@ -100,7 +100,7 @@ def test_a_known_corner_projects_where_the_intrinsics_say(renderer):
     k = cam.intrinsics
     u = k.cx + k.fx * (-corner[1]) / corner[0]
     v = k.cy + k.fy * (cam.mount.z_cam - corner[2]) / corner[0]
-    iu, iv = int(round(u)), int(round(v))
+    iu, iv = round(u), round(v)
     assert view.segment[iv + 2, iu - 2] == 2  # inside the box face, below-left of the corner
     assert view.segment[iv - 2, iu - 2] != 2 and view.segment[iv + 2, iu + 2] != 2
 
