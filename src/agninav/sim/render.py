@@ -125,7 +125,7 @@ class SceneRenderer:
         self.model = mujoco.MjModel.from_xml_string(xml, assets)
         self.data = mujoco.MjData(self.model)
         try:
-            self._renderer = mujoco.Renderer(self.model, height, width)
+            self._view = _OffscreenView(mujoco, self.model, width, height)
         except Exception as exc:  # GL failures surface as several exception types
             backend = os.environ.get("MUJOCO_GL", "egl")
             raise RenderError(
@@ -136,7 +136,6 @@ class SceneRenderer:
         m = self.model
         name = lambda kind, n: mujoco.mj_name2id(m, kind, n)  # noqa: E731
         self._floor = name(mujoco.mjtObj.mjOBJ_GEOM, "floor")
-        self._geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)  # a plain int: comparing arrays to the enum is slow
         self._boxes = [name(mujoco.mjtObj.mjOBJ_GEOM, f"box{i}") for i in range(max_boxes)]
         self._cyls = [name(mujoco.mjtObj.mjOBJ_GEOM, f"cyl{i}") for i in range(max_cylinders)]
         self._materials = {m.material(i).name: i for i in range(m.nmat)}
@@ -149,7 +148,7 @@ class SceneRenderer:
 
     def close(self) -> None:
         """Release the GL context."""
-        self._renderer.close()
+        self._view.close()
 
     def __enter__(self) -> SceneRenderer:
         return self
@@ -246,7 +245,7 @@ class SceneRenderer:
                 f"MuJoCo renders square pixels with a centred principal point; got fx={k.fx}, fy={k.fy}, "
                 f"cx={k.cx}, cy={k.cy} for {k.width}x{k.height}"
             )
-        m, d, r = self.model, self.data, self._renderer
+        m, d = self.model, self.data
         m.cam_fovy[0] = math.degrees(2 * math.atan((k.height / 2) / k.fy))
         c, s = math.cos(pose.yaw), math.sin(pose.yaw)
         world_base = np.array([[c, -s, 0, pose.x], [s, c, 0, pose.y], [0, 0, 1, 0], [0, 0, 0, 1]])
@@ -254,17 +253,7 @@ class SceneRenderer:
         d.cam_xpos[0] = world_optical[:3, 3]
         # MuJoCo cameras look along -z with +y up: (x, -y, -z) of the optical frame.
         d.cam_xmat[0] = (world_optical[:3, :3] @ np.diag([1.0, -1.0, -1.0])).ravel()
-        r.update_scene(d, camera=0)
-        rgb = r.render()
-        r.enable_depth_rendering()
-        r.update_scene(d, camera=0)
-        depth = r.render()
-        r.disable_depth_rendering()
-        r.enable_segmentation_rendering()
-        r.update_scene(d, camera=0)
-        seg = r.render()
-        r.disable_segmentation_rendering()
-        geom_ids = np.where(seg[..., 1] == self._geom_type, seg[..., 0], -1)
+        rgb, geom_ids, depth = self._view.render(d)
         segment = self._segment_of_geom[geom_ids + 1]
         depth = np.where(segment != SEGMENT_NONE, depth, 0.0).astype(np.float32)
         if rng is not None:
@@ -272,12 +261,74 @@ class SceneRenderer:
         return RenderedFrame(rgb=np.ascontiguousarray(rgb), depth=depth, segment=segment)
 
 
+class _OffscreenView:
+    """Offscreen MuJoCo rendering from the model's camera 0 with the public low-level API.
+
+    Two passes per frame: a shaded colour pass, and one pass with segmentation colours from which both the
+    geom ids and the depth buffer are read (``mujoco.Renderer`` would draw the scene once more for depth).
+    """
+
+    def __init__(self, mujoco, model, width: int, height: int) -> None:
+        self._mj, self._model = mujoco, model
+        self._gl = mujoco.GLContext(width, height)
+        self._gl.make_current()
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._context)
+        self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 16)
+        self._option = mujoco.MjvOption()
+        self._perturb = mujoco.MjvPerturb()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = 0
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+        self._rgb = np.empty((height, width, 3), np.uint8)
+        self._ids = np.empty((height, width, 3), np.uint8)
+        self._depth = np.empty((height, width), np.float32)
+
+    def render(self, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb uint8 (H, W, 3), geom id int (H, W) with -1 = background, z-depth float32 (H, W) metres)."""
+        mj, scene, flags = self._mj, self._scene, self._mj.mjtRndFlag
+        self._gl.make_current()
+        mj.mjv_updateScene(self._model, data, self._option, self._perturb, self._camera, mj.mjtCatBit.mjCAT_ALL, scene)
+        mj.mjr_render(self._rect, scene, self._context)
+        mj.mjr_readPixels(self._rgb, None, self._rect, self._context)
+        scene.flags[flags.mjRND_SEGMENT] = scene.flags[flags.mjRND_IDCOLOR] = True
+        try:
+            mj.mjr_render(self._rect, scene, self._context)
+            mj.mjr_readPixels(self._ids, self._depth, self._rect, self._context)
+        finally:
+            scene.flags[flags.mjRND_SEGMENT] = scene.flags[flags.mjRND_IDCOLOR] = False
+        # Segmentation colours encode scene-geom index + 1; map them to model geom ids.
+        segid = self._ids[..., 0].astype(np.int32) | self._ids[..., 1].astype(np.int32) << 8
+        segid |= self._ids[..., 2].astype(np.int32) << 16
+        to_geom = np.full(scene.ngeom + 1, -1, np.int32)
+        for g in scene.geoms[: scene.ngeom]:
+            if g.segid >= 0 and g.objtype == mj.mjtObj.mjOBJ_GEOM:
+                to_geom[g.segid + 1] = g.objid
+        geom_ids = to_geom[np.clip(segid, 0, scene.ngeom)]
+        # Depth buffer -> metric z-depth (as mujoco.Renderer does for a perspective camera).
+        extent = self._model.stat.extent
+        near, far = self._model.vis.map.znear * extent, self._model.vis.map.zfar * extent
+        c_coef = 0.5 * (far + near) / (far - near) - 0.5
+        d_coef = (far * near) / (far - near)
+        depth = (d_coef / (self._depth.astype(np.float64) + c_coef)).astype(np.float32)
+        # OpenGL rows run bottom-up.
+        return self._rgb[::-1].copy(), geom_ids[::-1], depth[::-1]
+
+    def close(self) -> None:
+        self._context.free()
+        self._gl.free()
+
+
 def _camera_effects(rgb: np.ndarray, scene: Scene, rng: np.random.Generator) -> np.ndarray:
     """Exposure change, sensor noise and the scene's optional horizontal motion blur."""
     look = scene.appearance
     gain = 1.0 + rng.normal(0.0, look.exposure_noise) if look.exposure_noise > 0 else 1.0
-    out = rgb.astype(np.float32) * gain + rng.normal(0.0, 2.0, rgb.shape).astype(np.float32)
+    exposed = cv2.LUT(rgb, np.clip(np.arange(256) * gain, 0, 255).astype(np.uint8))
+    noise = rng.integers(-4, 5, rgb.shape, dtype=np.int16)  # sensor noise, uniform +-4 levels
+    out = np.clip(exposed.astype(np.int16) + noise, 0, 255).astype(np.uint8)
     if look.motion_blur_px >= 1.0:
         n = round(look.motion_blur_px)
         out = cv2.filter2D(out, -1, np.full((1, n), 1.0 / n, np.float32))
-    return np.clip(out, 0, 255).astype(np.uint8)
+    return out
