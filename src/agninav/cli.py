@@ -218,7 +218,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--motion-blur", action="store_true", help="allow random horizontal motion blur")
     p.add_argument("--shadow-size", type=int, default=1024, help="shadow map size (default 1024)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    synth_sub = p.add_subparsers(dest="synth_command", metavar="stats")
+    synth_sub = p.add_subparsers(
+        dest="synth_command", metavar="stats", help="`synth stats DIR`: dataset table and contact sheet"
+    )
     ps = synth_sub.add_parser("stats", help="dataset table and contact sheet",
                               description="Print frames per camera height and the share of columns whose label "
                               "changes with H_max per hazard class; write a contact sheet PNG.")  # fmt: skip
