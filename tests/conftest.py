@@ -19,8 +19,16 @@ settings.register_profile(
 settings.load_profile("agninav")
 
 
-def small_camera(z_cam: float = 0.6, *, pitch: float = 0.0, roll: float = 0.0, width: int = 80, height: int = 60,
-                 hfov_deg: float = 80.0, x_cam: float = 0.0) -> CalibratedCamera:  # fmt: skip
+def small_camera(
+    z_cam: float = 0.6,
+    *,
+    pitch: float = 0.0,
+    roll: float = 0.0,
+    width: int = 80,
+    height: int = 60,
+    hfov_deg: float = 80.0,
+    x_cam: float = 0.0,
+) -> CalibratedCamera:
     """A small level (or tilted) camera for fast tests."""
     return CalibratedCamera(
         PinholeCamera.from_hfov(width, height, np.radians(hfov_deg)),

@@ -28,5 +28,16 @@ def test_robot_table_matches_the_profiles(name):
     assert row is not None
     cells = [c.strip() for c in row.group(1).split("|")]
     numbers = [float(c) for c in cells[1:12]]
-    assert numbers == [e.h_max, e.l1, e.l2, e.half_width, m.z_cam, m.x_cam, k.v_max, k.w_max, k.a_max, k.alpha_max,
-                       r.camera.intrinsics.fx]  # fmt: skip
+    assert numbers == [
+        e.h_max,
+        e.l1,
+        e.l2,
+        e.half_width,
+        m.z_cam,
+        m.x_cam,
+        k.v_max,
+        k.w_max,
+        k.a_max,
+        k.alpha_max,
+        r.camera.intrinsics.fx,
+    ]

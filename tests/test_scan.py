@@ -124,9 +124,14 @@ def test_planner_bins_keep_the_nearest_obstacle(ranges):
     ranges = np.array(ranges, dtype=np.float32)
     n = len(ranges)
     scan = LaserScan(
-        angle_min=-1.0 + 1.0 / n, angle_max=1.0 - 1.0 / n, angle_increment=2.0 / n, range_min=0.1, range_max=6.0,
-        ranges=ranges, blind_ranges=np.full(n, np.nan, np.float32),
-    )  # fmt: skip
+        angle_min=-1.0 + 1.0 / n,
+        angle_max=1.0 - 1.0 / n,
+        angle_increment=2.0 / n,
+        range_min=0.1,
+        range_max=6.0,
+        ranges=ranges,
+        blind_ranges=np.full(n, np.nan, np.float32),
+    )
     bins = planner_scan(scan)
     assert len(bins.ranges) == PLANNER_BINS
     edges = -1.0 + 2.0 / PLANNER_BINS * np.arange(PLANNER_BINS + 1)

@@ -30,8 +30,10 @@ def _cmd_robots(args: argparse.Namespace) -> int:
             f"| {name} | {r.platform} | {e.h_max} | {e.l1} | {e.l2} | {e.half_width} | {m.z_cam} | {m.x_cam} | "
             f"{k.v_max} | {k.w_max} | {k.a_max} | {k.alpha_max} | {'IMU' if r.rectify_with_imu else 'no'} |"
         )
-    print("\nLengths in m, speeds in m/s and rad/s, accelerations in m/s^2 and rad/s^2. "
-          "`agninav robots --show dmr4` prints one profile as YAML.")  # fmt: skip
+    print(
+        "\nLengths in m, speeds in m/s and rad/s, accelerations in m/s^2 and rad/s^2. "
+        "`agninav robots --show dmr4` prints one profile as YAML."
+    )
     return 0
 
 
@@ -59,8 +61,10 @@ def _cmd_labels(args: argparse.Namespace) -> int:
     total = max(1, counts["obstacle"] + counts["free"] + counts["unknown"])
     print(f"wrote {out} ({counts['frames']} frames)")
     print("| obstacle | free | unknown | frames without depth |\n|---|---|---|---|")
-    print(f"| {counts['obstacle'] / total:.1%} | {counts['free'] / total:.1%} | {counts['unknown'] / total:.1%} | "
-          f"{counts['empty_frames']} |")  # fmt: skip
+    print(
+        f"| {counts['obstacle'] / total:.1%} | {counts['free'] / total:.1%} | {counts['unknown'] / total:.1%} | "
+        f"{counts['empty_frames']} |"
+    )
     if plot_dir:
         print(f"pictures in {plot_dir}/")
     return 0
@@ -84,9 +88,24 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
     if not args.out:
         raise AgniNavError("synth: give --out DIR (or use `agninav synth stats DIR`)")
-    options = {k: getattr(args, k) for k in ("scenes", "frames_per_scene", "camera_heights", "seed", "width", "height",
-                                              "hfov_deg", "pitch_std_deg", "roll_std_deg", "val_fraction",
-                                              "test_fraction", "motion_blur", "shadow_size")}  # fmt: skip
+    options = {
+        k: getattr(args, k)
+        for k in (
+            "scenes",
+            "frames_per_scene",
+            "camera_heights",
+            "seed",
+            "width",
+            "height",
+            "hfov_deg",
+            "pitch_std_deg",
+            "roll_std_deg",
+            "val_fraction",
+            "test_fraction",
+            "motion_blur",
+            "shadow_size",
+        )
+    }
     if args.layouts:
         options["layouts"] = args.layouts
     if args.workers:
@@ -115,6 +134,40 @@ def _cmd_synth_stats(args: argparse.Namespace) -> int:
     contact_sheet(sheet, [dataset.frame(f) for f in chosen], title=f"{dataset.root.name}: contact sheet")
     print(f"\ncontact sheet: {sheet}")
     return 0
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from agninav.data.importers import import_bag, import_folder
+
+    common = {
+        "scene_id": args.scene_id,
+        "split": args.split,
+        "sync_tolerance_s": args.sync_tolerance,
+        "progress": not args.quiet,
+    }
+    if args.source_kind == "folder":
+        report = import_folder(args.source, args.out, args.calibration, **common)
+    else:
+        from agninav.config import CameraMount, load_robot
+
+        if args.robot:
+            mount = load_robot(args.robot).camera.mount
+        elif args.z_cam is not None:
+            mount = CameraMount(z_cam=args.z_cam, x_cam=args.x_cam, pitch=args.pitch, roll=args.roll)
+        else:
+            raise AgniNavError("import bag: give --robot NAME|FILE or --z-cam METRES for the camera mounting")
+        report = import_bag(
+            args.source,
+            args.out,
+            rgb_topic=args.rgb_topic,
+            depth_topic=args.depth_topic,
+            info_topic=args.info_topic,
+            imu_topic=args.imu_topic,
+            mount=mount,
+            **common,
+        )
+    print(report.summary())
+    return 0 if report.written else 1
 
 
 def _cmd_sample(args: argparse.Namespace) -> int:
@@ -148,8 +201,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("robots", help="list the built-in robot profiles (DMR1-DMR5)",
-                       description="List the built-in robot profiles as a markdown table, or print one.")  # fmt: skip
+    p = sub.add_parser(
+        "robots",
+        help="list the built-in robot profiles (DMR1-DMR5)",
+        description="List the built-in robot profiles as a markdown table, or print one.",
+    )
     p.add_argument("--show", metavar="NAME|FILE", help="print one profile (built-in name or YAML file) as YAML")
     p.set_defaults(func=_cmd_robots)
 
@@ -164,9 +220,13 @@ def build_parser() -> argparse.ArgumentParser:
     who = p.add_mutually_exclusive_group()
     who.add_argument("--robot", metavar="NAME|FILE", help="take H_max (and the footprint for pictures) from a profile")
     who.add_argument("--h-max", type=float, metavar="M", help="collision-relevant height H_max, metres, in (0, 3]")
-    p.add_argument("--strategy", choices=("colmin", "center-row"), default="colmin",
-                   help="colmin: nearest obstacle in [0, H_max] over the whole column (default); "
-                   "center-row: rows around c_y only, like depthimage_to_laserscan")  # fmt: skip
+    p.add_argument(
+        "--strategy",
+        choices=("colmin", "center-row"),
+        default="colmin",
+        help="colmin: nearest obstacle in [0, H_max] over the whole column (default); "
+        "center-row: rows around c_y only, like depthimage_to_laserscan",
+    )
     p.add_argument("--scan-height", type=int, default=1, metavar="ROWS", help="rows of the center-row band (default 1)")
     for option, metavar, what in (
         ("r_min", "M", "nearest valid depth, m"),
@@ -175,8 +235,13 @@ def build_parser() -> argparse.ArgumentParser:
         ("eta_o", "FRAC", "max fraction of invalid non-ground pixels of a free column"),
     ):
         default = getattr(LabelParams, option)
-        p.add_argument(f"--{option.replace('_', '-')}", type=float, default=default, metavar=metavar,
-                       help=f"{what} (default {default})")  # fmt: skip
+        p.add_argument(
+            f"--{option.replace('_', '-')}",
+            type=float,
+            default=default,
+            metavar=metavar,
+            help=f"{what} (default {default})",
+        )
     p.add_argument("--out", metavar="FILE.npz", help="label file (default: inside the dataset folder)")
     p.add_argument("--plot", action="store_true", help="also write one PNG per frame (scan over image, top-down)")
     p.add_argument("--plot-dir", metavar="DIR", help="where the PNGs go (default: beside the label file)")
@@ -184,9 +249,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_labels)
 
-    p = sub.add_parser("sample", help="write the built-in sample dataset",
-                       description="Write the built-in sample room (exact ray casting), one frame per robot "
-                       "camera.")  # fmt: skip
+    p = sub.add_parser(
+        "sample",
+        help="write the built-in sample dataset",
+        description="Write the built-in sample room (exact ray casting), one frame per robot camera.",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="dataset folder to create")
     p.add_argument("--robots", default="dmr1,dmr2,dmr3,dmr4,dmr5", help="comma-separated profiles (default: all five)")
     p.add_argument("--seed", type=int, default=0, help="image-noise seed (default 0)")
@@ -203,8 +270,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="dataset folder to create or resume")
     p.add_argument("--scenes", type=int, default=20, help="number of scenes (default 20)")
     p.add_argument("--frames-per-scene", type=int, default=10, help="frames per scene (default 10)")
-    p.add_argument("--camera-heights", type=_floats, default=(0.42, 0.60, 0.90), metavar="M,M,...",
-                   help="camera heights above the floor, m (default 0.42,0.60,0.90)")  # fmt: skip
+    p.add_argument(
+        "--camera-heights",
+        type=_floats,
+        default=(0.42, 0.60, 0.90),
+        metavar="M,M,...",
+        help="camera heights above the floor, m (default 0.42,0.60,0.90)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default 0)")
     p.add_argument("--width", type=int, default=224, help="image width, px (default 224)")
     p.add_argument("--height", type=int, default=224, help="image height, px (default 224)")
@@ -221,9 +293,12 @@ def build_parser() -> argparse.ArgumentParser:
     synth_sub = p.add_subparsers(
         dest="synth_command", metavar="stats", help="`synth stats DIR`: dataset table and contact sheet"
     )
-    ps = synth_sub.add_parser("stats", help="dataset table and contact sheet",
-                              description="Print frames per camera height and the share of columns whose label "
-                              "changes with H_max per hazard class; write a contact sheet PNG.")  # fmt: skip
+    ps = synth_sub.add_parser(
+        "stats",
+        help="dataset table and contact sheet",
+        description="Print frames per camera height and the share of columns whose label "
+        "changes with H_max per hazard class; write a contact sheet PNG.",
+    )
     ps.add_argument("dataset", help="dataset folder")
     ps.add_argument("--sheet", metavar="PNG", help="contact sheet path (default DATASET/contact_sheet.png)")
     ps.add_argument("--per-height", type=int, default=2, help="frames per camera height on the sheet (default 2)")
@@ -231,9 +306,58 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_synth)
 
-    p = sub.add_parser("demo", help="run the most complete pipeline on built-in data (what `make demo` runs)",
-                       description="Sample room -> labels for DMR1-DMR5 and the center-row baseline "
-                       "-> pictures.")  # fmt: skip
+    p = sub.add_parser(
+        "import",
+        help="import a real RGB-D recording (image folder or rosbag2/MCAP) into a dataset",
+        description="Turn a real recording into an AgniNav dataset: colour and depth paired by timestamp, "
+        "undistorted, with a traversability mask from a floor-plane fit constrained by the camera height and "
+        "attitude. Depth must be registered to the colour camera. Skipped frames are reported with the reason.",
+    )
+    kinds = p.add_subparsers(dest="source_kind", required=True, metavar="folder|bag", help="the kind of recording")
+    pf = kinds.add_parser(
+        "folder",
+        help="a TUM-style folder (rgb.txt, depth.txt) or plain pairs (rgb/, depth/)",
+        description="Import a folder of colour and depth images with a calibration YAML "
+        "(intrinsics, mount, depth_scale, distortion; see docs/import.md).",
+    )
+    pf.add_argument("source", help="recording folder")
+    pf.add_argument("--calibration", required=True, metavar="YAML", help="calibration file (docs/import.md)")
+    pb = kinds.add_parser(
+        "bag",
+        help="a rosbag2 (MCAP or sqlite3) with Image/CompressedImage, CameraInfo, Imu",
+        description="Import a rosbag2 bag; the camera mounting comes from --robot or --z-cam.",
+    )
+    pb.add_argument("source", help="bag folder (or .mcap file)")
+    pb.add_argument("--rgb-topic", required=True, help="colour Image or CompressedImage topic")
+    pb.add_argument(
+        "--depth-topic", required=True, help="depth Image topic (16UC1 mm or 32FC1 m), registered to colour"
+    )
+    pb.add_argument("--info-topic", required=True, help="CameraInfo topic of the colour camera")
+    pb.add_argument("--imu-topic", help="optional Imu topic: per-frame pitch and roll")
+    pb.add_argument("--robot", metavar="NAME|FILE", help="take the camera mounting from a robot profile")
+    pb.add_argument("--z-cam", type=float, metavar="M", help="camera height above the floor, m")
+    pb.add_argument("--x-cam", type=float, default=0.0, metavar="M", help="camera forward offset, m (default 0)")
+    pb.add_argument("--pitch", type=float, default=0.0, metavar="RAD", help="nominal camera pitch, rad (default 0)")
+    pb.add_argument("--roll", type=float, default=0.0, metavar="RAD", help="nominal camera roll, rad (default 0)")
+    for q in (pf, pb):
+        q.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
+        q.add_argument("--scene-id", default="", help="scene id of every frame (default: the recording's name)")
+        q.add_argument("--split", default="train", choices=("train", "val", "test"), help="split (default train)")
+        q.add_argument(
+            "--sync-tolerance",
+            type=float,
+            default=0.02,
+            metavar="S",
+            help="largest colour-depth time difference, s (default 0.02)",
+        )
+        q.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_import)
+
+    p = sub.add_parser(
+        "demo",
+        help="run the most complete pipeline on built-in data (what `make demo` runs)",
+        description="Sample room -> labels for DMR1-DMR5 and the center-row baseline -> pictures.",
+    )
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder (default runs/demo)")
     p.add_argument("--seed", type=int, default=0, help="image-noise seed (default 0)")
     p.set_defaults(func=_cmd_demo)

@@ -41,8 +41,10 @@ def run_demo(out: str | os.PathLike, seed: int = 0) -> list[str]:
     """Write the sample dataset, per-robot labels and pictures under ``out``; return summary lines."""
     out = Path(out)
     dataset = write_sample_dataset(out / "dataset", seed=seed)
-    lines = ["| robot | H_max (m) | z_cam (m) | obstacle | free | unknown | missed by center-row | picture |",
-             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| robot | H_max (m) | z_cam (m) | obstacle | free | unknown | missed by center-row | picture |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for name in dataset.frame_ids:
         robot = load_robot(name)
         frame = dataset.frame(name)
@@ -51,8 +53,14 @@ def run_demo(out: str | os.PathLike, seed: int = 0) -> list[str]:
         baseline, baseline_scan = label_frame(frame, LabelJob(h_max=None, strategy="center-row"))
         picture = out / "pictures" / f"{name}_colmin.png"
         plot_frame(picture, frame, labels, scan, robot.embodiment, f"{name}: column-min")
-        plot_frame(out / "pictures" / f"{name}_center_row.png", frame, baseline, baseline_scan, robot.embodiment,
-                   f"{name}: center-row baseline")  # fmt: skip
+        plot_frame(
+            out / "pictures" / f"{name}_center_row.png",
+            frame,
+            baseline,
+            baseline_scan,
+            robot.embodiment,
+            f"{name}: center-row baseline",
+        )
         n = {s: int((labels.state == s).sum()) for s in (1, 0, -1)}
         lines.append(
             f"| {name} | {h:.2f} | {robot.camera.mount.z_cam:.2f} | {n[1]} | {n[0]} | {n[-1]} | "
@@ -62,7 +70,13 @@ def run_demo(out: str | os.PathLike, seed: int = 0) -> list[str]:
     # H_max (0.42 m), so the band near the robot is not visible: the blind depth shows where it starts.
     frame = dataset.frame("dmr5")
     labels, scan = label_frame(frame, LabelJob(h_max=0.42))
-    plot_frame(out / "pictures" / "dmr5_camera_h0.42_colmin.png", frame, labels, scan,
-               load_robot("dmr1").embodiment, "dmr5 camera, H_max of dmr1: column-min")  # fmt: skip
+    plot_frame(
+        out / "pictures" / "dmr5_camera_h0.42_colmin.png",
+        frame,
+        labels,
+        scan,
+        load_robot("dmr1").embodiment,
+        "dmr5 camera, H_max of dmr1: column-min",
+    )
     label_dataset(dataset, LabelJob(h_max=0.42), out / "labels_h0.42.npz", progress=False)
     return lines

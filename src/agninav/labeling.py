@@ -40,14 +40,22 @@ class LabelJob:
 def _colmin(frame: Frame, job: LabelJob) -> ScanLabels:
     p = job.params
     return column_min(
-        frame.depth, frame.ground_mask, frame.camera, job.h_max,
-        r_min=p.r_min, r_max=p.r_max, eta_d=p.eta_d, eta_o=p.eta_o, strict=job.strict,
-    )  # fmt: skip
+        frame.depth,
+        frame.ground_mask,
+        frame.camera,
+        job.h_max,
+        r_min=p.r_min,
+        r_max=p.r_max,
+        eta_d=p.eta_d,
+        eta_o=p.eta_o,
+        strict=job.strict,
+    )
 
 
 def _center_row(frame: Frame, job: LabelJob) -> ScanLabels:
-    return center_row(frame.depth, frame.camera, scan_height=job.scan_height, r_min=job.params.r_min,
-                      r_max=job.params.r_max)  # fmt: skip
+    return center_row(
+        frame.depth, frame.camera, scan_height=job.scan_height, r_min=job.params.r_min, r_max=job.params.r_max
+    )
 
 
 STRATEGIES: dict[str, Callable[[Frame, LabelJob], ScanLabels]] = {"colmin": _colmin, "center-row": _center_row}

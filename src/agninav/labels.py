@@ -275,9 +275,16 @@ def column_min(
     k = camera.intrinsics
     h_columns = np.full(k.width, h_max)
     z, blind, reach, n_valid, n_inv = _column_min_kernel(
-        depth, 1.0 / depth_metres_divisor(depth), ground_mask, k.fy, k.cy, camera.mount.z_cam, h_columns,
-        params.r_min, params.r_max,
-    )  # fmt: skip
+        depth,
+        1.0 / depth_metres_divisor(depth),
+        ground_mask,
+        k.fy,
+        k.cy,
+        camera.mount.z_cam,
+        h_columns,
+        params.r_min,
+        params.r_max,
+    )
     if strict and not n_valid.any():
         raise EmptyDepthError("depth has no valid measurement (all 0, NaN or inf)")
     state = _classify(z, blind, reach, n_valid, n_inv, k.height, params)
@@ -451,9 +458,14 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
         blind_off[u + 1] = nb
     blind_s = -blind_s
     return (
-        obst_h[:no].copy(), obst_z[:no].copy(), obst_off,
-        blind_h[:nb].copy(), blind_s[:nb].copy(), blind_off, has_valid,
-    )  # fmt: skip
+        obst_h[:no].copy(),
+        obst_z[:no].copy(),
+        obst_off,
+        blind_h[:nb].copy(),
+        blind_s[:nb].copy(),
+        blind_off,
+        has_valid,
+    )
 
 
 @numba.njit(cache=True, nogil=True)
@@ -568,8 +580,17 @@ class LabelStore:
         h_max = check_h_max(h_max)
         k = self.camera.intrinsics
         z, x, r, state, blind = _query_kernel(
-            h_max, self.obstacle_h, self.obstacle_z, self.obstacle_offsets, self.blind_h,
-            self.blind_slope, self.blind_offsets, self.has_valid, self.free_from_h, self.camera.mount.z_cam,
-            k.cx, k.fx,
-        )  # fmt: skip
+            h_max,
+            self.obstacle_h,
+            self.obstacle_z,
+            self.obstacle_offsets,
+            self.blind_h,
+            self.blind_slope,
+            self.blind_offsets,
+            self.has_valid,
+            self.free_from_h,
+            self.camera.mount.z_cam,
+            k.cx,
+            k.fx,
+        )
         return ScanLabels(z=z, x=x, range=r, state=state, blind_depth=blind, h_max=h_max)

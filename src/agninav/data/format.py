@@ -222,9 +222,13 @@ class Dataset:
         if split not in SPLITS:
             raise DatasetError(f"{path}: split = {split!r}: must be one of {SPLITS}")
         return FrameInfo(
-            frame_id, camera, str(meta.get("scene_id", "")), split, str(meta.get("source", "")),
+            frame_id,
+            camera,
+            str(meta.get("scene_id", "")),
+            split,
+            str(meta.get("source", "")),
             dict(meta.get("extra", {})),
-        )  # fmt: skip
+        )
 
     def frame(self, frame_id: str) -> Frame:
         """Load one frame: images, depth in metres and mask.

@@ -83,8 +83,12 @@ def _level(frame: Frame):
 def frame_changes(frame: Frame, hazards: list[str] | None, params: LabelParams) -> tuple[Counter, Counter, int]:
     """(changed columns per cause, obstacle columns at the top H_max per class, number of columns)."""
     depth, mask, segment, camera = _level(frame)
-    labels = [column_min(depth, mask, camera, h, r_min=params.r_min, r_max=params.r_max, eta_d=params.eta_d,
-                         eta_o=params.eta_o) for h in H_SWEEP]  # fmt: skip
+    labels = [
+        column_min(
+            depth, mask, camera, h, r_min=params.r_min, r_max=params.r_max, eta_d=params.eta_d, eta_o=params.eta_o
+        )
+        for h in H_SWEEP
+    ]
 
     def cause_of(h_max: float) -> np.ndarray:
         """(W,) hazard class of the object setting each column's label at h_max."""

@@ -40,8 +40,20 @@ class _Builder:
     wall_texture: str = "plaster"
     wall_rgb: tuple[float, float, float] = (0.8, 0.8, 0.8)
 
-    def add(self, name: str, shape: str, semantic: str, hazard: str, x: float, y: float, z_min: float,
-            size: tuple[float, float, float], yaw: float = 0.0, rgb=None, texture: str = "") -> None:  # fmt: skip
+    def add(
+        self,
+        name: str,
+        shape: str,
+        semantic: str,
+        hazard: str,
+        x: float,
+        y: float,
+        z_min: float,
+        size: tuple[float, float, float],
+        yaw: float = 0.0,
+        rgb=None,
+        texture: str = "",
+    ) -> None:
         rgb = rgb if rgb is not None else _colour(self.rng)
         self.primitives.append(
             Primitive(
@@ -76,17 +88,47 @@ class _Builder:
         for a, b in zip(edges[0::2], edges[1::2], strict=True):
             if b - a > 0.05:
                 mid = (a + b) / 2
-                self.add("wall", "box", "wall", "ordinary", x0 + ux * mid, y0 + uy * mid, 0.0,
-                         (b - a, WALL_THICKNESS, self.ceiling), yaw, self.wall_rgb, self.wall_texture)  # fmt: skip
+                self.add(
+                    "wall",
+                    "box",
+                    "wall",
+                    "ordinary",
+                    x0 + ux * mid,
+                    y0 + uy * mid,
+                    0.0,
+                    (b - a, WALL_THICKNESS, self.ceiling),
+                    yaw,
+                    self.wall_rgb,
+                    self.wall_texture,
+                )
         for a, b in cuts:
             mid = (a + b) / 2
             cx, cy = x0 + ux * mid, y0 + uy * mid
             lintel = self.rng.uniform(2.0, 2.2)
-            self.add("lintel", "box", "door_lintel", "overhanging", cx, cy, lintel,
-                     (b - a, WALL_THICKNESS, self.ceiling - lintel), yaw, self.wall_rgb)  # fmt: skip
+            self.add(
+                "lintel",
+                "box",
+                "door_lintel",
+                "overhanging",
+                cx,
+                cy,
+                lintel,
+                (b - a, WALL_THICKNESS, self.ceiling - lintel),
+                yaw,
+                self.wall_rgb,
+            )
             if self.rng.random() < 0.5:  # a door threshold, 2-4 cm high
-                self.add("threshold", "box", "threshold", "low-lying", cx, cy, 0.0,
-                         (b - a, 0.12, self.rng.uniform(0.02, 0.04)), yaw)  # fmt: skip
+                self.add(
+                    "threshold",
+                    "box",
+                    "threshold",
+                    "low-lying",
+                    cx,
+                    cy,
+                    0.0,
+                    (b - a, 0.12, self.rng.uniform(0.02, 0.04)),
+                    yaw,
+                )
 
     def room(self, x0: float, y0: float, x1: float, y1: float, doors: int) -> None:
         """Four walls around [x0, x1] x [y0, y1]; the doors go in random walls."""
@@ -131,19 +173,49 @@ def table(b: _Builder, semantic: str = "table") -> None:
     x, y, yaw = spot
     top_z, thick = b.rng.uniform(0.45, 0.85), b.rng.uniform(0.025, 0.05)
     colour, leg = _colour(b.rng), b.rng.uniform(0.02, 0.05)
-    b.add(f"{semantic}_top", "box", f"{semantic}_top", "overhanging", x, y, top_z - thick, (length, width, thick), yaw,
-          colour)  # fmt: skip
+    b.add(
+        f"{semantic}_top",
+        "box",
+        f"{semantic}_top",
+        "overhanging",
+        x,
+        y,
+        top_z - thick,
+        (length, width, thick),
+        yaw,
+        colour,
+    )
     round_legs = b.rng.random() < 0.5
     inset = b.rng.uniform(0.03, 0.12)
     for sx in (-1, 1):
         for sy in (-1, 1):
             lx, ly = _local(x, y, yaw, sx * (length / 2 - inset), sy * (width / 2 - inset))
             if round_legs:
-                b.add(f"{semantic}_leg", "cylinder", f"{semantic}_leg", "ordinary", lx, ly, 0.0,
-                      (leg / 2, leg / 2, top_z - thick), 0.0, colour)  # fmt: skip
+                b.add(
+                    f"{semantic}_leg",
+                    "cylinder",
+                    f"{semantic}_leg",
+                    "ordinary",
+                    lx,
+                    ly,
+                    0.0,
+                    (leg / 2, leg / 2, top_z - thick),
+                    0.0,
+                    colour,
+                )
             else:
-                b.add(f"{semantic}_leg", "box", f"{semantic}_leg", "ordinary", lx, ly, 0.0, (leg, leg, top_z - thick),
-                      yaw, colour)  # fmt: skip
+                b.add(
+                    f"{semantic}_leg",
+                    "box",
+                    f"{semantic}_leg",
+                    "ordinary",
+                    lx,
+                    ly,
+                    0.0,
+                    (leg, leg, top_z - thick),
+                    yaw,
+                    colour,
+                )
 
 
 def chair(b: _Builder) -> None:
@@ -195,8 +267,18 @@ def hanging(b: _Builder) -> None:
         radius = b.rng.uniform(0.1, 0.25)
         b.add("lamp", "cylinder", "hanging_lamp", "overhanging", x, y, bottom, (radius, radius, 0.15), 0.0)
         top = bottom + 0.15
-    b.add("rod", "cylinder", "hanging_rod", "overhanging", x, y, top, (0.008, 0.008, max(0.05, b.ceiling - top)), 0.0,
-          (0.2, 0.2, 0.2))  # fmt: skip
+    b.add(
+        "rod",
+        "cylinder",
+        "hanging_rod",
+        "overhanging",
+        x,
+        y,
+        top,
+        (0.008, 0.008, max(0.05, b.ceiling - top)),
+        0.0,
+        (0.2, 0.2, 0.2),
+    )
 
 
 def railing(b: _Builder) -> None:
@@ -234,8 +316,17 @@ def low_obstacle(b: _Builder) -> None:
         length = b.rng.uniform(1.0, 3.0)
         spot = b.free_spot(length / 2, 0.02, margin=0.1)
         if spot:
-            b.add("cable", "box", "cable", "low-lying", *spot[:2], 0.0, (length, 0.025, b.rng.uniform(0.02, 0.03)),
-                  spot[2], _colour(b.rng, 0.05, 0.4))  # fmt: skip
+            b.add(
+                "cable",
+                "box",
+                "cable",
+                "low-lying",
+                *spot[:2],
+                0.0,
+                (length, 0.025, b.rng.uniform(0.02, 0.03)),
+                spot[2],
+                _colour(b.rng, 0.05, 0.4),
+            )
         return
     length, width = b.rng.uniform(0.25, 0.8), b.rng.uniform(0.25, 0.8)
     spot = b.free_spot(length / 2, width / 2, margin=0.2)
@@ -266,9 +357,15 @@ def ordinary_obstacle(b: _Builder) -> None:
 
 
 FURNITURE: dict[str, Callable[[_Builder], None]] = {
-    "table": table, "chair": chair, "shelf": shelf, "hanging": hanging, "railing": railing, "counter": counter,
-    "low": low_obstacle, "ordinary": ordinary_obstacle,
-}  # fmt: skip
+    "table": table,
+    "chair": chair,
+    "shelf": shelf,
+    "hanging": hanging,
+    "railing": railing,
+    "counter": counter,
+    "low": low_obstacle,
+    "ordinary": ordinary_obstacle,
+}
 
 
 def _furnish(b: _Builder, counts: dict[str, tuple[int, int]]) -> None:
@@ -288,20 +385,42 @@ def _room_layout(b: _Builder, counts: dict[str, tuple[int, int]]) -> None:
 
 def layout_room(b: _Builder) -> None:
     """A room with a mix of everything."""
-    _room_layout(b, {"table": (1, 2), "chair": (0, 2), "shelf": (0, 1), "hanging": (0, 2), "railing": (0, 1),
-                     "counter": (0, 1), "low": (1, 3), "ordinary": (1, 4)})  # fmt: skip
+    _room_layout(
+        b,
+        {
+            "table": (1, 2),
+            "chair": (0, 2),
+            "shelf": (0, 1),
+            "hanging": (0, 2),
+            "railing": (0, 1),
+            "counter": (0, 1),
+            "low": (1, 3),
+            "ordinary": (1, 4),
+        },
+    )
 
 
 def layout_office(b: _Builder) -> None:
     """Desks and chairs, cabinets, cables on the floor."""
-    _room_layout(b, {"table": (2, 4), "chair": (2, 4), "shelf": (0, 1), "hanging": (0, 1), "low": (1, 3),
-                     "ordinary": (1, 3)})  # fmt: skip
+    _room_layout(
+        b, {"table": (2, 4), "chair": (2, 4), "shelf": (0, 1), "hanging": (0, 1), "low": (1, 3), "ordinary": (1, 3)}
+    )
 
 
 def layout_lab(b: _Builder) -> None:
     """Benches, shelves, counters, railings and low clutter."""
-    _room_layout(b, {"table": (2, 3), "shelf": (1, 2), "counter": (0, 1), "railing": (0, 2), "hanging": (0, 2),
-                     "low": (2, 4), "ordinary": (1, 3)})  # fmt: skip
+    _room_layout(
+        b,
+        {
+            "table": (2, 3),
+            "shelf": (1, 2),
+            "counter": (0, 1),
+            "railing": (0, 2),
+            "hanging": (0, 2),
+            "low": (2, 4),
+            "ordinary": (1, 3),
+        },
+    )
 
 
 def layout_corridor(b: _Builder) -> None:
@@ -322,12 +441,34 @@ def layout_junction(b: _Builder) -> None:
         for sy in (-1, 1):
             bx0, bx1 = sorted((cx + sx * half, x1 if sx > 0 else x0))
             by0, by1 = sorted((cy + sy * half, y1 if sy > 0 else y0))
-            b.add("block", "box", "wall", "ordinary", (bx0 + bx1) / 2, (by0 + by1) / 2, 0.0,
-                  (bx1 - bx0, by1 - by0, b.ceiling), 0.0, b.wall_rgb, b.wall_texture)  # fmt: skip
+            b.add(
+                "block",
+                "box",
+                "wall",
+                "ordinary",
+                (bx0 + bx1) / 2,
+                (by0 + by1) / 2,
+                0.0,
+                (bx1 - bx0, by1 - by0, b.ceiling),
+                0.0,
+                b.wall_rgb,
+                b.wall_texture,
+            )
             b.occupied.append((bx0, by0, bx1, by1))
     if b.rng.random() < 0.5:
-        b.add("block", "box", "wall", "ordinary", cx, y1 - (y1 - cy - half) / 2, 0.0,
-              (2 * half + 0.2, y1 - cy - half, b.ceiling), 0.0, b.wall_rgb, b.wall_texture)  # fmt: skip
+        b.add(
+            "block",
+            "box",
+            "wall",
+            "ordinary",
+            cx,
+            y1 - (y1 - cy - half) / 2,
+            0.0,
+            (2 * half + 0.2, y1 - cy - half, b.ceiling),
+            0.0,
+            b.wall_rgb,
+            b.wall_texture,
+        )
         b.occupied.append((cx - half, cy + half, cx + half, y1))
     _furnish(b, {"hanging": (1, 2), "low": (1, 3), "ordinary": (1, 2), "railing": (0, 1)})
 
@@ -390,8 +531,18 @@ def generate_scene(seed: int, layout: str = "room", *, scene_id: str | None = No
     builder.bounds = hall
     builder.room(*hall, doors=0)
     width, depth = hall[2] - hall[0], hall[3] - hall[1]
-    builder.add("ceiling", "box", "ceiling", "overhanging", (hall[0] + hall[2]) / 2, (hall[1] + hall[3]) / 2, ceiling,
-                (width + 0.2, depth + 0.2, 0.1), 0.0, (0.9, 0.9, 0.88))  # fmt: skip
+    builder.add(
+        "ceiling",
+        "box",
+        "ceiling",
+        "overhanging",
+        (hall[0] + hall[2]) / 2,
+        (hall[1] + hall[3]) / 2,
+        ceiling,
+        (width + 0.2, depth + 0.2, 0.1),
+        0.0,
+        (0.9, 0.9, 0.88),
+    )
     return Scene(
         scene_id=scene_id or f"{layout}-{seed}",
         layout=layout,

@@ -115,8 +115,16 @@ class SceneRenderer:
         texture_seed: seed of the procedural texture bank.
     """
 
-    def __init__(self, width: int, height: int, *, max_boxes: int = 160, max_cylinders: int = 64,
-                 shadow_size: int = 1024, texture_seed: int = 0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        width: int,
+        height: int,
+        *,
+        max_boxes: int = 160,
+        max_cylinders: int = 64,
+        shadow_size: int = 1024,
+        texture_seed: int = 0,
+    ) -> None:
         mujoco = _import_mujoco()
         self._mj = mujoco
         self.width, self.height = width, height

@@ -119,8 +119,11 @@ def sample_pose(scene: Scene, world: CollisionWorld, z_cam: float, rng: np.rando
     x0, y0, x1, y1 = scene.bounds
     probe = Embodiment(h_max=z_cam, l1=STAND_CLEARANCE_M, l2=STAND_CLEARANCE_M, half_width=STAND_CLEARANCE_M)
     for _ in range(500):
-        pose = Pose2D(float(rng.uniform(x0 + 0.3, x1 - 0.3)), float(rng.uniform(y0 + 0.3, y1 - 0.3)),
-                      float(rng.uniform(-math.pi, math.pi)))  # fmt: skip
+        pose = Pose2D(
+            float(rng.uniform(x0 + 0.3, x1 - 0.3)),
+            float(rng.uniform(y0 + 0.3, y1 - 0.3)),
+            float(rng.uniform(-math.pi, math.pi)),
+        )
         if world.collides(pose, probe):
             continue
         ahead, _ = world.ray_cast((pose.x, pose.y), np.array([pose.yaw]), (0.0, z_cam + 0.5))

@@ -71,8 +71,13 @@ def plaster(rng: np.random.Generator) -> np.ndarray:
 
 
 TEXTURES: dict[str, Callable[[np.random.Generator], np.ndarray]] = {
-    "tiles": tiles, "wood": wood, "carpet": carpet, "concrete": concrete, "noise": noise, "plaster": plaster,
-}  # fmt: skip
+    "tiles": tiles,
+    "wood": wood,
+    "carpet": carpet,
+    "concrete": concrete,
+    "noise": noise,
+    "plaster": plaster,
+}
 
 
 def texture_png(name: str, seed: int = 0) -> bytes:

@@ -1,0 +1,107 @@
+"""Traversability masks without a segmentation network: fit the floor plane and keep the pixels on it.
+
+RANSAC on back-projected depth, constrained by what we know about the robot: the floor lies about
+``z_cam`` below the camera and its normal is close to "up" given the camera's pitch and roll. Pixels
+within ``inlier_m`` of the fitted plane are ground. Generic RANSAC (scikit-learn, Open3D) cannot take
+those two constraints, and the fit is a few lines of numpy, so it is written here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agninav.config import CalibratedCamera
+from agninav.geometry import backproject, optical_to_base, pixel_grid
+
+
+@dataclass(frozen=True)
+class FloorFit:
+    """A floor plane n . p + d = 0 in the optical frame (n unit, pointing up; p in metres)."""
+
+    normal: np.ndarray
+    offset: float
+    inlier_share: float
+    """Share of the sampled valid pixels on the plane."""
+    fitted: bool
+    """False when no plane met the constraints and the nominal plane (from the calibration) is used."""
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Signed height of optical-frame points above the plane, metres."""
+        return points @ self.normal + self.offset
+
+
+def nominal_floor(camera: CalibratedCamera) -> tuple[np.ndarray, float]:
+    """The floor plane the calibration predicts: up vector in the optical frame and offset z_cam."""
+    up = optical_to_base(camera.mount)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    return up, camera.mount.z_cam
+
+
+def fit_floor(
+    depth: np.ndarray,
+    camera: CalibratedCamera,
+    *,
+    height_tolerance_m: float = 0.15,
+    angle_tolerance_deg: float = 10.0,
+    inlier_m: float = 0.03,
+    iterations: int = 200,
+    stride: int = 4,
+    seed: int = 0,
+) -> FloorFit:
+    """Constrained RANSAC fit of the floor plane to a depth image.
+
+    Args:
+        depth: (H, W) float32 z-depth in metres (0/NaN/inf = no measurement).
+        camera: calibration; z_cam, pitch and roll constrain the plane.
+        height_tolerance_m: allowed |camera height above the plane - z_cam|.
+        angle_tolerance_deg: allowed angle between the plane normal and the calibrated "up".
+        inlier_m: distance from the plane that counts as on it.
+        iterations: RANSAC hypotheses.
+        stride: pixel subsampling for the fit.
+        seed: seeds the sampling.
+    """
+    up, z_cam = nominal_floor(camera)
+    u, v = pixel_grid(camera.intrinsics)
+    d = depth[::stride, ::stride].astype(np.float64)
+    valid = np.isfinite(d) & (d > 0)
+    points = backproject(u[::stride, ::stride][valid], v[::stride, ::stride][valid], d[valid], camera.intrinsics)
+    # Only points that could be floor under the calibration's own tolerance take part.
+    candidates = points[np.abs(points @ up + z_cam) < height_tolerance_m + 0.2]
+    if len(candidates) < 3:
+        return FloorFit(up, z_cam, 0.0, False)
+    rng = np.random.default_rng(seed)
+    cos_tol = math.cos(math.radians(angle_tolerance_deg))
+    best, best_count = None, 0
+    for _ in range(iterations):
+        a, b, c = candidates[rng.choice(len(candidates), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n)
+        if norm < 1e-9:
+            continue
+        n = n / norm
+        n = n if n @ up >= 0 else -n
+        offset = -n @ a
+        if n @ up < cos_tol or abs(offset - z_cam) > height_tolerance_m:
+            continue
+        count = int((np.abs(candidates @ n + offset) < inlier_m).sum())
+        if count > best_count:
+            best, best_count = (n, offset), count
+    if best is None:
+        return FloorFit(up, z_cam, 0.0, False)
+    # Least-squares refinement on the inliers.
+    n, offset = best
+    inliers = candidates[np.abs(candidates @ n + offset) < inlier_m]
+    centre = inliers.mean(axis=0)
+    n = np.linalg.svd(inliers - centre)[2][-1]
+    n = n if n @ up >= 0 else -n
+    return FloorFit(n, float(-n @ centre), len(inliers) / len(points), True)
+
+
+def floor_mask(depth: np.ndarray, camera: CalibratedCamera, fit: FloorFit, inlier_m: float = 0.03) -> np.ndarray:
+    """(H, W) bool: pixels with valid depth within ``inlier_m`` of the fitted floor plane."""
+    u, v = pixel_grid(camera.intrinsics)
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan)
+    heights = fit.height(backproject(u, v, d, camera.intrinsics))
+    return np.abs(heights) < inlier_m

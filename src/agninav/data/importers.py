@@ -1,0 +1,393 @@
+"""Import real RGB-D recordings into the dataset format: image folders and rosbag2 / MCAP bags.
+
+Both importers pair colour and depth by timestamp (within ``sync_tolerance_s``), undistort with the
+calibration's plumb-bob coefficients (OpenCV), derive the traversability mask from a constrained floor-plane
+fit (:mod:`agninav.data.floor`), and write through :class:`~agninav.data.format.DatasetWriter`. Depth must
+be registered to the colour camera. Frames that cannot be used are skipped and counted by reason.
+
+Bags are read with the ``rosbags`` package (no ROS installation needed): sensor_msgs Image (rgb8, bgr8,
+rgba8, bgra8, mono8 colour; 16UC1 millimetre or 32FC1 metre depth), CompressedImage colour (JPEG/PNG),
+CameraInfo, and optionally Imu for the per-frame pitch and roll.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import math
+import os
+from collections import Counter, deque
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from agninav.config import CalibratedCamera, CameraMount, PinholeCamera, load_yaml
+from agninav.data.floor import fit_floor, floor_mask
+from agninav.data.format import DatasetWriter, Frame
+from agninav.errors import DatasetError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RecordingCalibration:
+    """The calibration file of a folder import (YAML)."""
+
+    intrinsics: PinholeCamera
+    mount: CameraMount
+    depth_scale: float = 1000.0
+    """Depth PNG units per metre: 1000 for millimetres (ROS 16UC1), 5000 for the TUM RGB-D benchmark."""
+    distortion: tuple[float, ...] = ()
+    """Plumb-bob coefficients (k1, k2, p1, p2[, k3]); empty = none."""
+
+
+@dataclass
+class ImportReport:
+    """What an import did."""
+
+    written: int = 0
+    skipped: Counter = field(default_factory=Counter)
+    """Skipped frames by reason."""
+
+    def summary(self) -> str:
+        """One line per outcome."""
+        lines = [f"imported {self.written} frames"]
+        lines += [f"skipped {n}: {reason}" for reason, n in self.skipped.most_common()]
+        return "\n".join(lines)
+
+
+class _Skip(Exception):
+    """A frame that cannot be imported; the message is the reason."""
+
+
+def _undistort(rgb: np.ndarray, depth: np.ndarray, k: PinholeCamera, distortion: tuple[float, ...]):
+    if not any(distortion):
+        return rgb, depth
+    coeffs = np.asarray(distortion, dtype=np.float64)
+    map_x, map_y = cv2.initUndistortRectifyMap(k.matrix, coeffs, None, k.matrix, (k.width, k.height), cv2.CV_32FC1)
+    return (cv2.remap(rgb, map_x, map_y, cv2.INTER_LINEAR), cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST))
+
+
+def _frame(rgb, depth_m, camera, distortion, frame_id, scene_id, split, source, extra) -> Frame:
+    k = camera.intrinsics
+    if rgb.shape[:2] != (k.height, k.width):
+        raise _Skip(f"colour image {rgb.shape[1]}x{rgb.shape[0]} does not match the calibration {k.width}x{k.height}")
+    if depth_m.shape != (k.height, k.width):
+        raise _Skip(
+            f"depth image {depth_m.shape[1]}x{depth_m.shape[0]} does not match the colour camera "
+            f"{k.width}x{k.height} (register depth to colour first)"
+        )
+    rgb, depth_m = _undistort(rgb, depth_m.astype(np.float32), k, distortion)
+    if not (depth_m > 0).any():
+        raise _Skip("depth image has no valid pixel")
+    fit = fit_floor(depth_m, camera)
+    mask = floor_mask(depth_m, camera, fit)
+    extra = {**extra, "floor_fit": "ransac" if fit.fitted else "nominal", "floor_share": round(fit.inlier_share, 3)}
+    return Frame(
+        frame_id,
+        np.ascontiguousarray(rgb),
+        depth_m,
+        mask,
+        camera,
+        scene_id=scene_id,
+        split=split,
+        source=source,
+        extra=extra,
+    )
+
+
+def _write_all(out, frames: Iterable[tuple[str, object]], report: ImportReport, name: str, progress: bool) -> None:
+    writer = DatasetWriter(out, name=name, description="imported recording")
+    for frame_id, item in tqdm(frames, desc="import", unit="frame", disable=not progress):
+        if isinstance(item, Frame):
+            writer.write(item)
+            report.written += 1
+        else:
+            report.skipped[str(item)] += 1
+            log.info("skipped %s: %s", frame_id, item)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Folders
+
+
+def _read_list(path: Path) -> list[tuple[float, str]]:
+    """A TUM list file: ``timestamp filename`` per line, ``#`` comments."""
+    entries = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip() or line.startswith("#"):
+            continue
+        parts = line.split()
+        try:
+            entries.append((float(parts[0]), parts[1]))
+        except (ValueError, IndexError):
+            raise DatasetError(f"{path}:{number}: expected 'timestamp filename', got {line!r}") from None
+    return entries
+
+
+def folder_pairs(src: Path, sync_tolerance_s: float) -> Iterator[tuple[str, Path | None, Path | None, str]]:
+    """(frame id, colour path, depth path, skip reason) of a TUM-style or plain-pairs folder.
+
+    TUM style: ``rgb.txt`` and ``depth.txt`` list timestamped files, paired by the nearest timestamp.
+    Plain pairs: ``rgb/<name>.png|jpg`` and ``depth/<name>.png`` with the same names.
+    """
+    if (src / "rgb.txt").is_file() and (src / "depth.txt").is_file():
+        depths = _read_list(src / "depth.txt")
+        stamps = [t for t, _ in depths]
+        for t, name in _read_list(src / "rgb.txt"):
+            i = bisect.bisect_left(stamps, t)
+            near = min((j for j in (i - 1, i) if 0 <= j < len(depths)), key=lambda j: abs(stamps[j] - t), default=None)
+            frame_id = f"t{t:.6f}".replace(".", "_")
+            if near is None or abs(stamps[near] - t) > sync_tolerance_s:
+                yield frame_id, None, None, f"no depth image within {sync_tolerance_s} s"
+            else:
+                yield frame_id, src / name, src / depths[near][1], ""
+        return
+    if (src / "rgb").is_dir() and (src / "depth").is_dir():
+        depth_files = {p.stem: p for p in (src / "depth").iterdir() if p.suffix.lower() == ".png"}
+        for colour in sorted(p for p in (src / "rgb").iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg")):
+            depth = depth_files.get(colour.stem)
+            yield colour.stem, colour, depth, "" if depth else "no depth image with the same name"
+        return
+    raise DatasetError(f"{src}: neither a TUM-style folder (rgb.txt, depth.txt) nor plain pairs (rgb/, depth/)")
+
+
+def import_folder(
+    src: str | os.PathLike,
+    out: str | os.PathLike,
+    calibration: str | os.PathLike,
+    *,
+    scene_id: str = "",
+    split: str = "train",
+    sync_tolerance_s: float = 0.02,
+    progress: bool = True,
+) -> ImportReport:
+    """Import a folder of colour and depth images with a calibration YAML (:class:`RecordingCalibration`)."""
+    src = Path(src)
+    calib = load_yaml(RecordingCalibration, calibration)
+    camera = CalibratedCamera(calib.intrinsics, calib.mount)
+    scene_id = scene_id or src.name
+
+    def frames():
+        for frame_id, colour, depth, reason in folder_pairs(src, sync_tolerance_s):
+            if reason:
+                yield frame_id, reason
+                continue
+            rgb = cv2.imread(str(colour), cv2.IMREAD_COLOR)
+            raw = cv2.imread(str(depth), cv2.IMREAD_UNCHANGED)
+            if rgb is None:
+                yield frame_id, f"unreadable colour image ({colour.suffix})"
+                continue
+            if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
+                yield frame_id, "depth is not a readable 16-bit single-channel PNG"
+                continue
+            try:
+                yield (
+                    frame_id,
+                    _frame(
+                        cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB),
+                        raw.astype(np.float32) / calib.depth_scale,
+                        camera,
+                        calib.distortion,
+                        frame_id,
+                        scene_id,
+                        split,
+                        f"folder:{src.name}",
+                        {"colour": colour.name, "depth": depth.name},
+                    ),
+                )
+            except _Skip as exc:
+                yield frame_id, str(exc)
+
+    report = ImportReport()
+    _write_all(out, frames(), report, src.name, progress)
+    return report
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Bags
+
+COLOUR_ENCODINGS = {
+    "rgb8": None,
+    "bgr8": cv2.COLOR_BGR2RGB,
+    "rgba8": cv2.COLOR_RGBA2RGB,
+    "bgra8": cv2.COLOR_BGRA2RGB,
+    "mono8": cv2.COLOR_GRAY2RGB,
+}
+DEPTH_ENCODINGS = {"16UC1": (np.uint16, 1000.0), "mono16": (np.uint16, 1000.0), "32FC1": (np.float32, 1.0)}
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def decode_colour(msg, msgtype: str) -> np.ndarray:
+    """sensor_msgs Image or CompressedImage -> (H, W, 3) uint8 RGB."""
+    if msgtype.endswith("CompressedImage"):
+        image = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+        if image is None:
+            raise _Skip(f"undecodable compressed colour image (format {msg.format!r})")
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    if msg.encoding not in COLOUR_ENCODINGS:
+        raise _Skip(f"unsupported colour encoding {msg.encoding!r} (use one of {sorted(COLOUR_ENCODINGS)})")
+    channels = {"mono8": 1, "rgba8": 4, "bgra8": 4}.get(msg.encoding, 3)
+    data = np.frombuffer(bytes(msg.data), np.uint8)
+    if len(data) != msg.step * msg.height or msg.step < msg.width * channels:
+        raise _Skip(f"colour image data of {len(data)} bytes does not fit {msg.width}x{msg.height} {msg.encoding}")
+    image = data.reshape(msg.height, msg.step)[:, : msg.width * channels].reshape(msg.height, msg.width, channels)
+    if channels == 1:
+        image = image[..., 0]
+    code = COLOUR_ENCODINGS[msg.encoding]
+    return np.ascontiguousarray(image) if code is None else cv2.cvtColor(image, code)
+
+
+def decode_depth(msg) -> np.ndarray:
+    """sensor_msgs Image with 16UC1 (mm) or 32FC1 (m) depth -> (H, W) float32 metres."""
+    if msg.encoding not in DEPTH_ENCODINGS:
+        raise _Skip(f"unsupported depth encoding {msg.encoding!r} (use 16UC1 millimetres or 32FC1 metres)")
+    dtype, per_metre = DEPTH_ENCODINGS[msg.encoding]
+    dtype = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
+    data = np.frombuffer(bytes(msg.data), np.uint8)
+    if len(data) != msg.step * msg.height:
+        raise _Skip(f"depth image data of {len(data)} bytes does not fit {msg.width}x{msg.height} {msg.encoding}")
+    rows = data.reshape(msg.height, msg.step)[:, : msg.width * dtype.itemsize]
+    return (rows.copy().view(dtype).astype(np.float32) / np.float32(per_metre)).reshape(msg.height, msg.width)
+
+
+def _roll_pitch(q) -> tuple[float, float]:
+    """REP-103 roll and pitch of a quaternion (x, y, z, w)."""
+    x, y, z, w = q.x, q.y, q.z, q.w
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    return roll, pitch
+
+
+def import_bag(
+    bag: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    rgb_topic: str,
+    depth_topic: str,
+    info_topic: str,
+    mount: CameraMount,
+    imu_topic: str | None = None,
+    scene_id: str = "",
+    split: str = "train",
+    sync_tolerance_s: float = 0.02,
+    progress: bool = True,
+) -> ImportReport:
+    """Import a rosbag2 (MCAP or sqlite3) with colour, depth, CameraInfo and optionally Imu topics.
+
+    Args:
+        mount: camera height, forward offset and nominal attitude; with ``imu_topic`` each frame's pitch and
+            roll become the nominal ones plus the IMU's (the IMU is taken to be level when the robot is).
+
+    Raises:
+        DatasetError: an unreadable bag, a missing topic (the message lists the bag's topics), or no
+            CameraInfo message.
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    bag = Path(bag)
+    typestore = get_typestore(Stores.ROS2_HUMBLE)
+    try:
+        reader = AnyReader([bag], default_typestore=typestore)
+        reader.open()
+    except Exception as exc:  # rosbags raises several types for unreadable bags
+        raise DatasetError(f"{bag}: cannot read bag ({exc})") from None
+    try:
+        topics = {c.topic: c for c in reader.connections}
+        wanted = [t for t in (rgb_topic, depth_topic, info_topic, imu_topic) if t]
+        missing = [t for t in wanted if t not in topics]
+        if missing:
+            raise DatasetError(f"{bag}: no topic(s) {missing}; the bag has {sorted(topics)}")
+        info = next((reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages([topics[info_topic]])), None)
+        if info is None:
+            raise DatasetError(f"{bag}: no CameraInfo message on {info_topic}")
+        intrinsics = PinholeCamera.from_matrix(np.reshape(info.k, (3, 3)), int(info.width), int(info.height))
+        distortion = (
+            tuple(float(c) for c in info.d) if info.distortion_model in ("plumb_bob", "rational_polynomial") else ()
+        )
+        imu_stamps, imu_rp = [], []
+        if imu_topic:
+            for c, _, raw in reader.messages([topics[imu_topic]]):
+                msg = reader.deserialize(raw, c.msgtype)
+                imu_stamps.append(_stamp(msg))
+                imu_rp.append(_roll_pitch(msg.orientation))
+        frames = _bag_frames(
+            reader,
+            topics[rgb_topic],
+            topics[depth_topic],
+            intrinsics,
+            distortion,
+            mount,
+            imu_stamps,
+            imu_rp,
+            sync_tolerance_s,
+            scene_id or bag.stem,
+            split,
+            f"bag:{bag.name}",
+        )
+        report = ImportReport()
+        _write_all(out, frames, report, bag.stem, progress)
+        return report
+    finally:
+        reader.close()
+
+
+def _bag_frames(
+    reader, rgb_conn, depth_conn, intrinsics, distortion, mount, imu_stamps, imu_rp, tol, scene_id, split, source
+) -> Iterator[tuple[str, object]]:
+    """Pair colour and depth messages streaming (both arrive in time order) and build frames."""
+    pending: deque = deque()  # colour (stamp, msg, msgtype) waiting for depth
+    depths: deque = deque()  # recent depth (stamp, msg)
+
+    def resolve(stamp, msg, msgtype):
+        frame_id = f"t{stamp:.6f}".replace(".", "_")
+        best = min(depths, key=lambda d: abs(d[0] - stamp), default=None)
+        if best is None or abs(best[0] - stamp) > tol:
+            return frame_id, f"no depth image within {tol} s"
+        try:
+            cam_mount = mount
+            if imu_stamps:
+                i = min(range(len(imu_stamps)), key=lambda j: abs(imu_stamps[j] - stamp))
+                roll, pitch = imu_rp[i]
+                if not (math.isfinite(roll) and math.isfinite(pitch)):
+                    raise _Skip("non-finite IMU orientation")
+                cam_mount = CameraMount(mount.z_cam, mount.x_cam, mount.pitch + pitch, mount.roll + roll)
+            rgb = decode_colour(msg, msgtype)
+            depth = decode_depth(best[1])
+            return frame_id, _frame(
+                rgb,
+                depth,
+                CalibratedCamera(intrinsics, cam_mount),
+                distortion,
+                frame_id,
+                scene_id,
+                split,
+                source,
+                {"stamp": stamp, "depth_dt": best[0] - stamp},
+            )
+        except _Skip as exc:
+            return frame_id, str(exc)
+
+    for conn, _, raw in reader.messages([rgb_conn, depth_conn]):
+        msg = reader.deserialize(raw, conn.msgtype)
+        stamp = _stamp(msg)
+        if conn.id == depth_conn.id:
+            depths.append((stamp, msg))
+            while pending and pending[0][0] + tol < stamp:
+                yield resolve(*pending.popleft())
+            while len(depths) > 1 and pending and depths[1][0] < pending[0][0] - tol:
+                depths.popleft()
+            while len(depths) > 64:
+                depths.popleft()
+        else:
+            pending.append((stamp, msg, conn.msgtype))
+    while pending:
+        yield resolve(*pending.popleft())
