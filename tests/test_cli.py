@@ -5,13 +5,17 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import cv2
 import numpy as np
 import pytest
+import yaml
 
 from agninav.cli import build_parser, main
+from agninav.config import to_dict
+from agninav.data.format import Dataset, depth_to_millimetres
 from agninav.data.labelfile import load_labels
 
-COMMANDS = ("robots", "labels", "sample", "demo")
+COMMANDS = ("robots", "labels", "sample", "synth", "import", "demo")
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -87,3 +91,76 @@ def test_parser_has_no_undocumented_options():
     for name, p in sub.choices.items():
         for action in p._actions:
             assert action.help, f"{name} {action.option_strings or action.dest} has no help"
+
+
+def test_synth_stats_and_import_from_the_command_line(tmp_path, capsys):
+    data = tmp_path / "synth"
+    argv = [
+        "synth",
+        "--out",
+        str(data),
+        "--scenes",
+        "2",
+        "--frames-per-scene",
+        "3",
+        "--width",
+        "48",
+        "--height",
+        "36",
+        "--workers",
+        "1",
+        "-q",
+    ]
+    assert main(argv) == 0
+    assert "6 frames (6 written now" in capsys.readouterr().out
+    assert main(argv) == 0
+    assert "(0 written now, 6 already there)" in capsys.readouterr().out
+    assert main(["synth", "stats", str(data), "-q", "--per-height", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "| overhanging |" in out and "| 0.42 |" in out
+    assert (data / "contact_sheet.png").stat().st_size > 10_000
+    assert main(["synth", "--out", str(data), "--camera-heights", "0.05"]) == 2
+    assert "camera height 0.05 m is impossible" in capsys.readouterr().err
+    # A synthetic dataset's colour and depth, laid out as plain pairs, import like a real recording.
+    src = tmp_path / "rec"
+    (src / "rgb").mkdir(parents=True)
+    (src / "depth").mkdir()
+    frame = Dataset(data).frame(Dataset(data).frame_ids[0])
+    cv2.imwrite(str(src / "rgb" / "a.png"), cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(src / "depth" / "a.png"), depth_to_millimetres(frame.depth))
+    (tmp_path / "calib.yaml").write_text(yaml.safe_dump(to_dict(frame.camera)))
+    assert (
+        main(
+            [
+                "import",
+                "folder",
+                str(src),
+                "--calibration",
+                str(tmp_path / "calib.yaml"),
+                "--out",
+                str(tmp_path / "imported"),
+                "-q",
+            ]
+        )
+        == 0
+    )
+    assert "imported 1 frames" in capsys.readouterr().out
+    assert (
+        main(
+            [
+                "import",
+                "bag",
+                str(tmp_path / "nowhere"),
+                "--rgb-topic",
+                "a",
+                "--depth-topic",
+                "b",
+                "--info-topic",
+                "c",
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 2
+    )
+    assert "give --robot NAME|FILE or --z-cam" in capsys.readouterr().err

@@ -184,7 +184,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     lines = run_demo(args.out, seed=args.seed)
     print("\n".join(lines))
-    print(f"\noutputs in {args.out}/ (dataset/, pictures/, labels_h0.42.npz)")
+    print(f"\noutputs in {args.out}/ (dataset/, pictures/, labels_h0.42.npz, synth/)")
     return 0
 
 

@@ -1,8 +1,12 @@
 """``agninav demo``: the most complete pipeline that exists so far, on built-in data.
 
-Renders the built-in sample room from the camera of every built-in robot (DMR1-DMR5), labels each frame
-with that robot's H_max (column-min) and with the center-row baseline, and writes the label files and
-pictures. The closed-loop demo replaces this once perception and planning exist.
+1. Renders the built-in sample room from the camera of every built-in robot (DMR1-DMR5), labels each frame
+   with that robot's H_max (column-min) and with the center-row baseline, and writes label files and
+   pictures.
+2. Generates a small synthetic dataset of procedural scenes with MuJoCo and writes its statistics table
+   and contact sheet.
+
+The closed-loop demo replaces this once perception and planning exist.
 """
 
 from __future__ import annotations
@@ -79,4 +83,21 @@ def run_demo(out: str | os.PathLike, seed: int = 0) -> list[str]:
         "dmr5 camera, H_max of dmr1: column-min",
     )
     label_dataset(dataset, LabelJob(h_max=0.42), out / "labels_h0.42.npz", progress=False)
+    lines += ["", *synthetic_demo(out / "synth", seed=seed)]
     return lines
+
+
+def synthetic_demo(out: Path, seed: int = 0) -> list[str]:
+    """A 4-scene synthetic dataset with its statistics table and contact sheet."""
+    from agninav.data.stats import dataset_stats
+    from agninav.sim.synth import SynthConfig, synthesize
+    from agninav.viz import contact_sheet
+
+    synthesize(SynthConfig(out=str(out), scenes=4, frames_per_scene=3, seed=seed), progress=False)
+    synthetic = Dataset(out)
+    contact_sheet(out / "contact_sheet.png", [synthetic.frame(f) for f in synthetic.frame_ids[::2]])
+    return [
+        f"Synthetic dataset {out} ({len(synthetic)} frames), contact sheet {out / 'contact_sheet.png'}:",
+        "",
+        dataset_stats(synthetic, progress=False).table(),
+    ]
