@@ -178,3 +178,14 @@ def test_bad_synth_options_are_clear_errors():
         SynthConfig(out="x", camera_heights=(0.05,))
     with pytest.raises(ConfigError, match="unknown \\['castle'\\]"):
         SynthConfig(out="x", layouts=("room", "castle"))
+
+
+def test_a_missing_gl_back_end_names_what_to_install():
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    code = "from agninav.sim.render import SceneRenderer; SceneRenderer(32, 32)"
+    result = subprocess.run(
+        [sys.executable, "-c", code], env={**env, "MUJOCO_GL": "glx"}, capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode != 0
+    assert "RenderError" in result.stderr and "MUJOCO_GL=glx" in result.stderr
+    assert "libegl1 libopengl0 libgl1-mesa-dri" in result.stderr

@@ -29,6 +29,7 @@ from agninav.sim.textures import texture_png
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 GL_PACKAGES = {"egl": "libegl1 libopengl0 libgl1-mesa-dri", "osmesa": "libosmesa6"}
+"""Debian packages each headless MUJOCO_GL back-end needs (glx needs an X display instead)."""
 SEGMENT_NONE, SEGMENT_FLOOR = 0, 1
 """Segment image values: 0 nothing, 1 floor, 2 + i primitive i of the scene."""
 _HIDDEN_Z = -50.0  # unused slots sit below the floor, which hides them
