@@ -1,0 +1,234 @@
+"""DRL-DCLP: the dimension-configurable SAC local planner (stable-baselines3 with a PointNet extractor).
+
+Each scan bin becomes a point (sin a, cos a, 1/(d - beta), L1, L2, W/2) with a trainable beta in (0, r_min);
+shared point-wise layers (6-16-32-64, applied to every bin; the paper's public code uses 32-64-128, 4x
+the compute of what trains in hours on two CPU cores) and max pooling give a footprint-aware obstacle
+feature, joined with the goal (distance, sin and cos of its bearing), the current (v, w) relative to the
+limits, and the limits themselves. SB3's SAC puts its actor and twin critics (MLPs) on top. One policy
+serves every footprint and limit set.
+
+:class:`DclpPlanner` is the deployment interface, shared with the DWA baseline:
+``act(scan, goal, velocity, footprint, limits) -> (v, w)``, with the safety rules of ``docs/planner.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import SAC
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+from torch import nn
+
+from agninav.errors import InputError
+from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, observation_bounds
+from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
+from agninav.scan import PLANNER_BINS
+
+log = logging.getLogger(__name__)
+
+
+class DclpFeatures(BaseFeaturesExtractor):
+    """PointNet-style footprint-aware scan encoder plus goal, velocity and limits (paper III-C)."""
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Box,
+        bin_angles: list[float],
+        range_min: float = 0.1,
+        range_max: float = 5.0,
+        widths: tuple[int, ...] = (16, 32, 64),
+    ) -> None:
+        super().__init__(observation_space, features_dim=widths[-1] + 3 + 2 + 4)
+        angles = torch.as_tensor(bin_angles, dtype=torch.float32)
+        self.register_buffer("sin_a", torch.sin(angles))
+        self.register_buffer("cos_a", torch.cos(angles))
+        self.range_min, self.range_max = range_min, range_max
+        self.beta_logit = nn.Parameter(torch.zeros(()))
+        layers, width = [], 6
+        for out in widths:  # shared point-wise layers: a Linear on the last axis is a 1x1 convolution
+            layers += [nn.Linear(width, out), nn.ReLU()]
+            width = out
+        self.points = nn.Sequential(*layers)
+        self.register_buffer("limit_scale", torch.tensor([V_RANGE[1], W_RANGE[1], A_RANGE[1], ALPHA_RANGE[1]]))
+
+    @property
+    def beta(self) -> torch.Tensor:
+        """The trainable offset beta in (0, range_min), metres."""
+        return self.range_min * torch.sigmoid(self.beta_logit)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        scan = obs[:, OBS["scan"]].clamp(self.range_min, self.range_max)
+        footprint, goal = obs[:, OBS["footprint"]], obs[:, OBS["goal"]]
+        velocity, limits = obs[:, OBS["velocity"]], obs[:, OBS["limits"]]
+        b, k = scan.shape
+        points = torch.stack(
+            [
+                self.sin_a.expand(b, k),
+                self.cos_a.expand(b, k),
+                1.0 / (scan - self.beta),
+                *(footprint[:, i : i + 1].expand(b, k) for i in range(3)),
+            ],
+            dim=2,
+        )
+        obstacle = self.points(points).max(dim=1).values
+        goal_n = torch.cat([torch.log1p(goal[:, :1]), goal[:, 1:]], dim=1)
+        velocity_n = velocity / limits[:, :2]
+        return torch.cat([obstacle, goal_n, velocity_n, limits / self.limit_scale], dim=1)
+
+
+class SB3BatchedEnv(VecEnv):
+    """:class:`BatchedNavEnv` as a stable-baselines3 VecEnv (the whole batch steps in numpy at once)."""
+
+    def __init__(self, env: BatchedNavEnv) -> None:
+        self.env = env
+        low, high = observation_bounds(env.config)
+        super().__init__(
+            env.n, gym.spaces.Box(low, high, dtype=np.float32), gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        )
+        self._actions = np.zeros((env.n, 2), np.float32)
+
+    def reset(self):
+        return self.env.reset()
+
+    def step_async(self, actions) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        obs, reward, terminated, truncated, infos = self.env.step(self._actions)
+        for i in np.flatnonzero(truncated):
+            infos[i]["TimeLimit.truncated"] = True
+        return obs, reward, terminated | truncated, infos
+
+    def close(self) -> None:
+        return None
+
+    def get_attr(self, attr_name, indices=None):
+        return [getattr(self.env, attr_name)] * self.num_envs
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        setattr(self.env, attr_name, value)
+
+    def env_method(self, method_name, *args, indices=None, **kwargs):
+        return [getattr(self.env, method_name)(*args, **kwargs)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * self.num_envs
+
+
+def make_sac(env: VecEnv, config: EnvConfig, *, seed: int, tensorboard_log: str | None = None, **sac_kwargs) -> SAC:
+    """SAC with the DRL-DCLP extractor (separate extractors for actor and critics, SB3's default)."""
+    policy_kwargs = {
+        "features_extractor_class": DclpFeatures,
+        "features_extractor_kwargs": {
+            "bin_angles": config.bin_angles().tolist(),
+            "range_min": config.range_min,
+            "range_max": config.range_max,
+        },
+        "net_arch": [256, 256],
+    }
+    defaults = {
+        "learning_rate": 3e-4,
+        "buffer_size": 300_000,
+        "batch_size": 128,
+        "gamma": 0.99,
+        "tau": 0.005,
+        "learning_starts": 2_000,
+        "train_freq": 1,
+        "gradient_steps": 1,
+    }
+    return SAC(
+        "MlpPolicy",
+        env,
+        policy_kwargs=policy_kwargs,
+        seed=seed,
+        tensorboard_log=tensorboard_log,
+        device="cpu",
+        verbose=0,
+        **{**defaults, **sac_kwargs},
+    )
+
+
+class DclpPlanner:
+    """A trained DRL-DCLP policy for deployment: one robot, one command per call.
+
+    Safety rules (``docs/planner.md``): the scan must have 64 bins; +inf (free) and NaN (unknown) bins
+    read as range_max and -inf (too close) as range_min; an all-NaN scan (no perception) stops the robot; a
+    non-finite goal is an error; a footprint or limits outside the trained range are clamped for the
+    network with a warning; the command always respects the robot's own limits and acceleration window.
+    """
+
+    def __init__(self, model: SAC, config: EnvConfig) -> None:
+        self.model, self.config = model, config
+        self._warned: set[str] = set()
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, config: EnvConfig) -> DclpPlanner:
+        """Load a policy saved by ``agninav planner train`` (SB3 zip)."""
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"{path}: no such policy file")
+        return cls(SAC.load(path, device="cpu"), config)
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            log.warning(message)
+
+    def observation(self, scan, goal, velocity, footprint, limits) -> np.ndarray:
+        """The network input for one robot (see :meth:`act` for the arguments)."""
+        c = self.config
+        scan = np.asarray(scan, dtype=np.float64)
+        if scan.shape != (PLANNER_BINS,):
+            raise InputError(f"scan has shape {scan.shape}: the planner takes {PLANNER_BINS} bins")
+        goal = np.asarray(goal, dtype=np.float64)
+        if goal.shape != (2,) or not np.isfinite(goal).all():
+            raise InputError(f"goal = {goal.tolist()}: must be a finite (x, y) in the base frame, metres")
+        scan = np.where(np.isnan(scan) | (scan == np.inf), c.range_max, np.where(scan == -np.inf, c.range_min, scan))
+        scan = np.clip(scan, c.range_min, c.range_max)
+        fp = np.asarray(footprint, dtype=np.float64)
+        fp_net = np.clip(fp, MIN_SIDE_M / 4, MAX_SIDE_M)
+        if not np.allclose(fp, fp_net):
+            self._warn_once("footprint", f"footprint {fp.tolist()} outside the trained range: clamped for the policy")
+        lim = np.asarray(limits, dtype=np.float64)
+        lo = [V_RANGE[0], W_RANGE[0], A_RANGE[0], ALPHA_RANGE[0]]
+        hi = [V_RANGE[1], W_RANGE[1], A_RANGE[1], ALPHA_RANGE[1]]
+        lim_net = np.clip(lim, lo, hi)
+        if not np.allclose(lim, lim_net):
+            self._warn_once("limits", f"limits {lim.tolist()} outside the trained range: clamped for the policy")
+        distance = float(np.linalg.norm(goal))
+        bearing = math.atan2(goal[1], goal[0])
+        vel = np.clip(np.nan_to_num(np.asarray(velocity, dtype=np.float64)), [0.0, -lim_net[1]], lim_net[:2])
+        return np.concatenate([scan, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]).astype(
+            np.float32
+        )
+
+    def act(self, scan, goal, velocity, footprint, limits) -> tuple[float, float]:
+        """Command (v, w) in m/s and rad/s.
+
+        Args:
+            scan: (64,) planner scan, metres (REP-117 values allowed).
+            goal: (2,) goal in the base frame, metres.
+            velocity: (2,) current (v, w).
+            footprint: (L1, L2, W/2), metres.
+            limits: (v_max, w_max, a_max, alpha_max) of the robot.
+        """
+        if np.isnan(np.asarray(scan, dtype=np.float64)).all():
+            self._warn_once("blind", "scan is all NaN (no perception): stopping")
+            return 0.0, 0.0
+        obs = self.observation(scan, goal, velocity, footprint, limits)
+        action, _ = self.model.predict(obs[None], deterministic=True)
+        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
+        v = (float(action[0, 0]) + 1) / 2 * v_max
+        w = float(action[0, 1]) * w_max
+        v0, w0 = (float(x) for x in np.nan_to_num(np.asarray(velocity, dtype=np.float64)))
+        dt = self.config.dt
+        v = min(max(v, v0 - a_max * dt, 0.0), v0 + a_max * dt, v_max)
+        w = min(max(w, w0 - alpha_max * dt, -w_max), w0 + alpha_max * dt, w_max)
+        return v, w

@@ -1,0 +1,104 @@
+"""A footprint-aware Dynamic Window Approach, the classical baseline of DRL-DCLP.
+
+Velocity samples inside the acceleration-limited window, constant-command rollouts of ``horizon_s``, a
+rollout rejected when any scan point falls inside the footprint rectangle (plus ``margin_m``) at any pose,
+and score = heading toward the goal + progress + clearance + speed. When every sample is rejected the
+planner stops. Same interface as the learned policy: ``act(scan, goal, velocity, footprint, limits)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DWAConfig:
+    """Weights and sampling of the window."""
+
+    horizon_s: float = 1.5
+    dt: float = 0.1
+    """Control period (the window spans one period of acceleration) and rollout step, s."""
+    v_samples: int = 7
+    w_samples: int = 15
+    margin_m: float = 0.05
+    heading_weight: float = 1.0
+    progress_weight: float = 1.0
+    clearance_weight: float = 0.4
+    speed_weight: float = 0.2
+    clearance_cap_m: float = 1.0
+
+
+class DWAPlanner:
+    """Footprint-aware DWA over the planner's 64-bin scan.
+
+    Args:
+        bin_angles: (64,) bin-centre angles in the base frame, radians.
+        range_max: ranges at or beyond it are no obstacle, metres.
+    """
+
+    def __init__(self, bin_angles: np.ndarray, range_max: float = 5.0, config: DWAConfig | None = None) -> None:
+        self.angles = np.asarray(bin_angles, dtype=np.float64)
+        self.range_max = range_max
+        self.config = config or DWAConfig()
+
+    def act(
+        self, scan: np.ndarray, goal: np.ndarray, velocity: np.ndarray, footprint: np.ndarray, limits: np.ndarray
+    ) -> tuple[float, float]:
+        """Command (v, w) for one robot.
+
+        Args:
+            scan: (64,) ranges, metres (non-finite or >= range_max = no obstacle).
+            goal: (2,) goal position in the base frame, metres.
+            velocity: (2,) current (v, w).
+            footprint: (L1, L2, W/2), metres.
+            limits: (v_max, w_max, a_max, alpha_max).
+        """
+        c = self.config
+        v0, w0 = float(velocity[0]), float(velocity[1])
+        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
+        vs = np.linspace(max(0.0, v0 - a_max * c.dt), min(v_max, v0 + a_max * c.dt), c.v_samples)
+        ws = np.linspace(max(-w_max, w0 - alpha_max * c.dt), min(w_max, w0 + alpha_max * c.dt), c.w_samples)
+        v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))  # (S,)
+        t = np.arange(1, round(c.horizon_s / c.dt) + 1) * c.dt  # (T,)
+        # Exact unicycle rollout from the base origin (x forward, y left).
+        yaw = w[:, None] * t[None, :]
+        straight = np.abs(w) < 1e-6
+        safe_w = np.where(straight, 1.0, w)[:, None]
+        x = np.where(straight[:, None], v[:, None] * t, v[:, None] / safe_w * np.sin(yaw))
+        y = np.where(straight[:, None], 0.0, v[:, None] / safe_w * (1 - np.cos(yaw)))
+        scan = np.asarray(scan, dtype=np.float64)
+        hit = np.isfinite(scan) & (scan < self.range_max)
+        points = np.stack([scan[hit] * np.cos(self.angles[hit]), scan[hit] * np.sin(self.angles[hit])], -1)  # (P, 2)
+        l1, l2, half_w = (float(f) + c.margin_m for f in footprint)
+        if len(points):
+            # Points in each rollout pose's frame; inside the rectangle -> reject; distance -> clearance.
+            dx = points[None, None, :, 0] - x[..., None]
+            dy = points[None, None, :, 1] - y[..., None]
+            cy, sy = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+            px, py = cy * dx + sy * dy, -sy * dx + cy * dy
+            outside_x = np.maximum(np.maximum(px - l1, -l2 - px), 0.0)
+            outside_y = np.maximum(np.abs(py) - half_w, 0.0)
+            distance = np.hypot(outside_x, outside_y)  # (S, T, P), 0 inside
+            collides = (distance <= 0.0).any(axis=(1, 2))
+            clearance = np.minimum(distance.min(axis=(1, 2)), c.clearance_cap_m)
+        else:
+            collides = np.zeros(len(v), bool)
+            clearance = np.full(len(v), c.clearance_cap_m)
+        if collides.all():
+            return 0.0, 0.0
+        end = np.stack([x[:, -1], y[:, -1]], -1)
+        to_goal = np.asarray(goal, dtype=np.float64)[None] - end
+        bearing = np.arctan2(to_goal[:, 1], to_goal[:, 0]) - yaw[:, -1]
+        heading = np.cos(bearing)
+        progress = (np.linalg.norm(goal) - np.linalg.norm(to_goal, axis=1)) / max(v_max * c.horizon_s, 1e-6)
+        score = (
+            c.heading_weight * heading
+            + c.progress_weight * progress
+            + c.clearance_weight * clearance
+            + c.speed_weight * v / max(v_max, 1e-6)
+        )
+        score[collides] = -np.inf
+        best = int(np.argmax(score))
+        return float(v[best]), float(w[best])

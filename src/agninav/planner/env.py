@@ -1,0 +1,265 @@
+"""The planner's training world: a batched 2D navigation environment (numpy) and its Gymnasium form.
+
+Per episode a robot gets a random footprint (L1, L2, W/2) and limits (v_max, w_max, a_max, alpha_max)
+(:mod:`agninav.planner.sampling`) in a random world (:mod:`agninav.planner.world`). Control runs at 10 Hz
+with unicycle kinematics; commanded speeds are limited by the accelerations as a real base would. The
+robot sees K = 64 range bins over the camera's horizontal field of view (default 80 deg, the built-in
+profiles' cameras; 360 deg optional) from its base origin, with range noise, clipped to [r_min, r_max].
+
+Outcomes (DESIGN.md section 5): success when the footprint centre is within 0.3 m of the goal; collision
+when an obstacle meets the footprint rectangle; timeout after 500 steps. Reward: 2 x progress toward the
+goal, +10 on success, -10 on collision (paper: c1 = 2, r_s = 10, r_c = -10).
+
+Observation (float32, see :data:`OBS`): 64 ranges (m) | L1, L2, W/2 (m) | goal distance (m), sin and cos of
+its bearing | v (m/s), w (rad/s) | v_max, w_max, a_max, alpha_max. Action in [-1, 1]^2: forward speed
+(a0 + 1) / 2 * v_max (the camera sees only ahead, so the planner does not reverse) and yaw rate a1 * w_max.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+from agninav.planner.sampling import (
+    A_RANGE,
+    ALPHA_RANGE,
+    MAX_SIDE_M,
+    V_RANGE,
+    W_RANGE,
+    Curriculum,
+    sample_footprint,
+    sample_limits,
+)
+from agninav.planner.world import WorldBatch, footprint_collides, random_world, ray_cast, start_and_goal
+from agninav.scan import PLANNER_BINS
+
+OBS = {
+    "scan": slice(0, 64),
+    "footprint": slice(64, 67),
+    "goal": slice(67, 70),
+    "velocity": slice(70, 72),
+    "limits": slice(72, 76),
+}
+"""Named slices of the observation vector."""
+OBS_SIZE = 76
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Options of the training world."""
+
+    fov_deg: float = 80.0
+    """Horizontal field of view of the scan, degrees (360 = all around)."""
+    bins: int = PLANNER_BINS
+    range_min: float = 0.1
+    range_max: float = 5.0
+    range_noise_m: float = 0.02
+    """Standard deviation of Gaussian range noise."""
+    dt: float = 0.1
+    max_steps: int = 500
+    success_radius: float = 0.3
+    progress_weight: float = 2.0
+    success_reward: float = 10.0
+    collision_reward: float = -10.0
+
+    def __post_init__(self) -> None:
+        if not 10.0 <= self.fov_deg <= 360.0:
+            raise ValueError(f"fov_deg = {self.fov_deg}: must be in [10, 360]")
+        if self.bins != PLANNER_BINS:
+            raise ValueError(f"bins = {self.bins}: the planner scan has {PLANNER_BINS} bins")
+
+    def bin_angles(self) -> np.ndarray:
+        """(64,) bin-centre angles relative to the heading, radians (REP-103, increasing)."""
+        fov = math.radians(self.fov_deg)
+        edges = (
+            np.linspace(-fov / 2, fov / 2, self.bins + 1)
+            if self.fov_deg < 360
+            else np.linspace(-math.pi, math.pi, self.bins + 1)
+        )
+        return ((edges[:-1] + edges[1:]) / 2).astype(np.float32)
+
+
+def observation_bounds(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of every observation entry."""
+    low = np.concatenate(
+        [
+            np.full(64, config.range_min),
+            [0.0, 0.0, 0.0],
+            [0.0, -1.0, -1.0],
+            [0.0, -W_RANGE[1]],
+            [V_RANGE[0], W_RANGE[0], A_RANGE[0], ALPHA_RANGE[0]],
+        ]
+    )
+    high = np.concatenate(
+        [
+            np.full(64, config.range_max),
+            [MAX_SIDE_M] * 3,
+            [50.0, 1.0, 1.0],
+            [V_RANGE[1], W_RANGE[1]],
+            [V_RANGE[1], W_RANGE[1], A_RANGE[1], ALPHA_RANGE[1]],
+        ]
+    )
+    return low.astype(np.float32), high.astype(np.float32)
+
+
+class BatchedNavEnv:
+    """N independent episodes stepped together; finished ones reset automatically.
+
+    ``step`` returns (obs, reward, terminated, truncated, infos) with the arrays of all N episodes; for an
+    episode that ended, ``infos[i]`` holds ``terminal_observation`` and ``outcome`` (success, collision,
+    timeout), and ``obs[i]`` is already the first observation of the next episode.
+    """
+
+    def __init__(
+        self, n: int, config: EnvConfig | None = None, *, seed: int = 0, curriculum: Curriculum | None = None
+    ) -> None:
+        self.n, self.config = n, config or EnvConfig()
+        self.curriculum = curriculum or Curriculum(stage=len(Curriculum().stages) - 1)
+        self.rng = np.random.default_rng(seed)
+        self.world = WorldBatch.empty(n)
+        self.angles = self.config.bin_angles()
+        self.pose = np.zeros((n, 3), np.float32)
+        self.velocity = np.zeros((n, 2), np.float32)
+        self.goal = np.zeros((n, 2), np.float32)
+        self.footprint = np.zeros((n, 3), np.float32)
+        self.limits = np.zeros((n, 4), np.float32)
+        self.steps = np.zeros(n, np.int64)
+        self.group = np.zeros(n, np.int64)
+        self.difficulty = np.zeros(n, np.int64)
+        self.fixed_episodes: list[tuple] | None = None
+
+    # --- episodes ---------------------------------------------------------------------------------------
+
+    def _new_episode(self, i: int, spec: tuple | None = None) -> None:
+        rng = self.rng if spec is None else np.random.default_rng(spec[0])
+        group, difficulty = self.curriculum.sample(rng) if spec is None else spec[1:3]
+        footprint = sample_footprint(rng, group)
+        limits = sample_limits(rng)
+        rects, circles, half = random_world(rng, difficulty)
+        radius = float(math.hypot(max(footprint[0], footprint[1]), footprint[2]))
+        start, goal = start_and_goal(rng, rects, circles, half, radius, difficulty)
+        self.world.set_world(i, rects, circles)
+        heading = math.atan2(goal[1] - start[1], goal[0] - start[0]) + rng.uniform(-math.pi / 2, math.pi / 2)
+        self.pose[i] = (start[0], start[1], heading)
+        self.goal[i] = goal
+        self.velocity[i] = 0.0
+        self.footprint[i], self.limits[i] = footprint, limits
+        self.steps[i], self.group[i], self.difficulty[i] = 0, group, difficulty
+
+    def reset(self, episodes: list[tuple] | None = None) -> np.ndarray:
+        """Start N new episodes; with ``episodes`` (seed, group, difficulty) per slot, a fixed test set."""
+        if episodes is not None and len(episodes) != self.n:
+            raise ValueError(f"{len(episodes)} episode specs for {self.n} environments")
+        for i in range(self.n):
+            self._new_episode(i, None if episodes is None else episodes[i])
+        return self.observe()
+
+    # --- observation ------------------------------------------------------------------------------------
+
+    def scan(self) -> np.ndarray:
+        """(N, 64) ranges in metres, noisy, clipped to [range_min, range_max]."""
+        c = self.config
+        world_angles = self.pose[:, 2:3] + self.angles[None, :]
+        ranges = ray_cast(self.world, self.pose[:, :2], world_angles, c.range_max)
+        if c.range_noise_m > 0:
+            ranges = ranges + self.rng.normal(0.0, c.range_noise_m, ranges.shape).astype(np.float32)
+        return np.clip(ranges, c.range_min, c.range_max)
+
+    def goal_in_robot_frame(self) -> np.ndarray:
+        """(N, 3) distance (m), sin and cos of the goal bearing relative to the heading."""
+        delta = self.goal - self.pose[:, :2]
+        bearing = np.arctan2(delta[:, 1], delta[:, 0]) - self.pose[:, 2]
+        return np.stack([np.linalg.norm(delta, axis=1), np.sin(bearing), np.cos(bearing)], -1).astype(np.float32)
+
+    def observe(self) -> np.ndarray:
+        """(N, 76) float32 observations."""
+        return np.concatenate(
+            [self.scan(), self.footprint, self.goal_in_robot_frame(), self.velocity, self.limits], axis=1
+        )
+
+    # --- dynamics ---------------------------------------------------------------------------------------
+
+    def command(self, actions: np.ndarray) -> np.ndarray:
+        """(N, 2) commanded (v, w) from actions in [-1, 1]^2; non-finite actions command a stop."""
+        a = np.where(np.isfinite(actions), np.clip(actions, -1.0, 1.0), np.array([-1.0, 0.0], np.float32))
+        return np.stack([(a[:, 0] + 1) / 2 * self.limits[:, 0], a[:, 1] * self.limits[:, 1]], -1).astype(np.float32)
+
+    def apply(self, command: np.ndarray) -> None:
+        """Accelerate toward ``command`` (N, 2) within the limits and integrate one step."""
+        dt = self.config.dt
+        dv = np.clip(command[:, 0] - self.velocity[:, 0], -self.limits[:, 2] * dt, self.limits[:, 2] * dt)
+        dw = np.clip(command[:, 1] - self.velocity[:, 1], -self.limits[:, 3] * dt, self.limits[:, 3] * dt)
+        v = np.clip(self.velocity[:, 0] + dv, 0.0, self.limits[:, 0])
+        w = np.clip(self.velocity[:, 1] + dw, -self.limits[:, 1], self.limits[:, 1])
+        self.velocity = np.stack([v, w], -1).astype(np.float32)
+        yaw = self.pose[:, 2] + w * dt / 2  # midpoint heading
+        self.pose[:, 0] += v * np.cos(yaw) * dt
+        self.pose[:, 1] += v * np.sin(yaw) * dt
+        self.pose[:, 2] = np.arctan2(np.sin(self.pose[:, 2] + w * dt), np.cos(self.pose[:, 2] + w * dt))
+
+    def advance(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Apply one control step to every episode: (reward, success, collision, timeout), each (N,)."""
+        c = self.config
+        before = np.linalg.norm(self.goal - self.pose[:, :2], axis=1)
+        self.apply(self.command(np.asarray(actions, dtype=np.float32).reshape(self.n, 2)))
+        self.steps += 1
+        after = np.linalg.norm(self.goal - self.pose[:, :2], axis=1)
+        success = after <= c.success_radius
+        collision = footprint_collides(self.world, self.pose, self.footprint) & ~success
+        timeout = (self.steps >= c.max_steps) & ~success & ~collision
+        reward = c.progress_weight * (before - after) + c.success_reward * success + c.collision_reward * collision
+        return reward.astype(np.float32), success, collision, timeout
+
+    def step(self, actions: np.ndarray):
+        """Advance every episode one control step (see the class docstring for the return values)."""
+        reward, success, collision, timeout = self.advance(actions)
+        terminated = success | collision
+        obs = self.observe()
+        infos = [{} for _ in range(self.n)]
+        for i in np.flatnonzero(terminated | timeout):
+            outcome = "success" if success[i] else "collision" if collision[i] else "timeout"
+            infos[i] = {
+                "terminal_observation": obs[i].copy(),
+                "outcome": outcome,
+                "group": int(self.group[i]),
+                "difficulty": int(self.difficulty[i]),
+                "v_max": float(self.limits[i, 0]),
+            }
+            self._new_episode(i)
+        if (terminated | timeout).any():
+            obs = self.observe()
+        return obs, reward, terminated, timeout, infos
+
+
+class NavEnv(gym.Env):
+    """The same world as a single Gymnasium environment (``BatchedNavEnv`` with N = 1, no auto-reset)."""
+
+    metadata: ClassVar[dict] = {"render_modes": []}
+
+    def __init__(self, config: EnvConfig | None = None, curriculum: Curriculum | None = None) -> None:
+        self.config = config or EnvConfig()
+        self._curriculum = curriculum
+        self._batch = BatchedNavEnv(1, self.config, curriculum=curriculum)
+        self.observation_space = gym.spaces.Box(*observation_bounds(self.config), dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self._batch = BatchedNavEnv(1, self.config, seed=seed, curriculum=self._curriculum)
+        return self._batch.reset()[0], {}
+
+    def step(self, action):
+        reward, success, collision, timeout = self._batch.advance(np.asarray(action, dtype=np.float32))
+        outcome = "success" if success[0] else "collision" if collision[0] else "timeout" if timeout[0] else None
+        return (
+            self._batch.observe()[0],
+            float(reward[0]),
+            bool(success[0] or collision[0]),
+            bool(timeout[0]),
+            {"outcome": outcome},
+        )

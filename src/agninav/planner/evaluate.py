@@ -1,0 +1,183 @@
+"""Evaluating planners on a fixed, seeded test set: outcome tables and trajectory pictures.
+
+Any planner is a function from a batch of observations (N, 76) to actions (N, 2) in [-1, 1]^2:
+:func:`sac_actions` for DRL-DCLP, :func:`dwa_actions` for the DWA baseline. Episodes are
+(seed, size group, difficulty) triples, so every planner meets the same worlds, robots and goals.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter, defaultdict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agninav.atomic import atomic_output
+from agninav.planner.dwa import DWAPlanner
+from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig
+from agninav.planner.sampling import KINEMATIC_BANDS, SIZE_GROUPS
+from agninav.planner.world import DIFFICULTY_LEVELS
+
+Planner = Callable[[np.ndarray], np.ndarray]
+OUTCOMES = ("success", "collision", "timeout")
+
+
+def test_episodes(
+    per_cell: int, seed: int = 12345, max_group: int = SIZE_GROUPS - 1, max_difficulty: int = DIFFICULTY_LEVELS - 1
+) -> list[tuple[int, int, int]]:
+    """``per_cell`` episodes for every (size group, difficulty) up to the maxima, as (seed, group, difficulty)."""
+    rng = np.random.default_rng(seed)
+    return [
+        (int(rng.integers(2**31)), g, d)
+        for g in range(max_group + 1)
+        for d in range(max_difficulty + 1)
+        for _ in range(per_cell)
+    ]
+
+
+@dataclass
+class EpisodeResult:
+    outcome: str
+    group: int
+    difficulty: int
+    v_max: float
+    steps: int
+    path: np.ndarray
+    """(T, 3) poses."""
+    footprint: np.ndarray
+    goal: np.ndarray
+
+
+@dataclass
+class Evaluation:
+    """Results of one planner on one test set."""
+
+    results: list[EpisodeResult] = field(default_factory=list)
+
+    def rate(self, outcome: str = "success") -> float:
+        return sum(r.outcome == outcome for r in self.results) / max(1, len(self.results))
+
+    def table(self, name: str = "planner") -> str:
+        """Markdown: success / collision / timeout counts per size group, v_max band and difficulty."""
+        rows: dict[str, Counter] = defaultdict(Counter)
+        for r in self.results:
+            band = next(f"v_max {lo}-{hi}" for lo, hi in KINEMATIC_BANDS if r.v_max <= hi)
+            for key in (f"group {r.group}", band, f"difficulty {r.difficulty}", "all"):
+                rows[key][r.outcome] += 1
+        lines = [f"| {name} | episodes | success | collision | timeout |", "|---|---|---|---|---|"]
+        for key in sorted(rows, key=lambda k: (k == "all", k)):
+            n = sum(rows[key].values())
+            cells = " | ".join(f"{rows[key][o]} ({rows[key][o] / n:.0%})" for o in OUTCOMES)
+            lines.append(f"| {key} | {n} | {cells} |")
+        return "\n".join(lines)
+
+
+def run(planner: Planner, episodes: list[tuple[int, int, int]], config: EnvConfig) -> Evaluation:
+    """Run every episode to its end (success, collision or timeout) and collect the results."""
+    env = BatchedNavEnv(len(episodes), config)
+    obs = env.reset(episodes)
+    done = np.zeros(env.n, bool)
+    paths = [[env.pose[i].copy()] for i in range(env.n)]
+    evaluation = Evaluation()
+    results: list[EpisodeResult | None] = [None] * env.n
+    while not done.all():
+        actions = np.asarray(planner(obs), dtype=np.float32)
+        actions[done] = (-1.0, 0.0)
+        _, success, collision, timeout = env.advance(actions)
+        for i in np.flatnonzero(~done):
+            paths[i].append(env.pose[i].copy())
+        for i in np.flatnonzero((success | collision | timeout) & ~done):
+            outcome = "success" if success[i] else "collision" if collision[i] else "timeout"
+            results[i] = EpisodeResult(
+                outcome,
+                int(env.group[i]),
+                int(env.difficulty[i]),
+                float(env.limits[i, 0]),
+                int(env.steps[i]),
+                np.array(paths[i]),
+                env.footprint[i].copy(),
+                env.goal[i].copy(),
+            )
+        done |= success | collision | timeout
+        obs = env.observe()
+    evaluation.results = [r for r in results if r is not None]
+    return evaluation
+
+
+def sac_actions(model) -> Planner:
+    """Deterministic actions of an SB3 SAC model."""
+    return lambda obs: model.predict(obs, deterministic=True)[0]
+
+
+def dwa_actions(config: EnvConfig, dwa: DWAPlanner | None = None) -> Planner:
+    """The DWA baseline as a batched planner."""
+    dwa = dwa or DWAPlanner(config.bin_angles(), config.range_max)
+
+    def planner(obs: np.ndarray) -> np.ndarray:
+        actions = np.zeros((len(obs), 2), np.float32)
+        for i, o in enumerate(obs):
+            distance, sin_b, cos_b = o[OBS["goal"]]
+            limits = o[OBS["limits"]]
+            v, w = dwa.act(
+                o[OBS["scan"]],
+                np.array([distance * cos_b, distance * sin_b]),
+                o[OBS["velocity"]],
+                o[OBS["footprint"]],
+                limits,
+            )
+            actions[i] = (2 * v / limits[0] - 1, w / limits[1])
+        return actions
+
+    return planner
+
+
+def plot_trajectories(
+    path: str | os.PathLike,
+    evaluation: Evaluation,
+    episodes: list[tuple[int, int, int]],
+    config: EnvConfig,
+    count: int = 6,
+    title: str = "",
+) -> None:
+    """Top-down pictures of the first ``count`` episodes: obstacles, path, footprints, start, end, collisions."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Polygon
+
+    env = BatchedNavEnv(1, config)
+    n = min(count, len(evaluation.results))
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), squeeze=False)
+    for ax, result, spec in zip(axes[0], evaluation.results[:n], episodes[:n], strict=True):
+        env.reset([spec])
+        w = env.world
+        for cx, cy, hx, hy, yaw in w.rects[0][w.rect_valid[0]]:
+            c, s = np.cos(yaw), np.sin(yaw)
+            corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]) @ np.array([[c, s], [-s, c]]) + (cx, cy)
+            ax.add_patch(Polygon(corners, color="0.4"))
+        for cx, cy, r in w.circles[0][w.circle_valid[0]]:
+            ax.add_patch(Circle((cx, cy), r, color="0.4"))
+        p = result.path
+        ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=1)
+        l1, l2, hw = result.footprint
+        for pose in p[:: max(1, len(p) // 8)]:
+            c, s = np.cos(pose[2]), np.sin(pose[2])
+            box = np.array([[l1, hw], [-l2, hw], [-l2, -hw], [l1, -hw]]) @ np.array([[c, s], [-s, c]]) + pose[:2]
+            ax.add_patch(Polygon(box, fill=False, ec="tab:blue", lw=0.6))
+        ax.plot(*p[0, :2], "go", ms=5, label="S")
+        ax.plot(*result.goal, "r*", ms=8, label="E")
+        if result.outcome == "collision":
+            ax.plot(*p[-1, :2], "rx", ms=9, mew=2)
+        ax.set_title(f"{result.outcome}, group {result.group}, level {result.difficulty}", fontsize=8)
+        ax.set_aspect("equal")
+        ax.autoscale_view()
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)

@@ -1,0 +1,132 @@
+"""Training DRL-DCLP with SAC (stable-baselines3) on the batched 2D world, with a curriculum.
+
+Reads top to bottom: options, run folder, environment, model, the callback that evaluates, advances the
+curriculum, logs and checkpoints, then the training loop. A run folder holds ``args.json``, ``policy.zip``
+(the latest checkpoint, SB3's format), ``curriculum.json`` and TensorBoard logs under ``tb/``;
+``--resume`` continues from them (the replay buffer is not saved: it refills after a resume).
+
+TensorBoard metrics: ``eval/success``, ``eval/collision`` (deterministic policy on the current stage's
+fixed episodes), ``curriculum/stage``, ``charts/steps_per_second``, plus SB3's ``train/*`` losses.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+from tqdm import tqdm
+
+from agninav.atomic import atomic_output, atomic_write_bytes
+from agninav.planner.dclp import SB3BatchedEnv, make_sac
+from agninav.planner.env import BatchedNavEnv, EnvConfig
+from agninav.planner.evaluate import run, sac_actions, test_episodes
+from agninav.planner.sampling import Curriculum
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainArgs:
+    """Options of ``agninav planner train``."""
+
+    out: str
+    """Run folder."""
+    steps: int = 300_000
+    """Total environment steps (over all parallel environments)."""
+    seed: int = 0
+    n_envs: int = 8
+    fov_deg: float = 80.0
+    """Scan field of view: 80 (the built-in cameras) or 360."""
+    eval_every: int = 20_000
+    eval_per_cell: int = 4
+    """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
+    resume: bool = False
+
+
+class _Progress(BaseCallback):
+    """Progress bar, periodic evaluation with curriculum advancement, TensorBoard scalars, checkpoints."""
+
+    def __init__(self, args: TrainArgs, run_dir: Path, env: BatchedNavEnv, curriculum: Curriculum) -> None:
+        super().__init__()
+        self.args, self.run_dir, self.env, self.curriculum = args, run_dir, env, curriculum
+        self.bar = None
+        self.next_eval = 0
+        self.started = time.perf_counter()
+        self.start_steps = 0
+
+    def _on_training_start(self) -> None:
+        self.start_steps = self.num_timesteps
+        self.next_eval = self.num_timesteps + self.args.eval_every
+        self.bar = tqdm(total=self.args.steps, initial=self.num_timesteps, desc="planner", unit="step")
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        if self.num_timesteps >= self.next_eval:
+            self.next_eval += self.args.eval_every
+            self.evaluate_and_save()
+        return True
+
+    def evaluate_and_save(self) -> None:
+        c = self.curriculum
+        episodes = test_episodes(
+            self.args.eval_per_cell, seed=1000 + c.stage, max_group=c.max_group, max_difficulty=c.max_difficulty
+        )
+        result = run(sac_actions(self.model), episodes, self.env.config)
+        success, collision = result.rate("success"), result.rate("collision")
+        self.logger.record("eval/success", success)
+        self.logger.record("eval/collision", collision)
+        self.logger.record("curriculum/stage", c.stage)
+        rate = (self.num_timesteps - self.start_steps) / (time.perf_counter() - self.started)
+        self.logger.record("charts/steps_per_second", rate)
+        advanced = c.update(success)
+        self.bar.set_postfix(stage=c.stage, success=f"{success:.2f}", collision=f"{collision:.2f}")
+        log.info(
+            "step %d: stage %d success %.2f collision %.2f%s",
+            self.num_timesteps,
+            c.stage,
+            success,
+            collision,
+            " -> next stage" if advanced else "",
+        )
+        save_checkpoint(self.model, self.run_dir, c)
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+def save_checkpoint(model: SAC, run_dir: Path, curriculum: Curriculum) -> None:
+    """Write ``policy.zip`` and ``curriculum.json`` atomically."""
+    with atomic_output(run_dir / "policy.zip") as tmp:
+        model.save(tmp.with_suffix(".zip"))
+        tmp.with_suffix(".zip").replace(tmp)
+    state = {"stage": curriculum.stage, "history": curriculum.history, "num_timesteps": model.num_timesteps}
+    atomic_write_bytes(run_dir / "curriculum.json", json.dumps(state).encode())
+
+
+def train(args: TrainArgs) -> Path:
+    """Train (or resume) a DRL-DCLP policy; returns the run folder."""
+    run_dir = Path(args.out)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = EnvConfig(fov_deg=args.fov_deg)
+    curriculum = Curriculum()
+    if args.resume:
+        state = json.loads((run_dir / "curriculum.json").read_text())
+        curriculum.stage, curriculum.history = state["stage"], [tuple(h) for h in state["history"]]
+    else:
+        atomic_write_bytes(run_dir / "args.json", json.dumps(asdict(args), indent=1).encode())
+    env = BatchedNavEnv(args.n_envs, config, seed=args.seed, curriculum=curriculum)
+    vec = SB3BatchedEnv(env)
+    if args.resume:
+        model = SAC.load(run_dir / "policy.zip", env=vec, device="cpu", tensorboard_log=str(run_dir / "tb"))
+    else:
+        model = make_sac(vec, config, seed=args.seed, tensorboard_log=str(run_dir / "tb"))
+    callback = _Progress(args, run_dir, env, curriculum)
+    remaining = max(0, args.steps - model.num_timesteps)
+    model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=not args.resume, tb_log_name="sac")
+    save_checkpoint(model, run_dir, curriculum)
+    return run_dir

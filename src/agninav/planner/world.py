@@ -1,0 +1,211 @@
+"""Random 2D worlds for planner training, and batched geometry over many worlds at once (numpy).
+
+A batch holds N worlds, each with up to M oriented rectangles (cx, cy, half_x, half_y, yaw) and C circles
+(cx, cy, r) in metres and radians; unused slots are marked invalid. Worlds come in four difficulty levels:
+0 open arena with a few boxes, 1 more boxes and circles, 2 clutter and wall segments, 3 corridors with
+openings plus clutter. The two geometric queries, both vectorised over the whole batch, are a ray cast
+(the simulated range scan) and the footprint-rectangle collision test (separating axes; circles by the
+closest point).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+MAX_RECTS = 28
+MAX_CIRCLES = 12
+DIFFICULTY_LEVELS = 4
+_FAR = 1e6
+
+
+@dataclass
+class WorldBatch:
+    """Obstacles of N worlds, padded to fixed counts."""
+
+    rects: np.ndarray
+    """(N, M, 5) float32 cx, cy, half_x, half_y, yaw."""
+    rect_valid: np.ndarray
+    """(N, M) bool."""
+    circles: np.ndarray
+    """(N, C, 3) float32 cx, cy, r."""
+    circle_valid: np.ndarray
+    """(N, C) bool."""
+
+    @classmethod
+    def empty(cls, n: int) -> WorldBatch:
+        return cls(
+            np.zeros((n, MAX_RECTS, 5), np.float32),
+            np.zeros((n, MAX_RECTS), bool),
+            np.zeros((n, MAX_CIRCLES, 3), np.float32),
+            np.zeros((n, MAX_CIRCLES), bool),
+        )
+
+    def set_world(self, i: int, rects: list[tuple], circles: list[tuple]) -> None:
+        """Replace world i's obstacles (raises ValueError if they exceed the slots)."""
+        if len(rects) > MAX_RECTS or len(circles) > MAX_CIRCLES:
+            raise ValueError(f"{len(rects)} rects / {len(circles)} circles exceed {MAX_RECTS} / {MAX_CIRCLES} slots")
+        self.rects[i] = 0.0
+        self.rect_valid[i] = False
+        self.circles[i] = 0.0
+        self.circle_valid[i] = False
+        if rects:
+            self.rects[i, : len(rects)] = rects
+            self.rect_valid[i, : len(rects)] = True
+        if circles:
+            self.circles[i, : len(circles)] = circles
+            self.circle_valid[i, : len(circles)] = True
+
+
+def ray_cast(world: WorldBatch, origins: np.ndarray, angles: np.ndarray, max_range: float) -> np.ndarray:
+    """Distance along each ray to the first obstacle, capped at ``max_range``.
+
+    Args:
+        origins: (N, 2) ray origins, metres.
+        angles: (N, R) world-frame ray directions, radians.
+
+    Returns:
+        (N, R) float32 ranges in [0, max_range] (an origin inside an obstacle gives 0).
+    """
+    d = np.stack([np.cos(angles), np.sin(angles)], -1).astype(np.float32)  # (N, R, 2)
+    o = origins.astype(np.float32)[:, None, :]  # (N, 1, 2)
+    r = world.rects
+    c, s = np.cos(r[..., 4]), np.sin(r[..., 4])  # (N, M)
+    rel = o[:, :, None, :] - r[:, None, :, :2]  # (N, 1, M, 2)
+    ox = rel[..., 0] * c[:, None] + rel[..., 1] * s[:, None]
+    oy = -rel[..., 0] * s[:, None] + rel[..., 1] * c[:, None]
+    dx = d[..., 0:1] * c[:, None] + d[..., 1:2] * s[:, None]  # (N, R, M)
+    dy = -d[..., 0:1] * s[:, None] + d[..., 1:2] * c[:, None]
+    dx = np.where(np.abs(dx) < 1e-9, 1e-9, dx)
+    dy = np.where(np.abs(dy) < 1e-9, 1e-9, dy)
+    hx, hy = r[..., 2][:, None], r[..., 3][:, None]
+    tx1, tx2 = (-hx - ox) / dx, (hx - ox) / dx
+    ty1, ty2 = (-hy - oy) / dy, (hy - oy) / dy
+    near = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
+    far = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
+    hit = (near <= far) & (far >= 0) & world.rect_valid[:, None, :]
+    t_rect = np.where(hit, np.maximum(near, 0.0), _FAR).min(-1)
+    cc = world.circles
+    rel_c = o[:, :, None, :] - cc[:, None, :, :2]  # (N, 1, C, 2)
+    b = (rel_c * d[:, :, None, :]).sum(-1)  # (N, R, C)
+    q = (rel_c**2).sum(-1) - cc[..., 2][:, None] ** 2
+    disc = b * b - q
+    root = np.sqrt(np.maximum(disc, 0.0))
+    t_far, t_near = -b + root, -b - root
+    hit_c = (disc >= 0) & (t_far >= 0) & world.circle_valid[:, None, :]
+    t_circle = np.where(hit_c, np.maximum(t_near, 0.0), _FAR).min(-1)
+    return np.minimum(np.minimum(t_rect, t_circle), max_range).astype(np.float32)
+
+
+def footprint_collides(world: WorldBatch, poses: np.ndarray, footprints: np.ndarray) -> np.ndarray:
+    """(N,) bool: does robot i's footprint rectangle at pose i meet an obstacle of world i?
+
+    Args:
+        poses: (N, 3) x, y, yaw.
+        footprints: (N, 3) L1, L2, W/2 (the rectangle x in [-L2, L1], y in [-W/2, W/2] of the base frame).
+    """
+    yaw = poses[:, 2]
+    ca, sa = np.cos(yaw), np.sin(yaw)
+    half = np.stack([(footprints[:, 0] + footprints[:, 1]) / 2, footprints[:, 2]], -1)  # (N, 2)
+    shift = (footprints[:, 0] - footprints[:, 1]) / 2
+    centre = poses[:, :2] + np.stack([ca * shift, sa * shift], -1)
+    ua, va = np.stack([ca, sa], -1), np.stack([-sa, ca], -1)  # robot axes (N, 2)
+    r = world.rects
+    cb, sb = np.cos(r[..., 4]), np.sin(r[..., 4])
+    ub, vb = np.stack([cb, sb], -1), np.stack([-sb, cb], -1)  # (N, M, 2)
+    delta = r[..., :2] - centre[:, None, :]
+    separated = np.zeros(r.shape[:2], bool)
+    for axis in (ua[:, None, :], va[:, None, :], ub, vb):
+        axis = np.broadcast_to(axis, delta.shape)
+        dist = np.abs((delta * axis).sum(-1))
+        ra = half[:, None, 0] * np.abs((ua[:, None, :] * axis).sum(-1)) + half[:, None, 1] * np.abs(
+            (va[:, None, :] * axis).sum(-1)
+        )
+        rb = r[..., 2] * np.abs((ub * axis).sum(-1)) + r[..., 3] * np.abs((vb * axis).sum(-1))
+        separated |= dist > ra + rb
+    rect_hit = (~separated & world.rect_valid).any(-1)
+    cc = world.circles
+    rel = cc[..., :2] - centre[:, None, :]
+    lx = (rel * ua[:, None, :]).sum(-1)
+    ly = (rel * va[:, None, :]).sum(-1)
+    px = np.clip(lx, -half[:, None, 0], half[:, None, 0])
+    py = np.clip(ly, -half[:, None, 1], half[:, None, 1])
+    circle_hit = (((lx - px) ** 2 + (ly - py) ** 2 < cc[..., 2] ** 2) & world.circle_valid).any(-1)
+    return rect_hit | circle_hit
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Random worlds
+
+
+def _walls(half: float) -> list[tuple]:
+    t = 0.1
+    return [
+        (0.0, half + t, half + t, t, 0.0),
+        (0.0, -half - t, half + t, t, 0.0),
+        (half + t, 0.0, t, half + t, 0.0),
+        (-half - t, 0.0, t, half + t, 0.0),
+    ]
+
+
+def _corridors(rng: np.random.Generator, half: float) -> list[tuple]:
+    """Two or three parallel wall lines across the arena, each with one or two openings."""
+    walls = []
+    lines = rng.integers(1, 3)
+    for k in range(lines):
+        y = -half + (k + 1) * 2 * half / (lines + 1) + rng.uniform(-0.3, 0.3)
+        gaps = sorted(rng.uniform(-half + 1.0, half - 1.0, rng.integers(1, 3)))
+        width = rng.uniform(1.0, 1.8)
+        edges = [-half, *[v for g in gaps for v in (g - width / 2, g + width / 2)], half]
+        for a, b in zip(edges[0::2], edges[1::2], strict=True):
+            if b - a > 0.2:
+                walls.append(((a + b) / 2, y, (b - a) / 2, 0.05, 0.0))
+    return walls
+
+
+def random_world(rng: np.random.Generator, difficulty: int) -> tuple[list[tuple], list[tuple], float]:
+    """Obstacles of one random world: (rects, circles, half size of the square arena in metres)."""
+    half = float(rng.uniform(3.5, 5.0) + difficulty * 0.5)
+    rects, circles = _walls(half), []
+    if difficulty >= 3:
+        rects += _corridors(rng, half)
+    n_boxes = int(rng.integers(*((2, 5), (4, 8), (6, 11), (4, 9))[difficulty]))
+    n_circles = int(rng.integers(*((0, 2), (2, 5), (3, 7), (2, 6))[difficulty]))
+    for _ in range(n_boxes):
+        long_wall = difficulty >= 2 and rng.random() < 0.3
+        hx = rng.uniform(0.8, 2.0) if long_wall else rng.uniform(0.1, 0.75)
+        hy = 0.05 if long_wall else rng.uniform(0.1, 0.75)
+        rects.append((rng.uniform(-half, half), rng.uniform(-half, half), hx, hy, rng.uniform(-math.pi, math.pi)))
+    for _ in range(n_circles):
+        circles.append((rng.uniform(-half, half), rng.uniform(-half, half), rng.uniform(0.1, 0.5)))
+    return rects[:MAX_RECTS], circles[:MAX_CIRCLES], half
+
+
+def clearance(rects: list[tuple], circles: list[tuple], point: np.ndarray) -> float:
+    """Distance from a point to the nearest obstacle (rectangles by their exact distance), metres."""
+    best = np.inf
+    for cx, cy, hx, hy, yaw in rects:
+        c, s = math.cos(yaw), math.sin(yaw)
+        dx, dy = point[0] - cx, point[1] - cy
+        lx, ly = abs(c * dx + s * dy) - hx, abs(-s * dx + c * dy) - hy
+        best = min(best, math.hypot(max(lx, 0.0), max(ly, 0.0)) + min(max(lx, ly), 0.0))
+    for cx, cy, r in circles:
+        best = min(best, math.hypot(point[0] - cx, point[1] - cy) - r)
+    return best
+
+
+def start_and_goal(
+    rng: np.random.Generator, rects: list[tuple], circles: list[tuple], half: float, radius: float, difficulty: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """A start and a goal with ``radius`` + 0.1 m clearance, 2-9 m apart depending on difficulty."""
+    lo, hi = ((2.0, 4.0), (3.0, 6.0), (3.0, 8.0), (4.0, 9.0))[difficulty]
+    for _ in range(2000):
+        start = rng.uniform(-half + radius, half - radius, 2)
+        goal = rng.uniform(-half + radius, half - radius, 2)
+        if not lo <= np.linalg.norm(goal - start) <= hi:
+            continue
+        if clearance(rects, circles, start) > radius + 0.1 and clearance(rects, circles, goal) > radius + 0.1:
+            return start, goal
+    raise RuntimeError("no free start and goal found in 2000 tries")
