@@ -170,6 +170,51 @@ def _cmd_import(args: argparse.Namespace) -> int:
     return 0 if report.written else 1
 
 
+def _cmd_planner(args: argparse.Namespace) -> int:
+    if args.planner_command == "train":
+        from agninav.planner.train import TrainArgs, train
+
+        run_dir = train(
+            TrainArgs(
+                out=args.out,
+                steps=args.steps,
+                seed=args.seed,
+                n_envs=args.n_envs,
+                fov_deg=args.fov_deg,
+                eval_every=args.eval_every,
+                resume=args.resume,
+            )
+        )
+        print(f"policy: {run_dir / 'policy.zip'}; TensorBoard: tensorboard --logdir {run_dir / 'tb'}")
+        return 0
+    from agninav.planner.env import EnvConfig
+    from agninav.planner.evaluate import dwa_actions, fixed_episodes, plot_trajectories, run, sac_actions
+
+    config = EnvConfig(fov_deg=args.fov_deg)
+    episodes = fixed_episodes(args.per_cell, seed=args.seed)
+    planners = {}
+    if args.policy:
+        from stable_baselines3 import SAC
+
+        path = Path(args.policy)
+        path = path / "policy.zip" if path.is_dir() else path
+        if not path.is_file():
+            raise AgniNavError(f"planner evaluate: {path}: no such policy file")
+        planners["DRL-DCLP"] = sac_actions(SAC.load(path, device="cpu"))
+    if args.dwa or not planners:
+        planners["DWA"] = dwa_actions(config)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, planner in planners.items():
+        result = run(planner, episodes, config)
+        table = result.table(name)
+        print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg, seed {args.seed})\n\n{table}\n")
+        (out / f"{name.lower()}.md").write_text(table + "\n")
+        plot_trajectories(out / f"{name.lower()}_trajectories.png", result, episodes, config, title=name)
+    print(f"tables and trajectory pictures in {out}/")
+    return 0
+
+
 def _cmd_sample(args: argparse.Namespace) -> int:
     from agninav.demo import write_sample_dataset
 
@@ -352,6 +397,40 @@ def build_parser() -> argparse.ArgumentParser:
         )
         q.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_import)
+
+    p = sub.add_parser(
+        "planner",
+        help="train or evaluate the DRL-DCLP planner (and the DWA baseline)",
+        description="DRL-DCLP: one SAC policy for every rectangular footprint and kinematic limit set, trained "
+        "in a fast batched 2D world with a curriculum (docs/planner.md).",
+    )
+    psub = p.add_subparsers(dest="planner_command", required=True, metavar="train|evaluate", help="what to do")
+    pt = psub.add_parser(
+        "train",
+        help="train (or --resume) a policy into a run folder",
+        description="Train with SAC; progress bar, TensorBoard logs under RUN/tb, checkpoint RUN/policy.zip at "
+        "every evaluation, --resume continues.",
+    )
+    pt.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    pt.add_argument("--steps", type=int, default=300_000, help="total environment steps (default 300000)")
+    pt.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    pt.add_argument("--n-envs", type=int, default=8, help="parallel environments (default 8)")
+    pt.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view, degrees: 80 or 360 (default 80)")
+    pt.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations (default 20000)")
+    pt.add_argument("--resume", action="store_true", help="continue the run in --out")
+    pe = psub.add_parser(
+        "evaluate",
+        help="success / collision / timeout on a fixed, seeded test set",
+        description="Evaluate a policy (and/or DWA) on the same seeded episodes: tables per size group, v_max "
+        "band and world difficulty, and trajectory pictures.",
+    )
+    pe.add_argument("--policy", metavar="RUN|ZIP", help="run folder or policy.zip (default: DWA only)")
+    pe.add_argument("--dwa", action="store_true", help="also evaluate the DWA baseline")
+    pe.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view the policy was trained with")
+    pe.add_argument("--per-cell", type=int, default=10, help="episodes per (size group, difficulty) (default 10)")
+    pe.add_argument("--seed", type=int, default=12345, help="test-set seed (default 12345)")
+    pe.add_argument("--out", default="runs/planner-eval", metavar="DIR", help="where tables and pictures go")
+    p.set_defaults(func=_cmd_planner)
 
     p = sub.add_parser(
         "demo",

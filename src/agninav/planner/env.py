@@ -114,6 +114,8 @@ class BatchedNavEnv:
     timeout), and ``obs[i]`` is already the first observation of the next episode.
     """
 
+    render_mode = None  # nothing to render; vector-env wrappers ask for it
+
     def __init__(
         self, n: int, config: EnvConfig | None = None, *, seed: int = 0, curriculum: Curriculum | None = None
     ) -> None:

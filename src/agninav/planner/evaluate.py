@@ -24,7 +24,7 @@ Planner = Callable[[np.ndarray], np.ndarray]
 OUTCOMES = ("success", "collision", "timeout")
 
 
-def test_episodes(
+def fixed_episodes(
     per_cell: int, seed: int = 12345, max_group: int = SIZE_GROUPS - 1, max_difficulty: int = DIFFICULTY_LEVELS - 1
 ) -> list[tuple[int, int, int]]:
     """``per_cell`` episodes for every (size group, difficulty) up to the maxima, as (seed, group, difficulty)."""

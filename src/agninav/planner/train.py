@@ -24,7 +24,7 @@ from tqdm import tqdm
 from agninav.atomic import atomic_output, atomic_write_bytes
 from agninav.planner.dclp import SB3BatchedEnv, make_sac
 from agninav.planner.env import BatchedNavEnv, EnvConfig
-from agninav.planner.evaluate import run, sac_actions, test_episodes
+from agninav.planner.evaluate import fixed_episodes, run, sac_actions
 from agninav.planner.sampling import Curriculum
 
 log = logging.getLogger(__name__)
@@ -73,7 +73,7 @@ class _Progress(BaseCallback):
 
     def evaluate_and_save(self) -> None:
         c = self.curriculum
-        episodes = test_episodes(
+        episodes = fixed_episodes(
             self.args.eval_per_cell, seed=1000 + c.stage, max_group=c.max_group, max_difficulty=c.max_difficulty
         )
         result = run(sac_actions(self.model), episodes, self.env.config)

@@ -1,0 +1,103 @@
+"""Planner speed: environment steps per second, policy and DWA latency, and optionally DRL-DCLP vs DWA.
+
+    .venv/bin/python benchmarks/bench_planner.py [--policy RUN/policy.zip --fov-deg 80] [--repeats 3]
+
+Prints markdown tables (mean +- std over repeats). The baseline of the batched environment is the same
+world stepped one environment at a time through the Gymnasium interface. Latency is measured on one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import time
+
+import numpy as np
+import torch
+
+from agninav.planner.dclp import DclpPlanner, SB3BatchedEnv, make_sac
+from agninav.planner.dwa import DWAPlanner
+from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
+from agninav.planner.evaluate import dwa_actions, fixed_episodes, run, sac_actions
+
+
+def env_rate(n: int, seconds: float) -> float:
+    env = BatchedNavEnv(n, seed=0)
+    env.reset()
+    rng = np.random.default_rng(0)
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        env.step(rng.uniform(-1, 1, (n, 2)))
+        steps += n
+    return steps / (time.perf_counter() - start)
+
+
+def gym_rate(seconds: float) -> float:
+    env = NavEnv()
+    env.reset(seed=0)
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        steps += 1
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def latency_ms(fn, calls: int = 300) -> float:
+    fn()
+    start = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - start) / calls * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", help="a trained policy.zip to evaluate against DWA")
+    parser.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view of the policy")
+    parser.add_argument("--per-cell", type=int, default=10, help="evaluation episodes per (group, difficulty)")
+    parser.add_argument("--repeats", type=int, default=3, help="repeats (default 3)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    config = EnvConfig(fov_deg=args.fov_deg)
+    model = make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0)
+    if args.policy:
+        from stable_baselines3 import SAC
+
+        model = SAC.load(args.policy, device="cpu")
+    planner = DclpPlanner(model, config)
+    dwa = DWAPlanner(config.bin_angles(), config.range_max)
+    obs = BatchedNavEnv(1, config, seed=1).reset()[0]
+    goal = np.array([obs[OBS["goal"]][0] * obs[OBS["goal"]][2], obs[OBS["goal"]][0] * obs[OBS["goal"]][1]])
+    call = (obs[OBS["scan"]], goal, obs[OBS["velocity"]], obs[OBS["footprint"]], obs[OBS["limits"]])
+    actor = model.policy.actor
+    batch = torch.as_tensor(obs[None])
+
+    def actor_forward():
+        with torch.no_grad():
+            actor(batch, deterministic=True)
+
+    measurements = {
+        "env steps/s, batched N=64": lambda: env_rate(64, 2.0),
+        "env steps/s, batched N=8": lambda: env_rate(8, 2.0),
+        "env steps/s, Gymnasium N=1 (baseline)": lambda: gym_rate(2.0),
+        "DRL-DCLP actor forward, ms": lambda: latency_ms(actor_forward),
+        "DclpPlanner.act (checks + forward), ms": lambda: latency_ms(lambda: planner.act(*call)),
+        "DWA act, ms": lambda: latency_ms(lambda: dwa.act(*call), 100),
+    }
+    print(f"commit {commit or 'unknown'}, {args.repeats} repeats, one torch thread\n")
+    print("| measurement | value |\n|---|---|")
+    for name, fn in measurements.items():
+        values = [fn() for _ in range(args.repeats)]
+        print(f"| {name} | {statistics.mean(values):,.2f} +- {statistics.pstdev(values):,.2f} |")
+    if args.policy:
+        episodes = fixed_episodes(args.per_cell)
+        for name, actions in (("DRL-DCLP", sac_actions(model)), ("DWA", dwa_actions(config))):
+            print(f"\n{run(actions, episodes, config).table(name)}")
+
+
+if __name__ == "__main__":
+    main()

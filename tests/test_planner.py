@@ -1,0 +1,221 @@
+"""The planner's training world, the DWA baseline and the deployment wrapper of DRL-DCLP."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given
+from hypothesis import strategies as st
+
+from agninav.errors import InputError
+from agninav.planner.dwa import DWAPlanner
+from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
+from agninav.planner.evaluate import dwa_actions, fixed_episodes, run
+from agninav.planner.sampling import (
+    A_RANGE,
+    MAX_SIDE_M,
+    V_RANGE,
+    Curriculum,
+    group_perimeters,
+    sample_footprint,
+    sample_limits,
+    size_group,
+)
+from agninav.planner.world import WorldBatch, footprint_collides, ray_cast
+
+
+def _rect_polygon(cx, cy, hx, hy, yaw):
+    c, s = math.cos(yaw), math.sin(yaw)
+    corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]) @ np.array([[c, s], [-s, c]]) + (cx, cy)
+    return shapely.Polygon(corners)
+
+
+def _robot_polygon(pose, footprint):
+    l1, l2, hw = footprint
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    corners = np.array([[l1, hw], [-l2, hw], [-l2, -hw], [l1, -hw]]) @ np.array([[c, s], [-s, c]]) + pose[:2]
+    return shapely.Polygon(corners)
+
+
+coords = st.floats(-2.0, 2.0)
+sizes = st.floats(0.05, 1.0)
+angles = st.floats(-math.pi, math.pi)
+
+
+@given(
+    rect=st.tuples(coords, coords, sizes, sizes, angles),
+    circle=st.tuples(coords, coords, sizes),
+    pose=st.tuples(coords, coords, angles),
+    footprint=st.tuples(sizes, sizes, sizes),
+)
+def test_collision_test_matches_shapely_for_rotated_rectangles_and_circles(rect, circle, pose, footprint):
+    world = WorldBatch.empty(1)
+    world.set_world(0, [rect], [circle])
+    got = footprint_collides(world, np.array([pose], np.float32), np.array([footprint], np.float32))[0]
+    robot = _robot_polygon(np.array(pose), footprint)
+    expected_rect = robot.intersects(_rect_polygon(*rect))
+    gap = robot.distance(shapely.Point(circle[:2])) - circle[2]
+    if abs(robot.distance(_rect_polygon(*rect))) < 1e-4 or abs(gap) < 1e-4:
+        return  # touching within float32 precision: either answer is right
+    assert got == (expected_rect or gap < 0)
+
+
+def test_ray_cast_distances():
+    world = WorldBatch.empty(2)
+    world.set_world(0, [(3.0, 0.0, 0.5, 2.0, 0.0)], [])
+    world.set_world(1, [(0.0, 5.0, 1.0, 1.0, math.pi / 4)], [(2.0, 0.0, 0.5)])
+    angles = np.array([[0.0, math.pi / 2, math.pi], [math.pi / 2, 0.0, math.pi]], np.float32)
+    ranges = ray_cast(world, np.zeros((2, 2), np.float32), angles, 6.0)
+    np.testing.assert_allclose(ranges[0], [2.5, 6.0, 6.0], atol=1e-5)
+    np.testing.assert_allclose(ranges[1], [5.0 - math.sqrt(2), 1.5, 6.0], atol=1e-5)
+
+
+def test_sampled_footprints_and_limits_respect_the_paper_ranges():
+    rng = np.random.default_rng(0)
+    for group in range(5):
+        lo, hi = group_perimeters(group)
+        for _ in range(50):
+            l1, l2, hw = sample_footprint(rng, group)
+            perimeter = 2 * (l1 + l2) + 4 * hw
+            assert lo - 1e-5 <= perimeter <= hi + 1e-5 and size_group(perimeter) in (group, min(group + 1, 4))
+            assert l1 + l2 <= MAX_SIDE_M + 1e-6 and 2 * hw <= MAX_SIDE_M + 1e-6
+    limits = np.array([sample_limits(rng) for _ in range(500)])
+    assert V_RANGE[0] <= limits[:, 0].min() and limits[:, 0].max() <= V_RANGE[1]
+    assert A_RANGE[0] <= limits[:, 2].min() and limits[:, 2].max() <= A_RANGE[1]
+
+
+def test_curriculum_advances_only_past_the_threshold():
+    c = Curriculum(threshold=0.8)
+    assert (c.max_group, c.max_difficulty) == (1, 0)
+    assert not c.update(0.79) and c.stage == 0
+    assert c.update(0.85) and c.stage == 1
+    for _ in range(10):
+        c.update(1.0)
+    assert c.final and c.stage == len(c.stages) - 1
+    rng = np.random.default_rng(0)
+    assert all(c.sample(rng)[0] <= 4 for _ in range(20))
+
+
+def _open_env(fov=360.0):
+    env = BatchedNavEnv(1, EnvConfig(fov_deg=fov, range_noise_m=0.0), seed=0)
+    env.reset([(1, 0, 0)])
+    env.world.set_world(0, [(0.0, 20.0, 20.0, 0.1, 0.0)], [])  # one far wall
+    env.pose[0] = (0.0, 0.0, 0.0)
+    env.goal[0] = (3.0, 0.0)
+    env.footprint[0] = (0.3, 0.3, 0.2)
+    env.limits[0] = (1.0, 2.0, 0.5, 3.0)
+    env.velocity[0] = 0.0
+    return env
+
+
+def test_reward_kinematics_and_outcomes():
+    env = _open_env()
+    reward, success, collision, timeout = env.advance(np.array([[1.0, 0.0]]))  # full speed ahead
+    # The acceleration limit (0.5 m/s^2) allows 0.05 m/s after one 0.1 s step: progress 0.005 m.
+    assert env.velocity[0, 0] == pytest.approx(0.05)
+    assert reward[0] == pytest.approx(2 * 0.005, abs=1e-6) and not (success[0] or collision[0] or timeout[0])
+    env.pose[0] = (2.75, 0.0, 0.0)
+    reward, success, *_ = env.advance(np.array([[-1.0, 0.0]]))
+    assert success[0] and 10.0 <= reward[0] <= 10.1
+    env = _open_env()
+    env.world.set_world(0, [(0.55, 0.0, 0.2, 1.0, 0.0)], [])  # a wall 0.05 m ahead of the front
+    env.velocity[0] = (0.5, 0.0)
+    reward, success, collision, _ = env.advance(np.array([[1.0, 0.0]]))
+    assert collision[0] and reward[0] < -9.0
+    env = _open_env()
+    env.steps[0] = env.config.max_steps - 1
+    *_, timeout = env.advance(np.array([[-1.0, 0.0]]))
+    assert timeout[0]
+
+
+@given(
+    actions=st.lists(
+        st.tuples(
+            st.one_of(st.floats(-3, 3), st.just(float("nan"))), st.one_of(st.floats(-3, 3), st.just(float("nan")))
+        ),
+        min_size=5,
+        max_size=5,
+    )
+)
+def test_commands_never_exceed_the_limits(actions):
+    env = _open_env()
+    for a in actions:
+        before = env.velocity[0].copy()
+        env.advance(np.array([a], np.float32))
+        v, w = env.velocity[0]
+        v_max, w_max, a_max, alpha_max = env.limits[0]
+        assert 0.0 <= v <= v_max + 1e-6 and abs(w) <= w_max + 1e-6
+        assert abs(v - before[0]) <= a_max * 0.1 + 1e-5 and abs(w - before[1]) <= alpha_max * 0.1 + 1e-5
+
+
+def test_scan_sees_the_wall_in_the_right_bins():
+    env = _open_env(fov=80.0)
+    env.world.set_world(0, [(2.0, 1.0, 0.1, 0.3, 0.0)], [])  # ahead-left
+    scan = env.observe()[0, OBS["scan"]]
+    hit = np.flatnonzero(scan < env.config.range_max)
+    assert len(hit) and (env.angles[hit] > 0).all()  # REP-103: left is positive
+    np.testing.assert_allclose(scan[hit].min(), 1.9 / math.cos(env.angles[hit][np.argmin(scan[hit])]), atol=0.05)
+
+
+def test_gymnasium_and_sb3_env_checkers_pass():
+    from gymnasium.utils.env_checker import check_env as gym_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    gym_check(NavEnv(), skip_render_check=True)
+    sb3_check(NavEnv(), warn=False)
+
+
+def test_dwa_reaches_open_goals_and_refuses_to_drive_into_a_wall():
+    config = EnvConfig(fov_deg=360.0)
+    dwa = DWAPlanner(config.bin_angles(), config.range_max)
+    result = run(dwa_actions(config, dwa), fixed_episodes(4, seed=3, max_group=1, max_difficulty=0), config)
+    assert result.rate("success") >= 0.6 and result.rate("collision") <= 0.2
+    angles = config.bin_angles()
+    wall = np.where(np.abs(angles) < 0.6, 0.35 / np.cos(angles), 5.0)  # a wall 0.35 m ahead
+    v, _ = dwa.act(wall, np.array([3.0, 0.0]), np.array([0.5, 0.0]), (0.3, 0.3, 0.2), (1.0, 2.0, 1.0, 3.0))
+    assert v < 0.5  # brakes rather than keeps going into the wall
+
+
+def test_deployment_wrapper_safety_rules(tmp_path):
+    pytest.importorskip("torch")
+    from agninav.planner.dclp import DclpPlanner, SB3BatchedEnv, make_sac
+
+    config = EnvConfig()
+    model = make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0)
+    planner = DclpPlanner(model, config)
+    scan = np.full(64, 3.0)
+    limits = (0.5, 1.0, 0.8, 2.0)
+    with pytest.raises(InputError, match="64 bins"):
+        planner.act(np.ones(10), (1.0, 0.0), (0.0, 0.0), (0.2, 0.2, 0.2), limits)
+    with pytest.raises(InputError, match="goal"):
+        planner.act(scan, (np.nan, 0.0), (0.0, 0.0), (0.2, 0.2, 0.2), limits)
+    assert planner.act(np.full(64, np.nan), (1.0, 0.0), (0.3, 0.0), (0.2, 0.2, 0.2), limits) == (0.0, 0.0)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        weird = rng.choice([np.inf, -np.inf, np.nan, 0.05, 2.0, 9.0], 64)
+        v0, w0 = rng.uniform(0, 0.5), rng.uniform(-1, 1)
+        v, w = planner.act(weird, rng.uniform(-5, 5, 2), (v0, w0), (0.2, 0.3, 0.25), limits)
+        assert 0 <= v <= 0.5 and abs(w) <= 1.0
+        assert abs(v - v0) <= 0.08 + 1e-9 and abs(w - w0) <= 0.2 + 1e-9
+    obs = planner.observation(np.full(64, np.inf), (1.0, 1.0), (0.0, 0.0), (3.0, 0.2, 0.2), (5.0, 1.0, 1.0, 1.0))
+    assert np.isfinite(obs).all() and obs[OBS["scan"]].max() == config.range_max
+    assert obs[OBS["footprint"]][0] == MAX_SIDE_M and obs[OBS["limits"]][0] == V_RANGE[1]  # clamped for the net
+
+
+@pytest.mark.slow
+def test_training_improves_success_over_the_untrained_policy():
+    """A real learning check (seeded, ~3 min on 2 cores): 50k steps of SAC on the easiest stage."""
+    from agninav.planner.dclp import SB3BatchedEnv, make_sac
+    from agninav.planner.evaluate import sac_actions
+
+    config = EnvConfig()
+    easy = fixed_episodes(6, seed=7, max_group=1, max_difficulty=0)
+    env = BatchedNavEnv(8, config, seed=3, curriculum=Curriculum(stages=((1, 0),)))
+    model = make_sac(SB3BatchedEnv(env), config, seed=3)
+    before = run(sac_actions(model), easy, config).rate("success")
+    model.learn(50_000)
+    after = run(sac_actions(model), easy, config)
+    assert after.rate("success") >= max(0.5, before + 0.3), (before, after.table())
