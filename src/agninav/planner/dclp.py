@@ -33,6 +33,22 @@ from agninav.scan import PLANNER_BINS
 
 log = logging.getLogger(__name__)
 
+POLICY_DIR = Path(__file__).parent / "policies"
+"""Built-in trained policies (``dclp-fov<deg>.zip``), each with a card (``.md``) saying how it was made."""
+
+
+def default_policy_path(fov_deg: float = 80.0) -> Path:
+    """The built-in policy for a scan of ``fov_deg`` degrees.
+
+    Raises:
+        InputError: when there is none for that field of view (the message lists those that exist).
+    """
+    path = POLICY_DIR / f"dclp-fov{fov_deg:g}.zip"
+    if not path.is_file():
+        have = sorted(p.stem for p in POLICY_DIR.glob("*.zip"))
+        raise InputError(f"no built-in policy for a {fov_deg:g} deg scan; built-in: {have}")
+    return path
+
 
 class DclpFeatures(BaseFeaturesExtractor):
     """PointNet-style footprint-aware scan encoder plus goal, velocity and limits (paper III-C)."""
@@ -167,6 +183,11 @@ class DclpPlanner:
     def __init__(self, model: SAC, config: EnvConfig) -> None:
         self.model, self.config = model, config
         self._warned: set[str] = set()
+
+    @classmethod
+    def default(cls, fov_deg: float = 80.0) -> DclpPlanner:
+        """The built-in policy for a ``fov_deg`` scan (see :func:`default_policy_path`)."""
+        return cls.load(default_policy_path(fov_deg), EnvConfig(fov_deg=fov_deg))
 
     @classmethod
     def load(cls, path: str | os.PathLike, config: EnvConfig) -> DclpPlanner:
