@@ -115,6 +115,12 @@ def _write_all(out, frames: Iterable[tuple[str, object]], report: ImportReport, 
 # Folders
 
 
+def nearest_index(stamps: list[float], t: float) -> int | None:
+    """Index of the timestamp in sorted ``stamps`` nearest to ``t`` (binary search), None when empty."""
+    i = bisect.bisect_left(stamps, t)
+    return min((j for j in (i - 1, i) if 0 <= j < len(stamps)), key=lambda j: abs(stamps[j] - t), default=None)
+
+
 def _read_list(path: Path) -> list[tuple[float, str]]:
     """A TUM list file: ``timestamp filename`` per line, ``#`` comments."""
     entries = []
@@ -139,8 +145,7 @@ def folder_pairs(src: Path, sync_tolerance_s: float) -> Iterator[tuple[str, Path
         depths = _read_list(src / "depth.txt")
         stamps = [t for t, _ in depths]
         for t, name in _read_list(src / "rgb.txt"):
-            i = bisect.bisect_left(stamps, t)
-            near = min((j for j in (i - 1, i) if 0 <= j < len(depths)), key=lambda j: abs(stamps[j] - t), default=None)
+            near = nearest_index(stamps, t)
             frame_id = f"t{t:.6f}".replace(".", "_")
             if near is None or abs(stamps[near] - t) > sync_tolerance_s:
                 yield frame_id, None, None, f"no depth image within {sync_tolerance_s} s"
@@ -313,12 +318,13 @@ def import_bag(
         distortion = (
             tuple(float(c) for c in info.d) if info.distortion_model in ("plumb_bob", "rational_polynomial") else ()
         )
-        imu_stamps, imu_rp = [], []
+        imu = []
         if imu_topic:
             for c, _, raw in reader.messages([topics[imu_topic]]):
                 msg = reader.deserialize(raw, c.msgtype)
-                imu_stamps.append(_stamp(msg))
-                imu_rp.append(_roll_pitch(msg.orientation))
+                imu.append((_stamp(msg), _roll_pitch(msg.orientation)))
+        imu.sort(key=lambda sample: sample[0])  # header stamps need not follow bag order
+        imu_stamps, imu_rp = [t for t, _ in imu], [rp for _, rp in imu]
         frames = _bag_frames(
             reader,
             topics[rgb_topic],
@@ -355,8 +361,7 @@ def _bag_frames(
         try:
             cam_mount = mount
             if imu_stamps:
-                i = min(range(len(imu_stamps)), key=lambda j: abs(imu_stamps[j] - stamp))
-                roll, pitch = imu_rp[i]
+                roll, pitch = imu_rp[nearest_index(imu_stamps, stamp)]
                 if not (math.isfinite(roll) and math.isfinite(pitch)):
                     raise _Skip("non-finite IMU orientation")
                 cam_mount = CameraMount(mount.z_cam, mount.x_cam, mount.pitch + pitch, mount.roll + roll)

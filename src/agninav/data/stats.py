@@ -13,12 +13,11 @@ import json
 from collections import Counter
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
 from agninav.data.format import Dataset, Frame
-from agninav.geometry import rectification_homography, rectify_depth
+from agninav.geometry import rectify_depth, rectify_image
 from agninav.labels import OBSTACLE, LabelParams, column_min, column_min_rows
 
 H_SWEEP = (0.20, 0.42, 0.60, 0.90)
@@ -74,9 +73,8 @@ def _level(frame: Frame):
     depth, mask, camera = rectify_depth(frame.depth, frame.ground_mask, frame.camera)
     segment = frame.segment
     if segment is not None:
-        k, m = frame.camera.intrinsics, frame.camera.mount
-        h = rectification_homography(k, m.pitch, m.roll)
-        segment = cv2.warpPerspective(segment, h, (k.width, k.height), flags=cv2.INTER_NEAREST)
+        m = frame.camera.mount
+        segment = rectify_image(segment, frame.camera.intrinsics, m.pitch, m.roll, nearest=True)
     return depth, mask, segment, camera
 
 
