@@ -14,6 +14,7 @@ from agninav.errors import InputError
 from agninav.planner.dwa import DWAPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
 from agninav.planner.evaluate import dwa_actions, fixed_episodes, run
+from agninav.planner.memory import MEMORY_ANGLES, ScanMemory
 from agninav.planner.sampling import (
     A_RANGE,
     MAX_SIDE_M,
@@ -154,10 +155,46 @@ def test_commands_never_exceed_the_limits(actions):
 def test_scan_sees_the_wall_in_the_right_bins():
     env = _open_env(fov=80.0)
     env.world.set_world(0, [(2.0, 1.0, 0.1, 0.3, 0.0)], [])  # ahead-left
+    env.sense()
     scan = env.observe()[0, OBS["scan"]]
     hit = np.flatnonzero(scan < env.config.range_max)
     assert len(hit) and (env.angles[hit] > 0).all()  # REP-103: left is positive
     np.testing.assert_allclose(scan[hit].min(), 1.9 / math.cos(env.angles[hit][np.argmin(scan[hit])]), atol=0.05)
+
+
+def test_scan_memory_keeps_what_left_the_view_where_it_is():
+    env = _open_env(fov=80.0)
+    env.memory.clear()
+    env.world.set_world(0, [(2.0, 0.0, 0.1, 0.3, 0.0)], [])  # a post 1.9 m straight ahead
+    env.sense()
+    env.velocity[0] = 0.0
+    env.limits[0] = (1.0, math.pi, 1.0, 4 * math.pi)
+    for _ in range(5):  # turn left in place, ~90 deg in 0.5 s; the post leaves the 80 deg view
+        env.advance(np.array([[-1.0, 1.0]], np.float32))
+    obs = env.observe()[0]
+    assert (obs[OBS["scan"]] == env.config.range_max).all()
+    yaw = env.pose[0, 2]
+    ring = obs[OBS["memory"]]
+    nearest = int(np.argmin(ring))
+    # The post is now at bearing -yaw (to the right), still ~1.9 m from the base origin.
+    assert abs(math.remainder(float(MEMORY_ANGLES[nearest]) + yaw, 2 * math.pi)) < 2 * math.pi / 64 + 0.05
+    np.testing.assert_allclose(ring[nearest], 1.9, atol=0.08)
+    env.memory.clear()
+    assert (env.observe()[0, OBS["memory"]] == env.config.range_max).all()
+
+
+def test_scan_memory_forgets_after_its_steps():
+    memory = ScanMemory(1, steps=3, beams=2)
+    angles = np.array([0.0, 0.5], np.float32)
+    memory.add(np.array([[1.0, 9.0]]), angles)
+    for _ in range(2):
+        memory.add(np.array([[9.0, 9.0]]), angles)
+    assert memory.ring().min() == pytest.approx(1.0)
+    memory.add(np.array([[9.0, 9.0]]), angles)  # the fourth scan overwrites the first
+    assert memory.ring().min() == memory.range_max
+    memory.add(np.array([[2.0, np.nan]]), angles)
+    memory.move_by_velocity(np.array([1.0]), np.array([0.0]), 0.5)  # drive 0.5 m toward the point
+    assert memory.ring().min() == pytest.approx(1.5, abs=1e-5)
 
 
 def test_gymnasium_and_sb3_env_checkers_pass():
@@ -171,7 +208,7 @@ def test_gymnasium_and_sb3_env_checkers_pass():
 def test_dwa_reaches_open_goals_and_refuses_to_drive_into_a_wall():
     config = EnvConfig(fov_deg=360.0)
     dwa = DWAPlanner(config.bin_angles(), config.range_max)
-    result = run(dwa_actions(config, dwa), fixed_episodes(4, seed=3, max_group=1, max_difficulty=0), config)
+    result = run(dwa_actions(config), fixed_episodes(4, seed=3, max_group=1, max_difficulty=0), config)
     assert result.rate("success") >= 0.6 and result.rate("collision") <= 0.2
     angles = config.bin_angles()
     wall = np.where(np.abs(angles) < 0.6, 0.35 / np.cos(angles), 5.0)  # a wall 0.35 m ahead

@@ -1,7 +1,9 @@
 """DRL-DCLP: the dimension-configurable SAC local planner (stable-baselines3 with a PointNet extractor).
 
-Each scan bin becomes a point (sin a, cos a, 1/(d - beta), L1, L2, W/2) with a trainable beta in (0, r_min);
-shared point-wise layers (6-16-32-64, applied to every bin; the paper's public code uses 32-64-128, 4x
+Each scan bin becomes a point (sin a, cos a, 1/(d - beta), L1, L2, W/2) with a trainable beta in (0, r_min),
+and so does each bin of the 360 deg scan memory (:mod:`agninav.planner.memory`: what left the camera's
+view in the last 2 s; a point set, so PointNet takes the extra points as they are); shared point-wise
+layers (6-16-32-64, applied to every bin; the paper's public code uses 32-64-128, 4x
 the compute of what trains in hours on two CPU cores) and max pooling give a footprint-aware obstacle
 feature, joined with the goal (distance, sin and cos of its bearing), the current (v, w) relative to the
 limits, and the limits themselves. SB3's SAC puts its actor and twin critics (MLPs) on top. One policy
@@ -28,6 +30,7 @@ from torch import nn
 
 from agninav.errors import InputError
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, observation_bounds
+from agninav.planner.memory import MEMORY_ANGLES, ScanMemory
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
 from agninav.scan import PLANNER_BINS
 
@@ -62,7 +65,7 @@ class DclpFeatures(BaseFeaturesExtractor):
         widths: tuple[int, ...] = (16, 32, 64),
     ) -> None:
         super().__init__(observation_space, features_dim=widths[-1] + 3 + 2 + 4)
-        angles = torch.as_tensor(bin_angles, dtype=torch.float32)
+        angles = torch.as_tensor(np.concatenate([bin_angles, MEMORY_ANGLES]), dtype=torch.float32)
         self.register_buffer("sin_a", torch.sin(angles))
         self.register_buffer("cos_a", torch.cos(angles))
         self.range_min, self.range_max = range_min, range_max
@@ -80,7 +83,7 @@ class DclpFeatures(BaseFeaturesExtractor):
         return self.range_min * torch.sigmoid(self.beta_logit)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        scan = obs[:, OBS["scan"]].clamp(self.range_min, self.range_max)
+        scan = torch.cat([obs[:, OBS["scan"]], obs[:, OBS["memory"]]], dim=1).clamp(self.range_min, self.range_max)
         footprint, goal = obs[:, OBS["footprint"]], obs[:, OBS["goal"]]
         velocity, limits = obs[:, OBS["velocity"]], obs[:, OBS["limits"]]
         b, k = scan.shape
@@ -174,6 +177,9 @@ def make_sac(env: VecEnv, config: EnvConfig, *, seed: int, tensorboard_log: str 
 class DclpPlanner:
     """A trained DRL-DCLP policy for deployment: one robot, one command per call.
 
+    The planner is stateful: its scan memory integrates the ``velocity`` passed to each call over the
+    control period ``config.dt``; call :meth:`reset` when the robot is moved by hand or after a pause.
+
     Safety rules (``docs/planner.md``): the scan must have 64 bins; +inf (free) and NaN (unknown) bins
     read as range_max and -inf (too close) as range_min; an all-NaN scan (no perception) stops the robot; a
     non-finite goal is an error; a footprint or limits outside the trained range are clamped for the
@@ -182,7 +188,15 @@ class DclpPlanner:
 
     def __init__(self, model: SAC, config: EnvConfig) -> None:
         self.model, self.config = model, config
+        self.memory = ScanMemory(1, config.memory_steps, range_max=config.range_max)
+        self.angles = config.bin_angles()
         self._warned: set[str] = set()
+        self._started = False
+
+    def reset(self) -> None:
+        """Forget the scan memory (a new start pose)."""
+        self.memory.clear()
+        self._started = False
 
     @classmethod
     def default(cls, fov_deg: float = 80.0) -> DclpPlanner:
@@ -203,7 +217,7 @@ class DclpPlanner:
             log.warning(message)
 
     def observation(self, scan, goal, velocity, footprint, limits) -> np.ndarray:
-        """The network input for one robot (see :meth:`act` for the arguments)."""
+        """The network input for one robot (see :meth:`act` for the arguments); updates the scan memory."""
         c = self.config
         scan = np.asarray(scan, dtype=np.float64)
         if scan.shape != (PLANNER_BINS,):
@@ -225,10 +239,16 @@ class DclpPlanner:
             self._warn_once("limits", f"limits {lim.tolist()} outside the trained range: clamped for the policy")
         distance = float(np.linalg.norm(goal))
         bearing = math.atan2(goal[1], goal[0])
-        vel = np.clip(np.nan_to_num(np.asarray(velocity, dtype=np.float64)), [0.0, -lim_net[1]], lim_net[:2])
-        return np.concatenate([scan, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]).astype(
-            np.float32
-        )
+        measured = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
+        vel = np.clip(measured, [0.0, -lim_net[1]], lim_net[:2])
+        if self._started:  # the robot moved at about ``velocity`` since the previous scan
+            self.memory.move_by_velocity(measured[:1], measured[1:], c.dt)
+        self._started = True
+        self.memory.add(scan[None], self.angles)
+        ring = self.memory.ring()[0]
+        return np.concatenate(
+            [scan, ring, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]
+        ).astype(np.float32)
 
     def act(self, scan, goal, velocity, footprint, limits) -> tuple[float, float]:
         """Command (v, w) in m/s and rad/s.
@@ -242,6 +262,7 @@ class DclpPlanner:
         """
         if np.isnan(np.asarray(scan, dtype=np.float64)).all():
             self._warn_once("blind", "scan is all NaN (no perception): stopping")
+            self.reset()  # the memory cannot follow motion it does not hear about
             return 0.0, 0.0
         obs = self.observation(scan, goal, velocity, footprint, limits)
         action, _ = self.model.predict(obs[None], deterministic=True)

@@ -34,7 +34,8 @@ class DWAPlanner:
     """Footprint-aware DWA over the planner's 64-bin scan.
 
     Args:
-        bin_angles: (64,) bin-centre angles in the base frame, radians.
+        bin_angles: (B,) bin-centre angles in the base frame, radians (the scan's 64, optionally followed
+            by the scan memory's).
         range_max: ranges at or beyond it are no obstacle, metres.
     """
 
@@ -49,7 +50,7 @@ class DWAPlanner:
         """Command (v, w) for one robot.
 
         Args:
-            scan: (64,) ranges, metres (non-finite or >= range_max = no obstacle).
+            scan: (B,) ranges at ``bin_angles``, metres (non-finite or >= range_max = no obstacle).
             goal: (2,) goal position in the base frame, metres.
             velocity: (2,) current (v, w).
             footprint: (L1, L2, W/2), metres.

@@ -10,8 +10,9 @@ Outcomes (DESIGN.md section 5): success when the footprint centre is within 0.3 
 when an obstacle meets the footprint rectangle; timeout after 500 steps. Reward: 2 x progress toward the
 goal, +10 on success, -10 on collision (paper: c1 = 2, r_s = 10, r_c = -10).
 
-Observation (float32, see :data:`OBS`): 64 ranges (m) | L1, L2, W/2 (m) | goal distance (m), sin and cos of
-its bearing | v (m/s), w (rad/s) | v_max, w_max, a_max, alpha_max. Action in [-1, 1]^2: forward speed
+Observation (float32, see :data:`OBS`): 64 ranges (m) | the scan memory, 64 ranges over 360 deg (m,
+:mod:`agninav.planner.memory`) | L1, L2, W/2 (m) | goal distance (m), sin and cos of its bearing |
+v (m/s), w (rad/s) | v_max, w_max, a_max, alpha_max. Action in [-1, 1]^2: forward speed
 (a0 + 1) / 2 * v_max (the camera sees only ahead, so the planner does not reverse) and yaw rate a1 * w_max.
 """
 
@@ -24,6 +25,7 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 
+from agninav.planner.memory import ScanMemory
 from agninav.planner.sampling import (
     A_RANGE,
     ALPHA_RANGE,
@@ -39,13 +41,15 @@ from agninav.scan import PLANNER_BINS
 
 OBS = {
     "scan": slice(0, 64),
-    "footprint": slice(64, 67),
-    "goal": slice(67, 70),
-    "velocity": slice(70, 72),
-    "limits": slice(72, 76),
+    "memory": slice(64, 128),
+    "footprint": slice(128, 131),
+    "goal": slice(131, 134),
+    "velocity": slice(134, 136),
+    "limits": slice(136, 140),
 }
 """Named slices of the observation vector."""
-OBS_SIZE = 76
+OBS_SIZE = 140
+_WORLD_TRIES = 50
 
 
 @dataclass(frozen=True)
@@ -59,6 +63,8 @@ class EnvConfig:
     range_max: float = 5.0
     range_noise_m: float = 0.02
     """Standard deviation of Gaussian range noise."""
+    memory_steps: int = 20
+    """Scans kept in the egocentric scan memory (20 = 2 s at 10 Hz; 0 = none)."""
     dt: float = 0.1
     max_steps: int = 500
     success_radius: float = 0.3
@@ -69,6 +75,8 @@ class EnvConfig:
     def __post_init__(self) -> None:
         if not 10.0 <= self.fov_deg <= 360.0:
             raise ValueError(f"fov_deg = {self.fov_deg}: must be in [10, 360]")
+        if not 0 <= self.memory_steps <= 100:
+            raise ValueError(f"memory_steps = {self.memory_steps}: must be in [0, 100]")
         if self.bins != PLANNER_BINS:
             raise ValueError(f"bins = {self.bins}: the planner scan has {PLANNER_BINS} bins")
 
@@ -87,7 +95,7 @@ def observation_bounds(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) of every observation entry."""
     low = np.concatenate(
         [
-            np.full(64, config.range_min),
+            np.full(128, config.range_min),
             [0.0, 0.0, 0.0],
             [0.0, -1.0, -1.0],
             [0.0, -W_RANGE[1]],
@@ -96,7 +104,7 @@ def observation_bounds(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     )
     high = np.concatenate(
         [
-            np.full(64, config.range_max),
+            np.full(128, config.range_max),
             [MAX_SIDE_M] * 3,
             [50.0, 1.0, 1.0],
             [V_RANGE[1], W_RANGE[1]],
@@ -124,6 +132,8 @@ class BatchedNavEnv:
         self.rng = np.random.default_rng(seed)
         self.world = WorldBatch.empty(n)
         self.angles = self.config.bin_angles()
+        self.memory = ScanMemory(n, self.config.memory_steps, range_max=self.config.range_max)
+        self.ranges = np.zeros((n, self.config.bins), np.float32)
         self.pose = np.zeros((n, 3), np.float32)
         self.velocity = np.zeros((n, 2), np.float32)
         self.goal = np.zeros((n, 2), np.float32)
@@ -141,9 +151,16 @@ class BatchedNavEnv:
         group, difficulty = self.curriculum.sample(rng) if spec is None else spec[1:3]
         footprint = sample_footprint(rng, group)
         limits = sample_limits(rng)
-        rects, circles, half = random_world(rng, difficulty)
         radius = float(math.hypot(max(footprint[0], footprint[1]), footprint[2]))
-        start, goal = start_and_goal(rng, rects, circles, half, radius, difficulty)
+        for _ in range(_WORLD_TRIES):
+            rects, circles, half = random_world(rng, difficulty)
+            try:
+                start, goal = start_and_goal(rng, rects, circles, half, radius, difficulty, footprint[2] + 0.05)
+                break
+            except RuntimeError:
+                continue
+        else:
+            raise RuntimeError(f"no solvable episode in {_WORLD_TRIES} worlds (group {group}, difficulty {difficulty})")
         self.world.set_world(i, rects, circles)
         heading = math.atan2(goal[1] - start[1], goal[0] - start[0]) + rng.uniform(-math.pi / 2, math.pi / 2)
         self.pose[i] = (start[0], start[1], heading)
@@ -151,6 +168,7 @@ class BatchedNavEnv:
         self.velocity[i] = 0.0
         self.footprint[i], self.limits[i] = footprint, limits
         self.steps[i], self.group[i], self.difficulty[i] = 0, group, difficulty
+        self.memory.clear(i)
 
     def reset(self, episodes: list[tuple] | None = None) -> np.ndarray:
         """Start N new episodes; with ``episodes`` (seed, group, difficulty) per slot, a fixed test set."""
@@ -158,6 +176,7 @@ class BatchedNavEnv:
             raise ValueError(f"{len(episodes)} episode specs for {self.n} environments")
         for i in range(self.n):
             self._new_episode(i, None if episodes is None else episodes[i])
+        self.sense()
         return self.observe()
 
     # --- observation ------------------------------------------------------------------------------------
@@ -171,6 +190,15 @@ class BatchedNavEnv:
             ranges = ranges + self.rng.normal(0.0, c.range_noise_m, ranges.shape).astype(np.float32)
         return np.clip(ranges, c.range_min, c.range_max)
 
+    def sense(self, rows: np.ndarray | None = None) -> None:
+        """Take a new scan (of every robot, or only ``rows``) and remember its points."""
+        ranges = self.scan()
+        if rows is None:
+            self.ranges = ranges
+        else:
+            self.ranges[rows] = ranges[rows]
+        self.memory.add(ranges, self.angles, rows)
+
     def goal_in_robot_frame(self) -> np.ndarray:
         """(N, 3) distance (m), sin and cos of the goal bearing relative to the heading."""
         delta = self.goal - self.pose[:, :2]
@@ -178,9 +206,10 @@ class BatchedNavEnv:
         return np.stack([np.linalg.norm(delta, axis=1), np.sin(bearing), np.cos(bearing)], -1).astype(np.float32)
 
     def observe(self) -> np.ndarray:
-        """(N, 76) float32 observations."""
+        """(N, 140) float32 observations of the latest scan (see :meth:`sense`)."""
         return np.concatenate(
-            [self.scan(), self.footprint, self.goal_in_robot_frame(), self.velocity, self.limits], axis=1
+            [self.ranges, self.memory.ring(), self.footprint, self.goal_in_robot_frame(), self.velocity, self.limits],
+            axis=1,
         )
 
     # --- dynamics ---------------------------------------------------------------------------------------
@@ -198,13 +227,14 @@ class BatchedNavEnv:
         v = np.clip(self.velocity[:, 0] + dv, 0.0, self.limits[:, 0])
         w = np.clip(self.velocity[:, 1] + dw, -self.limits[:, 1], self.limits[:, 1])
         self.velocity = np.stack([v, w], -1).astype(np.float32)
+        self.memory.move_by_velocity(v, w, dt)
         yaw = self.pose[:, 2] + w * dt / 2  # midpoint heading
         self.pose[:, 0] += v * np.cos(yaw) * dt
         self.pose[:, 1] += v * np.sin(yaw) * dt
         self.pose[:, 2] = np.arctan2(np.sin(self.pose[:, 2] + w * dt), np.cos(self.pose[:, 2] + w * dt))
 
     def advance(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Apply one control step to every episode: (reward, success, collision, timeout), each (N,)."""
+        """Apply one control step to every episode and sense: (reward, success, collision, timeout), each (N,)."""
         c = self.config
         before = np.linalg.norm(self.goal - self.pose[:, :2], axis=1)
         self.apply(self.command(np.asarray(actions, dtype=np.float32).reshape(self.n, 2)))
@@ -213,6 +243,7 @@ class BatchedNavEnv:
         success = after <= c.success_radius
         collision = footprint_collides(self.world, self.pose, self.footprint) & ~success
         timeout = (self.steps >= c.max_steps) & ~success & ~collision
+        self.sense()
         reward = c.progress_weight * (before - after) + c.success_reward * success + c.collision_reward * collision
         return reward.astype(np.float32), success, collision, timeout
 
@@ -222,7 +253,8 @@ class BatchedNavEnv:
         terminated = success | collision
         obs = self.observe()
         infos = [{} for _ in range(self.n)]
-        for i in np.flatnonzero(terminated | timeout):
+        ended = np.flatnonzero(terminated | timeout)
+        for i in ended:
             outcome = "success" if success[i] else "collision" if collision[i] else "timeout"
             infos[i] = {
                 "terminal_observation": obs[i].copy(),
@@ -232,7 +264,8 @@ class BatchedNavEnv:
                 "v_max": float(self.limits[i, 0]),
             }
             self._new_episode(i)
-        if (terminated | timeout).any():
+        if len(ended):
+            self.sense(ended)
             obs = self.observe()
         return obs, reward, terminated, timeout, infos
 

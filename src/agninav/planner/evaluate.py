@@ -1,6 +1,6 @@
 """Evaluating planners on a fixed, seeded test set: outcome tables and trajectory pictures.
 
-Any planner is a function from a batch of observations (N, 76) to actions (N, 2) in [-1, 1]^2:
+Any planner is a function from a batch of observations (N, 140) to actions (N, 2) in [-1, 1]^2:
 :func:`sac_actions` for DRL-DCLP, :func:`dwa_actions` for the DWA baseline. Episodes are
 (seed, size group, difficulty) triples, so every planner meets the same worlds, robots and goals.
 """
@@ -15,8 +15,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agninav.atomic import atomic_output
-from agninav.planner.dwa import DWAPlanner
+from agninav.planner.dwa import DWAConfig, DWAPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig
+from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.sampling import KINEMATIC_BANDS, SIZE_GROUPS
 from agninav.planner.world import DIFFICULTY_LEVELS
 
@@ -111,9 +112,9 @@ def sac_actions(model) -> Planner:
     return lambda obs: model.predict(obs, deterministic=True)[0]
 
 
-def dwa_actions(config: EnvConfig, dwa: DWAPlanner | None = None) -> Planner:
-    """The DWA baseline as a batched planner."""
-    dwa = dwa or DWAPlanner(config.bin_angles(), config.range_max)
+def dwa_actions(config: EnvConfig, dwa_config: DWAConfig | None = None) -> Planner:
+    """The DWA baseline as a batched planner; it sees the scan and the scan memory, as DRL-DCLP does."""
+    dwa = DWAPlanner(np.concatenate([config.bin_angles(), MEMORY_ANGLES]), config.range_max, dwa_config)
 
     def planner(obs: np.ndarray) -> np.ndarray:
         actions = np.zeros((len(obs), 2), np.float32)
@@ -121,7 +122,7 @@ def dwa_actions(config: EnvConfig, dwa: DWAPlanner | None = None) -> Planner:
             distance, sin_b, cos_b = o[OBS["goal"]]
             limits = o[OBS["limits"]]
             v, w = dwa.act(
-                o[OBS["scan"]],
+                np.concatenate([o[OBS["scan"]], o[OBS["memory"]]]),
                 np.array([distance * cos_b, distance * sin_b]),
                 o[OBS["velocity"]],
                 o[OBS["footprint"]],

@@ -13,12 +13,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 MAX_RECTS = 28
 MAX_CIRCLES = 12
 DIFFICULTY_LEVELS = 4
 _FAR = 1e6
+_GRID_M = 0.05
+"""Cell size of the reachability grid, metres."""
 
 
 @dataclass
@@ -196,16 +199,65 @@ def clearance(rects: list[tuple], circles: list[tuple], point: np.ndarray) -> fl
     return best
 
 
+def free_space(rects: list[tuple], circles: list[tuple], half: float, clearance_m: float) -> tuple[np.ndarray, float]:
+    """Cells whose centre lies at least ``clearance_m`` from every obstacle: (mask, metres per cell).
+
+    The grid is ``2 (half + 0.5)`` metres wide, centred on the arena; OpenCV rasterises the obstacles and
+    its exact Euclidean distance transform gives the clearance.
+    """
+    extent = half + 0.5
+    cells = math.ceil(2 * extent / _GRID_M)
+    occupied = np.zeros((cells, cells), np.uint8)
+    to_px = lambda xy: np.round((np.asarray(xy) + extent) / _GRID_M - 0.5).astype(np.int32)  # noqa: E731
+    for cx, cy, hx, hy, yaw in rects:
+        c, s = math.cos(yaw), math.sin(yaw)
+        corners = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]) @ np.array([[c, s], [-s, c]]) + (cx, cy)
+        cv2.fillConvexPoly(occupied, to_px(corners), 1)
+    for cx, cy, r in circles:
+        centre = to_px([cx, cy])
+        cv2.circle(occupied, (int(centre[0]), int(centre[1])), max(1, round(r / _GRID_M)), 1, -1)
+    distance = cv2.distanceTransform((1 - occupied).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return distance * _GRID_M >= clearance_m + _GRID_M / 2, _GRID_M
+
+
+def reachable(
+    rects: list[tuple], circles: list[tuple], half: float, start: np.ndarray, goal: np.ndarray, clearance_m: float
+) -> bool:
+    """Is there a path from start to goal keeping ``clearance_m`` from every obstacle (grid, 8-connected)?"""
+    free, cell = free_space(rects, circles, half, clearance_m)
+    _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
+    extent = half + 0.5
+    (sx, sy), (gx, gy) = ((np.asarray(p) + extent) / cell - 0.5 for p in (start, goal))
+    a, b = labels[round(sy), round(sx)], labels[round(gy), round(gx)]
+    return bool(a != 0 and a == b)
+
+
 def start_and_goal(
-    rng: np.random.Generator, rects: list[tuple], circles: list[tuple], half: float, radius: float, difficulty: int
+    rng: np.random.Generator,
+    rects: list[tuple],
+    circles: list[tuple],
+    half: float,
+    radius: float,
+    difficulty: int,
+    passage_m: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """A start and a goal with ``radius`` + 0.1 m clearance, 2-9 m apart depending on difficulty."""
+    """A start and a goal with ``radius`` + 0.1 m clearance, 2-9 m apart depending on difficulty.
+
+    With ``passage_m`` > 0 the goal must also be reachable along a path that keeps ``passage_m`` from every
+    obstacle (a robot of half-width W/2 driving forward needs W/2): no episode is unsolvable by construction.
+
+    Raises:
+        RuntimeError: when no such pair is found in 2000 tries (draw another world).
+    """
     lo, hi = ((2.0, 4.0), (3.0, 6.0), (3.0, 8.0), (4.0, 9.0))[difficulty]
     for _ in range(2000):
         start = rng.uniform(-half + radius, half - radius, 2)
         goal = rng.uniform(-half + radius, half - radius, 2)
         if not lo <= np.linalg.norm(goal - start) <= hi:
             continue
-        if clearance(rects, circles, start) > radius + 0.1 and clearance(rects, circles, goal) > radius + 0.1:
-            return start, goal
+        if clearance(rects, circles, start) <= radius + 0.1 or clearance(rects, circles, goal) <= radius + 0.1:
+            continue
+        if passage_m > 0 and not reachable(rects, circles, half, start, goal, passage_m):
+            continue
+        return start, goal
     raise RuntimeError("no free start and goal found in 2000 tries")

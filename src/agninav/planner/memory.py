@@ -1,0 +1,105 @@
+"""A short egocentric scan memory: recent scan points carried along by odometry, binned all around.
+
+A forward camera sees ~80 deg; an obstacle that leaves the view while the robot turns is still there.
+The memory keeps the obstacle points of the last ``steps`` scans in the current base frame (x forward,
+y left, metres), moves them by the inverse of each control step's motion (integrated from (v, w), so a
+deployed robot needs no odometry topic), and summarises them as 64 range bins over 360 deg: the nearest
+remembered point per bin, ``range_max`` where none. The same class serves the batched training world
+and the deployed planner (N = 1), so both see the same input.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from agninav.scan import PLANNER_BINS
+
+MEMORY_ANGLES = (np.arange(PLANNER_BINS, dtype=np.float32) + 0.5) * (2 * math.pi / PLANNER_BINS) - math.pi
+"""(64,) bin-centre angles of the memory ring in the base frame, radians (-pi..pi, REP-103)."""
+
+
+@numba.njit(cache=True)
+def _bin_min(x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, out: np.ndarray) -> None:
+    n, p = x.shape
+    bins = out.shape[1]
+    width = 2 * math.pi / bins
+    for i in range(n):
+        for b in range(bins):
+            out[i, b] = range_max
+        for j in range(p):
+            if not valid[i, j]:
+                continue
+            r = math.hypot(x[i, j], y[i, j])
+            if r >= range_max:
+                continue
+            b = int((math.atan2(y[i, j], x[i, j]) + math.pi) / width)
+            b = min(b, bins - 1)
+            if r < out[i, b]:
+                out[i, b] = r
+
+
+class ScanMemory:
+    """Obstacle points of the last ``steps`` scans of N robots, in each robot's current base frame.
+
+    Args:
+        n: number of robots.
+        steps: scans kept (20 = 2 s at 10 Hz; 0 keeps nothing and the ring is all ``range_max``).
+        beams: points per scan (the scan's bins).
+        range_max: ranges at or beyond it are no obstacle, metres.
+    """
+
+    def __init__(self, n: int, steps: int, beams: int = PLANNER_BINS, range_max: float = 5.0) -> None:
+        self.steps, self.beams, self.range_max = steps, beams, range_max
+        self.x = np.zeros((n, steps * beams), np.float32)
+        self.y = np.zeros((n, steps * beams), np.float32)
+        self.valid = np.zeros((n, steps * beams), bool)
+        self.slot = np.zeros(n, np.int64)
+
+    def clear(self, i: int | slice = slice(None)) -> None:
+        """Forget everything robot ``i`` (default: every robot) remembers."""
+        self.valid[i] = False
+
+    def move(self, forward: np.ndarray, left: np.ndarray, dyaw: np.ndarray) -> None:
+        """Carry the points along a motion of each robot expressed in its previous base frame.
+
+        Args:
+            forward, left: (N,) translation of the base origin, metres.
+            dyaw: (N,) change of heading, radians (counter-clockwise).
+        """
+        c, s = np.cos(dyaw)[:, None], np.sin(dyaw)[:, None]
+        dx, dy = self.x - forward[:, None], self.y - left[:, None]
+        self.x, self.y = (c * dx + s * dy).astype(np.float32), (-s * dx + c * dy).astype(np.float32)
+
+    def move_by_velocity(self, v: np.ndarray, w: np.ndarray, dt: float) -> None:
+        """:meth:`move` for a step of (v, w) held for ``dt`` seconds (midpoint unicycle, as the world)."""
+        half = w * dt / 2
+        self.move(v * dt * np.cos(half), v * dt * np.sin(half), w * dt)
+
+    def add(self, ranges: np.ndarray, angles: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Remember the obstacle points of a new scan, overwriting each robot's oldest scan.
+
+        Args:
+            ranges: (N, beams) metres; non-finite or >= range_max is no obstacle.
+            angles: (beams,) beam angles in the base frame, radians.
+            rows: only these robots take the scan (default: all).
+        """
+        if self.steps == 0:
+            return
+        rows = np.arange(len(self.x)) if rows is None else np.asarray(rows)
+        ranges = np.asarray(ranges)[rows]
+        idx = self.slot[rows, None] * self.beams + np.arange(self.beams)[None, :]
+        hit = np.isfinite(ranges) & (ranges < self.range_max)
+        r = np.where(hit, ranges, 0.0)
+        self.x[rows[:, None], idx] = r * np.cos(angles)[None, :]
+        self.y[rows[:, None], idx] = r * np.sin(angles)[None, :]
+        self.valid[rows[:, None], idx] = hit
+        self.slot[rows] = (self.slot[rows] + 1) % self.steps
+
+    def ring(self) -> np.ndarray:
+        """(N, 64) nearest remembered obstacle per 360 deg bin (:data:`MEMORY_ANGLES`), metres."""
+        out = np.empty((len(self.x), PLANNER_BINS), np.float32)
+        _bin_min(self.x, self.y, self.valid, float(self.range_max), out)
+        return out
