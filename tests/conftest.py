@@ -12,6 +12,8 @@ from agninav.config import CalibratedCamera, CameraMount, PinholeCamera, load_ro
 from agninav.data.sample import Box, ray_cast, render_sample_frame
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+os.environ["HF_HUB_OFFLINE"] = "1"  # nothing downloads during tests
+os.environ["TRANSFORMERS_OFFLINE"] = "1"
 
 settings.register_profile(
     "agninav", max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True

@@ -215,6 +215,61 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from agninav.perception.train import TrainArgs, train
+
+    run = train(
+        TrainArgs(
+            data=args.data,
+            out=args.out,
+            preset=args.preset,
+            config_file=args.config or "",
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            seed=args.seed,
+            curriculum=args.curriculum,
+            heights=args.heights,
+            fixed_h_max=args.fixed_h_max,
+            limit_frames=args.limit_frames,
+            workers=args.workers,
+            resume=args.resume,
+        )
+    )
+    print(
+        f"model: {run / 'model.safetensors'} (+ config.yaml); history: {run / 'history.yaml'}; "
+        f"TensorBoard: tensorboard --logdir {run / 'tb'}"
+    )
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from agninav.perception.evaluate import evaluate, plot_sweep
+    from agninav.perception.predict import I2SPredictor
+
+    predictor = I2SPredictor.load(args.model)
+    heights = tuple(float(h) for h in args.h_max.split(","))
+    report = evaluate(
+        predictor, args.data, split=args.split, heights=heights, limit=args.limit, progress=not args.quiet
+    )
+    table = report.table(Path(args.model).name)
+    print(table)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "perception.md").write_text(table + "\n")
+    plot_sweep(out / "sweep.png", predictor, args.data, split=args.split)
+    print(f"\ntable and H_max sweep picture in {out}/")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from agninav.perception.predict import export_onnx
+
+    out = Path(args.out) if args.out else Path(args.model) / ("model-fp16.onnx" if args.fp16 else "model.onnx")
+    export_onnx(args.model, out, fp16=args.fp16)
+    print(f"wrote {out} and {out.with_suffix('.yaml')}")
+    return 0
+
+
 def _cmd_sample(args: argparse.Namespace) -> int:
     from agninav.demo import write_sample_dataset
 
@@ -431,6 +486,65 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--seed", type=int, default=12345, help="test-set seed (default 12345)")
     pe.add_argument("--out", default="runs/planner-eval", metavar="DIR", help="where tables and pictures go")
     p.set_defaults(func=_cmd_planner)
+
+    p = sub.add_parser(
+        "train",
+        help="train the image2scan (I2S) perception network",
+        description="Train I2S on a dataset's train split (validated on val), labels made on the fly for random "
+        "H_max from the column-min rule; progressive depth-to-scan curriculum; a checkpoint (safetensors + "
+        "YAML) every epoch; --resume continues exactly (docs/perception.md).",
+    )
+    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (docs/dataset.md)")
+    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
+    p.add_argument("--preset", default="tiny-geo", help="network preset: tiny-geo (default), tiny, small")
+    p.add_argument("--config", metavar="YAML", help="an I2S config file instead of a preset")
+    p.add_argument("--epochs", type=int, default=10, help="epochs (default 10)")
+    p.add_argument("--batch-size", type=int, default=32, help="batch size per process (default 32)")
+    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    p.add_argument(
+        "--curriculum", default="progressive", choices=("progressive", "static", "scan-only"), help="loss schedule"
+    )
+    p.add_argument(
+        "--heights",
+        default="auto",
+        choices=("auto", "pair", "fixed"),
+        help="H_max per sample: auto (bin edges or pairs, by head), pair, fixed (single-height ablation)",
+    )
+    p.add_argument("--fixed-h-max", type=float, default=0.60, help="H_max of --heights fixed, m (default 0.60)")
+    p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
+    p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser(
+        "evaluate",
+        help="evaluate a model (perception)",
+        description="`agninav evaluate perception --model RUN --data DIR`: scan MAE, p95, FN per hazard class, "
+        "FP, the H_max conditioning diagnostic and latency on a held-out split, as a markdown table, plus a "
+        "picture of the predicted boundary for several H_max.",
+    )
+    esub = p.add_subparsers(dest="evaluate_command", required=True, metavar="perception", help="what to evaluate")
+    ep = esub.add_parser("perception", help="I2S scan accuracy on a dataset split")
+    ep.add_argument("--model", required=True, metavar="RUN|ONNX", help="run folder, model.safetensors or .onnx")
+    ep.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
+    ep.add_argument("--split", default="test", choices=("train", "val", "test"), help="split (default test)")
+    ep.add_argument("--h-max", default="0.30,0.45,0.60,0.75,0.85", metavar="M,M,...", help="heights to evaluate, m")
+    ep.add_argument("--limit", type=int, default=0, help="evaluate only the first N frames")
+    ep.add_argument("--out", default="runs/perception-eval", metavar="DIR", help="where the table and picture go")
+    ep.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser(
+        "export",
+        help="export an I2S model to ONNX for onnxruntime",
+        description="Write MODEL.onnx (inputs images, h_max, camera; outputs logit, z, x) and its config YAML; "
+        "`I2SPredictor.load(MODEL.onnx)` runs it with onnxruntime.",
+    )
+    p.add_argument("--model", required=True, metavar="RUN", help="run folder or model.safetensors")
+    p.add_argument("--format", default="onnx", choices=("onnx",), help="export format (onnx)")
+    p.add_argument("--fp16", action="store_true", help="half-precision weights and image input")
+    p.add_argument("--out", metavar="FILE", help="output file (default RUN/model.onnx)")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser(
         "demo",

@@ -59,14 +59,14 @@ class DatasetStats:
         return "\n".join(lines)
 
 
-def _hazard_table(dataset: Dataset, scene_id: str, cache: dict) -> list[str] | None:
+def hazard_table(dataset: Dataset, scene_id: str, cache: dict) -> list[str] | None:
     if scene_id not in cache:
         text = dataset.scene_description(scene_id)
         cache[scene_id] = [p["hazard"] for p in json.loads(text)["primitives"]] if text else None
     return cache[scene_id]
 
 
-def _level(frame: Frame):
+def level_frame(frame: Frame):
     """Depth, mask, segment and camera of the frame in the level frame."""
     if frame.camera.mount.is_level:
         return frame.depth, frame.ground_mask, frame.segment, frame.camera
@@ -78,9 +78,23 @@ def _level(frame: Frame):
     return depth, mask, segment, camera
 
 
+def column_hazards(depth, mask, segment, camera, hazards: list[str] | None, h_max: float, params: LabelParams):
+    """(W,) hazard class of the object setting each column's label at ``h_max`` (level-frame inputs).
+
+    "unattributed" where the frame has no segmentation or its scene no description, or where no object
+    sets the label.
+    """
+    if segment is None or hazards is None:
+        return np.full(camera.intrinsics.width, "unattributed", dtype=object)
+    rows = column_min_rows(depth, mask, camera, h_max, r_min=params.r_min, r_max=params.r_max)
+    ids = np.where(rows >= 0, segment[np.maximum(rows, 0), np.arange(len(rows))].astype(int) - 2, -1)
+    table = np.array([*hazards, "unattributed"], dtype=object)
+    return table[np.where((ids >= 0) & (ids < len(hazards)), ids, len(hazards))]
+
+
 def frame_changes(frame: Frame, hazards: list[str] | None, params: LabelParams) -> tuple[Counter, Counter, int]:
     """(changed columns per cause, obstacle columns at the top H_max per class, number of columns)."""
-    depth, mask, segment, camera = _level(frame)
+    depth, mask, segment, camera = level_frame(frame)
     labels = [
         column_min(
             depth, mask, camera, h, r_min=params.r_min, r_max=params.r_max, eta_d=params.eta_d, eta_o=params.eta_o
@@ -89,13 +103,7 @@ def frame_changes(frame: Frame, hazards: list[str] | None, params: LabelParams) 
     ]
 
     def cause_of(h_max: float) -> np.ndarray:
-        """(W,) hazard class of the object setting each column's label at h_max."""
-        if segment is None or hazards is None:
-            return np.full(camera.intrinsics.width, "unattributed", dtype=object)
-        rows = column_min_rows(depth, mask, camera, h_max, r_min=params.r_min, r_max=params.r_max)
-        ids = np.where(rows >= 0, segment[np.maximum(rows, 0), np.arange(len(rows))].astype(int) - 2, -1)
-        table = np.array([*hazards, "unattributed"], dtype=object)
-        return table[np.where((ids >= 0) & (ids < len(hazards)), ids, len(hazards))]
+        return column_hazards(depth, mask, segment, camera, hazards, h_max, params)
 
     changed, top = Counter(), Counter()
     attributed = np.zeros(camera.intrinsics.width, bool)
@@ -122,7 +130,7 @@ def dataset_stats(dataset: Dataset, params: LabelParams | None = None, *, progre
         frame = dataset.frame(fid)
         stats.frames_by_height[round(frame.camera.mount.z_cam, 2)] += 1
         stats.scenes_by_split.setdefault(frame.split, set()).add(frame.scene_id)
-        changed, top, width = frame_changes(frame, _hazard_table(dataset, frame.scene_id, cache), params)
+        changed, top, width = frame_changes(frame, hazard_table(dataset, frame.scene_id, cache), params)
         stats.changed.update(changed)
         stats.obstacle_at_top.update(top)
         stats.columns += width

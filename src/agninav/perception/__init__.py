@@ -1,0 +1,1 @@
+"""Perception: the image2scan (I2S) network, its training, evaluation and deployment."""

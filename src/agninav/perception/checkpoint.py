@@ -1,0 +1,82 @@
+"""I2S model files: ``model.safetensors`` (weights) beside ``config.yaml`` (the full :class:`I2SConfig`).
+
+A model path is either a run folder holding both files or the ``.safetensors`` file itself (its
+``config.yaml`` beside it, or the same name with ``.yaml``). Only safetensors and YAML are read, never a
+pickle, and a checkpoint that does not fit its configuration is refused with the names of the tensors.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from agninav.atomic import atomic_write_bytes
+from agninav.config import load_yaml, save_yaml
+from agninav.errors import InputError
+from agninav.perception.config import I2SConfig
+from agninav.perception.model import I2S
+
+
+def model_files(path: str | os.PathLike) -> tuple[Path, Path]:
+    """(weights, config) of a run folder or a weights file.
+
+    Raises:
+        InputError: when either file is missing.
+    """
+    path = Path(path)
+    weights = path / "model.safetensors" if path.is_dir() else path
+    candidates = [weights.with_suffix(".yaml"), weights.parent / "config.yaml"]
+    config = next((c for c in candidates if c.is_file()), candidates[-1])
+    for f, what in ((weights, "weights"), (config, "configuration")):
+        if not f.is_file():
+            raise InputError(f"{f}: no such model {what} (a model is model.safetensors + config.yaml)")
+    return weights, config
+
+
+def save_model(model: I2S, folder: str | os.PathLike) -> Path:
+    """Write ``model.safetensors`` and ``config.yaml`` into ``folder`` atomically; returns the weights."""
+    from safetensors.torch import save
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    atomic_write_bytes(
+        folder / "model.safetensors", save(state, metadata={"format": "pt", "preset": model.config.preset})
+    )
+    save_yaml(model.config, folder / "config.yaml")
+    return folder / "model.safetensors"
+
+
+def load_model_state(model: I2S, weights: str | os.PathLike) -> None:
+    """Load weights into ``model`` strictly.
+
+    Raises:
+        InputError: an unreadable or corrupt file, or tensors that do not match the model's configuration.
+    """
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    try:
+        state = load_file(weights)
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise InputError(f"{weights}: not a readable safetensors checkpoint ({exc})") from None
+    own = model.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    wrong = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        raise InputError(
+            f"{weights}: checkpoint does not match the configuration: {len(missing)} missing (e.g. {missing[:2]}), "
+            f"{len(unexpected)} unexpected (e.g. {unexpected[:2]}), {len(wrong)} of another shape (e.g. {wrong[:2]})"
+        )
+    model.load_state_dict(state)
+
+
+def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> I2S:
+    """An I2S model in eval mode from a run folder or weights file (see :func:`model_files`)."""
+    weights, config_path = model_files(path)
+    model = I2S(load_yaml(I2SConfig, config_path))
+    load_model_state(model, weights)
+    return model.to(device).eval()

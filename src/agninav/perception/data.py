@@ -1,0 +1,212 @@
+"""Training samples for I2S: images at the network's resolution with column-min labels for any H_max.
+
+Each frame of a dataset split is loaded once: the image is levelled (when the frame is pitched or rolled)
+and resized to the network input with the intrinsics adjusted; its labels are kept as a
+:class:`agninav.labels.LabelStore`, so a sample can carry labels for any H_max without the depth; a small
+log-depth map feeds the auxiliary depth head. Labels of the frame's W image columns are grouped into the
+network's W_s scan columns: a group is an obstacle when any of its columns is (its nearest one gives z
+and x), free when all are free, unknown otherwise.
+
+Per sample, the H_max values (``heights``) are drawn by :class:`HeightSampler`: the K bin edges for the
+height-bin head, or a pair of heights for the concatenation head, the second chosen with probability
+``change_prob`` across one of the frame's label breakpoints, so that columns whose label depends on H_max
+weigh in the loss (the FACTS' first experiment: only ~10 % of columns depend on H_max at all).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from agninav.config import CalibratedCamera
+from agninav.data.format import Dataset
+from agninav.errors import DatasetError
+from agninav.geometry import rectify_depth, rectify_image
+from agninav.labels import FREE, OBSTACLE, LabelParams, LabelStore, ScanLabels
+from agninav.perception.config import I2SConfig
+
+
+def network_camera(camera: CalibratedCamera, config: I2SConfig) -> CalibratedCamera:
+    """The camera resized to the network input (levelled cameras only)."""
+    k = camera.intrinsics.resized(config.image_width, config.image_height)
+    return CalibratedCamera(k, camera.mount)
+
+
+def camera_vector(camera: CalibratedCamera) -> np.ndarray:
+    """(5,) float32 fx, fy, cx, cy, z_cam: the ``camera`` input of :class:`agninav.perception.model.I2S`."""
+    k = camera.intrinsics
+    return np.array([k.fx, k.fy, k.cx, k.cy, camera.mount.z_cam], np.float32)
+
+
+def prepare_image(rgb: np.ndarray, camera: CalibratedCamera, config: I2SConfig) -> tuple[np.ndarray, CalibratedCamera]:
+    """Level (when tilted) and resize an (H, W, 3) uint8 RGB image -> (image at network size, its camera)."""
+    if not camera.mount.is_level:
+        m = camera.mount
+        rgb = rectify_image(rgb, camera.intrinsics, m.pitch, m.roll)
+        camera = camera.levelled()
+    size = (config.image_width, config.image_height)
+    if rgb.shape[1::-1] != size:
+        rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+    return rgb, network_camera(camera, config)
+
+
+def group_columns(labels: ScanLabels, columns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Image-column labels -> (validity, z, x, supervised) per scan column group, each (columns,) float32."""
+    w = labels.width
+    if w % columns:
+        raise DatasetError(f"labels of {w} columns cannot be grouped into {columns} scan columns")
+    g = w // columns
+    state = labels.state.reshape(columns, g)
+    z = np.where(labels.state == OBSTACLE, labels.z, np.inf).reshape(columns, g)
+    nearest = np.argmin(z, axis=1)
+    obstacle = (state == OBSTACLE).any(1)
+    free = (state == FREE).all(1)
+    rows = np.arange(columns)
+    z_group = np.where(obstacle, z[rows, nearest], 0.0)
+    x_group = np.where(obstacle, labels.x.reshape(columns, g)[rows, nearest], 0.0)
+    return (
+        obstacle.astype(np.float32),
+        np.nan_to_num(z_group).astype(np.float32),
+        np.nan_to_num(x_group).astype(np.float32),
+        (obstacle | free).astype(np.float32),
+    )
+
+
+def _log_depth_map(depth: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) mean log depth over valid pixels per cell, and a mask of cells with any valid pixel."""
+    valid = (depth > 0).astype(np.float32)
+    log_depth = np.where(depth > 0, np.log(np.maximum(depth, 1e-3)), 0.0).astype(np.float32)
+    total = cv2.resize(log_depth, size[::-1], interpolation=cv2.INTER_AREA)
+    count = cv2.resize(valid, size[::-1], interpolation=cv2.INTER_AREA)
+    return (total / np.maximum(count, 1e-6)).astype(np.float32), (count > 0.25).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class HeightSampler:
+    """How the H_max values of a sample are drawn."""
+
+    mode: str = "pair"
+    """``pair`` (two heights, for ``concat``), ``bins`` (the bin edges), or ``fixed`` (single-height ablation)."""
+    low: float = 0.20
+    high: float = 0.90
+    change_prob: float = 0.5
+    fixed: float = 0.60
+
+    def draw(self, rng: np.random.Generator, store: LabelStore, edges: tuple[float, ...]) -> np.ndarray:
+        if self.mode == "bins":
+            return np.asarray(edges, np.float32)
+        if self.mode == "fixed":
+            return np.full(2, self.fixed, np.float32)
+        h1 = rng.uniform(self.low, self.high)
+        steps = store.obstacle_h[(store.obstacle_h > self.low) & (store.obstacle_h < self.high)]
+        if len(steps) and rng.random() < self.change_prob:
+            step = float(rng.choice(steps))
+            h1 = rng.uniform(self.low, step)
+            h2 = rng.uniform(step, self.high)
+        else:
+            h2 = rng.uniform(self.low, self.high)
+        return np.array([h1, h2], np.float32)
+
+
+class ScanSamples(torch.utils.data.Dataset):
+    """The frames of one split as I2S training samples (held in memory; see the module docstring).
+
+    Args:
+        root: dataset folder (``docs/dataset.md``).
+        split: ``train``, ``val`` or ``test``.
+        config: the network configuration (input size, columns, bins).
+        heights: how H_max is drawn per sample.
+        augment: photometric jitter and horizontal flips (training).
+        seed: augmentation and height draws depend only on (seed, epoch, index): a resumed run repeats them.
+        limit: use only the first ``limit`` frames (0 = all).
+    """
+
+    def __init__(
+        self,
+        root: str,
+        split: str,
+        config: I2SConfig,
+        heights: HeightSampler | None = None,
+        *,
+        augment: bool = False,
+        seed: int = 0,
+        limit: int = 0,
+        params: LabelParams | None = None,
+        progress: bool = True,
+    ) -> None:
+        dataset = Dataset(root)
+        ids = dataset.splits()[split]
+        if limit:
+            ids = ids[:limit]
+        if not ids:
+            raise DatasetError(f"{root}: no frames in split {split!r}")
+        self.config, self.heights, self.augment, self.seed = config, heights or HeightSampler(), augment, seed
+        self.epoch = 0
+        self.frame_ids = ids
+        self.images, self.cameras, self.stores, self.depths, self.depth_masks = [], [], [], [], []
+        depth_size = (2 * config.patch_grid[0], 2 * config.patch_grid[1])
+        params = params or LabelParams()
+        for fid in tqdm(ids, desc=f"load {split}", unit="frame", disable=not progress):
+            frame = dataset.frame(fid)
+            store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera, params)
+            if store.camera.intrinsics.width % config.columns:
+                raise DatasetError(
+                    f"{root}/frames/{fid}.json: image width {store.camera.intrinsics.width} is not a multiple of "
+                    f"the network's {config.columns} scan columns"
+                )
+            image, camera = prepare_image(frame.rgb, frame.camera, config)
+            depth = frame.depth
+            if not frame.camera.mount.is_level:
+                depth = rectify_depth(depth, frame.ground_mask, frame.camera)[0]
+            log_depth, mask = _log_depth_map(depth, depth_size)
+            self.images.append(image)
+            self.cameras.append(camera_vector(camera))
+            self.stores.append(store)
+            self.depths.append(log_depth)
+            self.depth_masks.append(mask)
+
+    def __len__(self) -> int:
+        return len(self.frame_ids)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        rng = np.random.default_rng((self.seed, self.epoch, index))
+        store, camera = self.stores[index], self.cameras[index].copy()
+        heights = self.heights.draw(rng, store, self.config.height_bins)
+        targets = [group_columns(store.query(float(h)), self.config.columns) for h in heights]
+        validity, z, x, supervised = (np.stack([t[i] for t in targets]) for i in range(4))
+        image = self.images[index].astype(np.float32) / 255.0
+        depth, depth_mask = self.depths[index], self.depth_masks[index]
+        if self.augment:
+            image = _photometric(image, rng)
+            if rng.random() < 0.5:  # mirror: columns reverse, x changes sign, c_x mirrors
+                image, depth, depth_mask = image[:, ::-1], depth[:, ::-1], depth_mask[:, ::-1]
+                validity, z, supervised = validity[:, ::-1], z[:, ::-1], supervised[:, ::-1]
+                x = -x[:, ::-1]
+                camera[2] = self.config.image_width - 1 - camera[2]
+        return {
+            "image": torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1))),
+            "camera": torch.from_numpy(camera),
+            "h_max": torch.from_numpy(heights),
+            "validity": torch.from_numpy(np.ascontiguousarray(validity)),
+            "z": torch.from_numpy(np.ascontiguousarray(z)),
+            "x": torch.from_numpy(np.ascontiguousarray(x)),
+            "supervised": torch.from_numpy(np.ascontiguousarray(supervised)),
+            "depth": torch.from_numpy(np.ascontiguousarray(depth)),
+            "depth_mask": torch.from_numpy(np.ascontiguousarray(depth_mask)),
+        }
+
+
+def _photometric(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Brightness, contrast, colour balance and noise jitter of an (H, W, 3) image in [0, 1]."""
+    gain = rng.uniform(0.7, 1.3) * rng.uniform(0.9, 1.1, 3)
+    mean = image.mean()
+    image = (image - mean) * rng.uniform(0.7, 1.3) + mean
+    image = image * gain + rng.normal(0.0, 0.02, image.shape)
+    return np.clip(image, 0.0, 1.0).astype(np.float32)

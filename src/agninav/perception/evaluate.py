@@ -1,0 +1,193 @@
+"""``agninav evaluate perception``: scan accuracy of an I2S model on a held-out split (DESIGN.md section 5).
+
+Per H_max of a list, on the network's W_s scan columns (labels grouped as in training), over columns with
+a supervised label: scan MAE and p95 over labelled obstacle columns (a column predicted free counts as
+r_max), FN rate per hazard class (overhanging, low-lying, ordinary: labelled obstacle predicted free or
+farther than r* + 0.25 m), FP rate (labelled free predicted as obstacle), and the conditioning
+diagnostic: of the columns whose state differs between two heights (0.30 and 0.85 m by default), the
+share predicted right at both. Latency is the median of the whole predict call (image in, LaserScan out).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+from tqdm import tqdm
+
+from agninav.atomic import atomic_output
+from agninav.data.format import Dataset
+from agninav.data.stats import column_hazards, hazard_table, level_frame
+from agninav.labels import LabelParams, LabelStore
+from agninav.perception.data import group_columns
+from agninav.perception.predict import I2SPredictor
+
+HAZARDS = ("overhanging", "low-lying", "ordinary")
+FN_MARGIN_M = 0.25
+
+
+@dataclass
+class PerceptionReport:
+    """Accumulated errors of one model on one split."""
+
+    heights: tuple[float, ...]
+    pair: tuple[float, float]
+    errors: dict[float, list] = field(default_factory=lambda: defaultdict(list))
+    fn: dict[tuple[float, str], list] = field(default_factory=lambda: defaultdict(lambda: [0, 0]))
+    fp: dict[float, list] = field(default_factory=lambda: defaultdict(lambda: [0, 0]))
+    pair_right: list = field(default_factory=lambda: [0, 0])
+    latency_ms: list = field(default_factory=list)
+    frames: int = 0
+
+    def table(self, name: str = "I2S") -> str:
+        """Markdown: one row per H_max and one for all."""
+        head = "| model | H_max (m) | MAE (m) | p95 (m) | " + " | ".join(f"FN {h}" for h in HAZARDS) + " | FP |"
+        lines = [head, "|" + "---|" * (5 + len(HAZARDS))]
+        for h in (*self.heights, None):
+            keys = self.heights if h is None else (h,)
+            err = np.concatenate([np.asarray(self.errors[k], np.float64) for k in keys] or [np.zeros(0)])
+            mae = f"{err.mean():.3f}" if len(err) else "-"
+            p95 = f"{np.percentile(err, 95):.3f}" if len(err) else "-"
+            fns = []
+            for c in HAZARDS:
+                bad, n = (sum(self.fn[(k, c)][i] for k in keys) for i in (0, 1))
+                fns.append(f"{bad / n:.1%} ({n})" if n else "-")
+            bad, n = (sum(self.fp[k][i] for k in keys) for i in (0, 1))
+            label = "all" if h is None else f"{h:.2f}"
+            lines.append(f"| {name} | {label} | {mae} | {p95} | " + " | ".join(fns) + f" | {bad / max(n, 1):.1%} |")
+        right, n = self.pair_right
+        lines += [
+            "",
+            f"Conditioning: of {n} columns whose label differs between H_max {self.pair[0]:.2f} and "
+            f"{self.pair[1]:.2f} m, {right / max(n, 1):.1%} are predicted right at both.",
+            f"Latency (image in, LaserScan out): median {np.median(self.latency_ms):.1f} ms, "
+            f"p95 {np.percentile(self.latency_ms, 95):.1f} ms over {len(self.latency_ms)} calls; {self.frames} frames.",
+        ]
+        return "\n".join(lines)
+
+    def summary(self) -> dict[str, float]:
+        """Headline figures over every H_max: mae, p95, fn_<class>, fp, conditioning."""
+        err = np.concatenate([np.asarray(self.errors[k], np.float64) for k in self.heights])
+        out = {"mae": float(err.mean()), "p95": float(np.percentile(err, 95))}
+        for c in HAZARDS:
+            bad, n = (sum(self.fn[(k, c)][i] for k in self.heights) for i in (0, 1))
+            out[f"fn_{c}"] = bad / max(n, 1)
+        bad, n = (sum(self.fp[k][i] for k in self.heights) for i in (0, 1))
+        out["fp"] = bad / max(n, 1)
+        out["conditioning"] = self.pair_right[0] / max(self.pair_right[1], 1)
+        return out
+
+
+def evaluate(
+    predictor: I2SPredictor,
+    data: str | os.PathLike,
+    *,
+    split: str = "test",
+    heights: tuple[float, ...] = (0.30, 0.45, 0.60, 0.75, 0.85),
+    pair: tuple[float, float] = (0.30, 0.85),
+    limit: int = 0,
+    params: LabelParams | None = None,
+    progress: bool = True,
+) -> PerceptionReport:
+    """Evaluate ``predictor`` on a dataset split (see the module docstring)."""
+    params = params or LabelParams()
+    dataset = Dataset(data)
+    ids = dataset.splits()[split][: limit or None]
+    report = PerceptionReport(tuple(heights), tuple(pair))
+    r_max, columns = predictor.config.depth_max, predictor.config.columns
+    cache: dict = {}
+    for fid in tqdm(ids, desc=f"evaluate {split}", unit="frame", disable=not progress):
+        frame = dataset.frame(fid)
+        store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera, params)
+        depth, mask, segment, camera = level_frame(frame)
+        hazards = hazard_table(dataset, frame.scene_id, cache)
+        state_right = {}
+        for h in sorted({*heights, *pair}):
+            started = time.perf_counter()
+            pred = predictor.predict(frame.rgb, h, frame.camera)
+            report.latency_ms.append(1000 * (time.perf_counter() - started))
+            labels = store.query(h)
+            valid, z, x, supervised = group_columns(labels, columns)
+            group = labels.width // columns
+            classes = column_hazards(depth, mask, segment, camera, hazards, h, params)
+            nearest = np.argmin(np.where(labels.state == 1, labels.z, np.inf).reshape(columns, group), axis=1)
+            cls = classes.reshape(columns, group)[np.arange(columns), nearest]
+            says_obstacle = pred.validity >= predictor.tau
+            r_pred = np.where(says_obstacle, np.minimum(np.hypot(pred.x, pred.z), r_max), r_max)
+            r_true = np.hypot(x, z)
+            obstacle = (valid > 0) & (supervised > 0)
+            free = (valid == 0) & (supervised > 0)
+            state_right[h] = np.where(obstacle, says_obstacle, np.where(free, ~says_obstacle, False)), supervised > 0
+            if h not in heights:
+                continue
+            report.errors[h].extend(np.abs(r_pred - r_true)[obstacle].tolist())
+            missed = obstacle & (~says_obstacle | (r_pred > r_true + FN_MARGIN_M))
+            for c in HAZARDS:
+                report.fn[(h, c)][0] += int((missed & (cls == c)).sum())
+                report.fn[(h, c)][1] += int((obstacle & (cls == c)).sum())
+            report.fp[h][0] += int((free & says_obstacle).sum())
+            report.fp[h][1] += int(free.sum())
+        (right_a, known_a), (right_b, known_b) = state_right[pair[0]], state_right[pair[1]]
+        a_obst = group_columns(store.query(pair[0]), columns)[0] > 0
+        b_obst = group_columns(store.query(pair[1]), columns)[0] > 0
+        differs = known_a & known_b & (a_obst != b_obst)
+        report.pair_right[0] += int((differs & right_a & right_b).sum())
+        report.pair_right[1] += int(differs.sum())
+        report.frames += 1
+    return report
+
+
+def plot_sweep(
+    path: str | os.PathLike,
+    predictor: I2SPredictor,
+    data: str | os.PathLike,
+    *,
+    split: str = "test",
+    frames: int = 4,
+    heights: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0),
+) -> None:
+    """For a few frames: the image with the predicted boundary for each H_max (the conditioning sweep),
+    and a top-down view of predicted (lines) vs labelled (dots) scans."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dataset = Dataset(data)
+    ids = dataset.splits()[split][:: max(1, len(dataset.splits()[split]) // frames)][:frames]
+    fig, axes = plt.subplots(2, len(ids), figsize=(3.6 * len(ids), 6.4), squeeze=False)
+    colours = plt.cm.viridis(np.linspace(0, 1, len(heights)))
+    for col, fid in enumerate(ids):
+        frame = dataset.frame(fid)
+        store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera)
+        top, ax = axes[1, col], axes[0, col]
+        ax.imshow(frame.rgb)
+        k = frame.camera.intrinsics
+        for h, colour in zip(heights, colours, strict=True):
+            pred = predictor.predict(frame.rgb, h, frame.camera)
+            c = predictor.config
+            u = (np.arange(c.columns) + 0.5) * k.width / c.columns - 0.5
+            z = np.where(pred.validity >= predictor.tau, pred.z, np.nan)
+            # The row where the floor at depth z meets the image: the boundary drawn over the picture.
+            v = k.cy + frame.camera.mount.z_cam * k.fy / z
+            ax.plot(u, np.clip(v, 0, k.height - 1), "-", color=colour, lw=1.2, label=f"{h:.1f} m")
+            top.plot(pred.x[pred.validity >= predictor.tau], z[pred.validity >= predictor.tau], ".", ms=2, color=colour)
+            labels = store.query(h)
+            obst = labels.state == 1
+            top.plot(labels.x[obst], labels.z[obst], "x", ms=2, color=colour, alpha=0.5)
+        ax.set_title(f"{fid}\nz_cam {frame.camera.mount.z_cam:.2f} m", fontsize=7)
+        ax.axis("off")
+        top.set_xlabel("x (m, right)")
+        top.set_ylabel("z (m, forward)")
+        top.set_aspect("equal")
+        top.set_xlim(-4, 4)
+        top.set_ylim(0, 5)
+    axes[0, 0].legend(fontsize=6, loc="lower left", title="H_max", title_fontsize=6)
+    fig.suptitle("Predicted boundary per H_max (top); predicted . vs labelled x (bottom)", fontsize=9)
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)

@@ -1,0 +1,72 @@
+"""The I2S network: backbone -> SDT -> scan decoder (+ auxiliary depth), and its input conventions.
+
+Inputs (all at the network's input resolution, see :class:`agninav.perception.config.I2SConfig`):
+
+- ``images``: (B, 3, H, W) float RGB in [0, 1] (normalised with the ImageNet statistics inside);
+- ``h_max``: (B, M) collision heights in metres, one scan per entry;
+- ``camera``: (B, 5) fx, fy, cx, cy (pixels) and z_cam (metres) of the levelled camera.
+
+Outputs: ``logit``, ``z`` and ``x`` (B, M, W_s) per scan column, in the level optical frame (x right, z
+forward, metres; validity = sigmoid(logit)), and ``depth`` (B, 2R, 2Q) auxiliary log depth.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from agninav.perception.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
+from agninav.perception.config import I2SConfig
+from agninav.perception.heads import (
+    ColumnDecoder,
+    DepthHead,
+    ScanFormer,
+    SpatialDepthTransformer,
+    cumulative_over_bins,
+    select_bins,
+)
+
+
+class I2S(nn.Module):
+    """image2scan: one RGB image and H_max -> a W_s-column pseudo-scan."""
+
+    def __init__(self, config: I2SConfig) -> None:
+        super().__init__()
+        self.config = config
+        b = config.backbone
+        self.backbone = Backbone(b, (config.image_height, config.image_width))
+        self.sdt = SpatialDepthTransformer(b.hidden_size, len(b.feature_layers), config.sdt_dim, config.sdt_blocks)
+        self.decoder = ScanFormer(config) if config.head == "scanformer" else ColumnDecoder(config)
+        self.depth_head = DepthHead(config.sdt_dim)
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("edges", torch.tensor(config.height_bins, dtype=torch.float32), persistent=False)
+        self.register_buffer(
+            "column_centres",
+            (torch.arange(config.columns, dtype=torch.float32) + 0.5) * (config.image_width / config.columns) - 0.5,
+            persistent=False,
+        )
+
+    def forward(self, images: torch.Tensor, h_max: torch.Tensor, camera: torch.Tensor) -> dict[str, torch.Tensor]:
+        x = (images - self.mean) / self.std
+        features = self.sdt(self.backbone(x))
+        if isinstance(self.decoder, ColumnDecoder):
+            logit, z, dx = self.decoder(x, features, h_max, camera)
+        else:
+            logit, z, dx = self.decoder(features, h_max, camera)
+        if self.config.conditioning == "height-bins":
+            logit, z, dx = cumulative_over_bins(logit, z, dx, self.config.depth_max)
+            index = select_bins(h_max, self.edges)[..., None].expand(-1, -1, logit.shape[-1])
+            logit, z, dx = (t.gather(1, index) for t in (logit, z, dx))
+        tangent = (self.column_centres[None, :] - camera[:, 2:3]) / camera[:, 0:1]  # (B, W_s)
+        return {"logit": logit, "z": z, "x": z * (tangent[:, None, :] + dx), "depth": self.depth_head(features)}
+
+    def parameter_groups(self, backbone_lr: float, head_lr: float, weight_decay: float) -> list[dict]:
+        """AdamW groups: the backbone at ``backbone_lr``, everything else at ``head_lr``."""
+        backbone = list(self.backbone.parameters())
+        ids = {id(p) for p in backbone}
+        heads = [p for p in self.parameters() if id(p) not in ids]
+        return [
+            {"params": backbone, "lr": backbone_lr, "weight_decay": weight_decay},
+            {"params": heads, "lr": head_lr, "weight_decay": weight_decay},
+        ]

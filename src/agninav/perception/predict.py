@@ -1,0 +1,196 @@
+"""Inference: one RGB image + H_max -> per-column prediction, LaserScan and the 64-bin planner scan.
+
+``I2SPredictor.load(MODEL)`` runs a run folder / ``model.safetensors`` with PyTorch, or an ``.onnx`` file
+written by ``agninav export`` with onnxruntime; both give the same outputs. The image must match the
+camera's calibration; it is levelled with the IMU attitude when one is given (H = K R^-1 K^-1), then
+resized to the network input with the intrinsics adjusted.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from agninav.config import CalibratedCamera
+from agninav.errors import InputError
+from agninav.perception.config import I2SConfig
+from agninav.perception.data import camera_vector, prepare_image
+from agninav.scan import LaserScan, PlannerScan, columns_from_prediction, columns_to_laser_scan, planner_scan
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The I2S output for one image, in the level optical frame (x right, z forward, metres)."""
+
+    x: np.ndarray
+    """(W_s,) lateral coordinate of each column's obstacle, metres."""
+    z: np.ndarray
+    """(W_s,) forward depth, metres."""
+    validity: np.ndarray
+    """(W_s,) predicted probability that the column has an obstacle within range."""
+    h_max: float
+    camera: CalibratedCamera
+    """The levelled camera at the network's input resolution."""
+    laser_scan: LaserScan
+    planner_scan: PlannerScan
+
+
+class I2SPredictor:
+    """Runs an I2S model on single images (PyTorch or onnxruntime backend).
+
+    Args:
+        config: the network configuration.
+        run: a function (images (1,3,H,W), h_max (1,1), camera (1,5)) float32 -> (logit, z, x) arrays (1,1,W_s).
+        tau: validity threshold (paper Eq. 6).
+    """
+
+    def __init__(self, config: I2SConfig, run, tau: float = 0.5) -> None:
+        self.config, self._run, self.tau = config, run, tau
+        self._warned: set[str] = set()
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, *, device: str = "cpu", tau: float = 0.5, threads: int = 0) -> I2SPredictor:
+        """A predictor for a run folder, a ``model.safetensors`` or an exported ``.onnx`` file."""
+        path = Path(path)
+        if path.suffix == ".onnx":
+            return cls._onnx(path, tau, threads)
+        import torch
+
+        from agninav.perception.checkpoint import load_model
+
+        model = load_model(path, device)
+
+        @torch.no_grad()
+        def run(images, h_max, camera):
+            out = model(*(torch.from_numpy(a).to(device) for a in (images, h_max, camera)))
+            return tuple(out[k].float().cpu().numpy() for k in ("logit", "z", "x"))
+
+        return cls(model.config, run, tau)
+
+    @classmethod
+    def _onnx(cls, path: Path, tau: float, threads: int) -> I2SPredictor:
+        import onnxruntime as ort
+
+        from agninav.config import load_yaml
+
+        config_path = path.with_suffix(".yaml")
+        if not config_path.is_file():
+            raise InputError(f"{config_path}: an exported model needs its config beside it")
+        config = load_yaml(I2SConfig, config_path)
+        options = ort.SessionOptions()
+        if threads:
+            options.intra_op_num_threads = threads
+        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        half = session.get_inputs()[0].type == "tensor(float16)"
+
+        def run(images, h_max, camera):
+            feed = {"images": images.astype(np.float16) if half else images, "h_max": h_max, "camera": camera}
+            return tuple(o.astype(np.float32) for o in session.run(["logit", "z", "x"], feed))
+
+        return cls(config, run, tau)
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            log.warning(message)
+
+    def predict(
+        self,
+        image: np.ndarray,
+        h_max: float,
+        camera: CalibratedCamera,
+        attitude: tuple[float, float] | None = None,
+    ) -> Prediction:
+        """Predict the pseudo-scan of one image.
+
+        Args:
+            image: (H, W, 3) uint8 RGB at the camera's calibrated size.
+            h_max: collision height of the robot, metres.
+            camera: calibration and mounting of the camera.
+            attitude: optional IMU (pitch, roll) of the camera, radians: the image is levelled first.
+
+        Raises:
+            InputError: an image of the wrong size or type, or a non-finite H_max or attitude.
+        """
+        image = np.asarray(image)
+        if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+            raise InputError(f"image is {image.dtype}{list(image.shape)}: expected (H, W, 3) uint8 RGB")
+        camera.intrinsics.check_image(image.shape[:2], "image")
+        if not np.isfinite(h_max) or h_max <= 0:
+            raise InputError(f"h_max = {h_max}: must be a positive number of metres")
+        lo, hi = self.config.h_max_range
+        if not lo - 1e-6 <= h_max <= hi + 1e-6:
+            self._warn_once("h_max", f"h_max = {h_max:.2f} m is outside the trained range [{lo:.2f}, {hi:.2f}] m")
+        k = camera.intrinsics
+        if abs(k.width / k.height - self.config.image_width / self.config.image_height) > 0.02 * k.width / k.height:
+            self._warn_once(
+                "aspect",
+                f"a {k.width}x{k.height} camera is resized to the network's "
+                f"{self.config.image_width}x{self.config.image_height}: the aspect ratio changes",
+            )
+        if attitude is not None:
+            pitch, roll = (float(a) for a in attitude)
+            if not (np.isfinite(pitch) and np.isfinite(roll)):
+                raise InputError(f"attitude = {attitude}: pitch and roll must be finite radians")
+            camera = CalibratedCamera(camera.intrinsics, replace(camera.mount, pitch=pitch, roll=roll))
+        net_image, net_camera = prepare_image(image, camera, self.config)
+        logit, z, x = self._run(
+            net_image.transpose(2, 0, 1)[None].astype(np.float32) / 255.0,
+            np.array([[h_max]], np.float32),
+            camera_vector(net_camera)[None],
+        )
+        validity = 1.0 / (1.0 + np.exp(-logit[0, 0].astype(np.float64)))
+        x_cols, z_cols = columns_from_prediction(x[0, 0], z[0, 0], validity, self.tau)
+        scan = columns_to_laser_scan(x_cols, z_cols, net_camera, range_max=self.config.depth_max)
+        return Prediction(x[0, 0], z[0, 0], validity, float(h_max), net_camera, scan, planner_scan(scan))
+
+
+def export_onnx(model_path: str | os.PathLike, out: str | os.PathLike, *, fp16: bool = False) -> Path:
+    """Export an I2S model to ONNX (inputs images, h_max, camera; outputs logit, z, x) with its config.
+
+    Raises:
+        InputError: when the model cannot be loaded.
+    """
+    import torch
+
+    from agninav.atomic import atomic_output
+    from agninav.config import save_yaml
+    from agninav.perception.checkpoint import load_model
+
+    model = load_model(model_path)
+    c = model.config
+
+    class _Scan(torch.nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.model = model.half() if fp16 else model
+
+        def forward(self, images, h_max, camera):
+            out = self.model(images, h_max.to(images.dtype), camera.to(images.dtype))
+            return out["logit"], out["z"], out["x"]
+
+    dtype = torch.float16 if fp16 else torch.float32
+    example = (
+        torch.rand(1, 3, c.image_height, c.image_width, dtype=dtype),
+        torch.tensor([[0.5]]),
+        torch.tensor([[c.image_width / 2, c.image_width / 2, c.image_width / 2 - 0.5, c.image_height / 2 - 0.5, 0.5]]),
+    )
+    out = Path(out)
+    with atomic_output(out) as tmp:
+        torch.onnx.export(
+            _Scan().eval(),
+            example,
+            str(tmp),
+            input_names=["images", "h_max", "camera"],
+            output_names=["logit", "z", "x"],
+            dynamo=False,
+            opset_version=17,
+        )
+    save_yaml(c, out.with_suffix(".yaml"))
+    return out

@@ -1,0 +1,291 @@
+"""Training I2S: ``agninav train --data DIR --preset tiny-geo --epochs E --out RUN``.
+
+Reads top to bottom: options, losses, the curriculum weights, checkpoints, then the loop. A run folder
+holds ``config.yaml`` (the network), ``train.yaml`` (these options), ``model.safetensors`` (the latest
+weights), ``optimizer.safetensors`` + ``state.yaml`` (for ``--resume``), ``history.yaml`` (one line of
+metrics per epoch) and TensorBoard logs under ``tb/``. Every file is written atomically, once per epoch;
+a resumed run starts at the next epoch and, as samples depend only on (seed, epoch, index), repeats the
+uninterrupted run exactly. Checkpoints are safetensors and YAML only: nothing is unpickled.
+
+Losses (masked to supervised columns; unknown columns count nowhere): focal loss on validity (alpha 0.25,
+gamma 2), smooth-L1 on z and x for obstacle columns, L1 on log depth for the auxiliary head. The
+``progressive`` curriculum moves the weights from depth (w_d 1, w_s 0.1) to scan (w_d 0.1, w_s 1) with a
+smooth step centred at half the epochs; ``static`` keeps w_d 0.5, w_s 1.0; ``scan-only`` w_d 0.
+
+Distributed: under ``torchrun`` (WORLD_SIZE > 1) the model is wrapped in DistributedDataParallel (gloo
+on CPU, nccl on GPU), each rank takes its share of every epoch, and rank 0 writes the checkpoints.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+import yaml
+from torch.nn import functional as F
+from tqdm import tqdm
+
+from agninav.atomic import atomic_write_bytes
+from agninav.config import from_dict, load_yaml
+from agninav.errors import ConfigError
+from agninav.perception.checkpoint import load_model_state, save_model
+from agninav.perception.config import I2SConfig, preset
+from agninav.perception.data import HeightSampler, ScanSamples
+from agninav.perception.model import I2S
+
+log = logging.getLogger(__name__)
+
+CURRICULA = ("progressive", "static", "scan-only")
+
+
+@dataclass(frozen=True)
+class TrainArgs:
+    """Options of ``agninav train``."""
+
+    data: str
+    """Dataset folder (train and val splits are used)."""
+    out: str
+    """Run folder."""
+    preset: str = "tiny-geo"
+    config_file: str = ""
+    """A YAML :class:`I2SConfig` to train instead of the preset (``config.yaml`` of a run has this form)."""
+    epochs: int = 10
+    batch_size: int = 32
+    seed: int = 0
+    curriculum: str = "progressive"
+    backbone_lr: float = 1e-4
+    head_lr: float = 5e-4
+    weight_decay: float = 0.05
+    heights: str = "auto"
+    """H_max sampling: ``auto`` (bins for the height-bin head, pairs otherwise), ``pair``, ``fixed``."""
+    fixed_h_max: float = 0.60
+    """H_max of the single-height ablation (``heights: fixed``)."""
+    limit_frames: int = 0
+    """Use only the first N frames of each split (0 = all)."""
+    workers: int = 0
+    """DataLoader worker processes."""
+    resume: bool = False
+
+    def __post_init__(self) -> None:
+        if self.curriculum not in CURRICULA:
+            raise ConfigError(f"curriculum = {self.curriculum!r}: must be one of {CURRICULA}")
+        if self.heights not in ("auto", "pair", "fixed"):
+            raise ConfigError(f"heights = {self.heights!r}: must be auto, pair or fixed")
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError(f"epochs = {self.epochs}, batch_size = {self.batch_size}: must be >= 1")
+
+
+def focal_loss(logit: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, alpha=0.25, gamma=2.0):
+    """Mean binary focal loss over masked entries (Lin et al. 2017)."""
+    p = torch.sigmoid(logit)
+    ce = F.binary_cross_entropy_with_logits(logit, target, reduction="none")
+    p_t = p * target + (1 - p) * (1 - target)
+    a_t = alpha * target + (1 - alpha) * (1 - target)
+    return (a_t * (1 - p_t) ** gamma * ce * mask).sum() / mask.sum().clamp(min=1)
+
+
+def scan_losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Validity, regression and depth losses of one batch."""
+    mask = batch["supervised"]
+    obstacle = batch["validity"] * mask
+    n = obstacle.sum().clamp(min=1)
+    regression = (
+        (F.smooth_l1_loss(out["z"], batch["z"], reduction="none", beta=0.1) * obstacle).sum()
+        + (F.smooth_l1_loss(out["x"], batch["x"], reduction="none", beta=0.1) * obstacle).sum()
+    ) / n
+    depth_mask = batch["depth_mask"]
+    depth = (torch.abs(out["depth"] - batch["depth"]) * depth_mask).sum() / depth_mask.sum().clamp(min=1)
+    return {"validity": focal_loss(out["logit"], batch["validity"], mask), "regression": regression, "depth": depth}
+
+
+def curriculum_weights(curriculum: str, progress: float) -> tuple[float, float]:
+    """(w_depth, w_scan) at ``progress`` in [0, 1] of the training."""
+    if curriculum == "static":
+        return 0.5, 1.0
+    if curriculum == "scan-only":
+        return 0.0, 1.0
+    s = 1.0 / (1.0 + math.exp(-(progress - 0.5) / 0.08))
+    return 1.0 - 0.9 * s, 0.1 + 0.9 * s
+
+
+def _height_sampler(args: TrainArgs, config: I2SConfig) -> HeightSampler:
+    mode = args.heights
+    if mode == "auto":
+        mode = "bins" if config.conditioning == "height-bins" else "pair"
+    low, high = config.h_max_range
+    return HeightSampler(mode=mode, low=low, high=high, fixed=args.fixed_h_max)
+
+
+def _write_yaml(path: Path, data: dict) -> None:
+    atomic_write_bytes(path, yaml.safe_dump(data, sort_keys=False).encode())
+
+
+def save_training_state(run: Path, model: I2S, optimizer: torch.optim.Optimizer, state: dict) -> None:
+    """Weights, optimizer moments (flattened into safetensors) and the loop state, atomically."""
+    from safetensors.torch import save
+
+    save_model(model, run)
+    tensors, meta = {}, {"optimizer_steps": {}}
+    for index, entry in optimizer.state_dict()["state"].items():
+        for name, value in entry.items():
+            if name == "step":
+                meta["optimizer_steps"][int(index)] = float(value)
+            else:
+                tensors[f"{index}.{name}"] = value.contiguous()
+    atomic_write_bytes(run / "optimizer.safetensors", save(tensors))
+    _write_yaml(run / "state.yaml", {**state, **meta})
+
+
+def load_training_state(run: Path, model: I2S, optimizer: torch.optim.Optimizer) -> dict:
+    """Restore what :func:`save_training_state` wrote; returns the loop state."""
+    from safetensors.torch import load_file
+
+    load_model_state(model, run / "model.safetensors")
+    state = yaml.safe_load((run / "state.yaml").read_text())
+    tensors = load_file(run / "optimizer.safetensors")
+    full = optimizer.state_dict()
+    for index, step in state.pop("optimizer_steps").items():
+        entry = {"step": torch.tensor(step)}
+        for key, value in tensors.items():
+            i, name = key.split(".", 1)
+            if int(i) == int(index):
+                entry[name] = value
+        full["state"][int(index)] = entry
+    optimizer.load_state_dict(full)
+    return state
+
+
+def train(args: TrainArgs) -> Path:
+    """Train (or resume) an I2S model; returns the run folder."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if world > 1:
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        if device.type == "cuda":
+            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    run = Path(args.out)
+    run.mkdir(parents=True, exist_ok=True)
+    if args.resume:
+        saved = yaml.safe_load((run / "train.yaml").read_text())
+        args = from_dict(TrainArgs, {**saved, "resume": True}, str(run / "train.yaml"))
+        config = from_dict(I2SConfig, yaml.safe_load((run / "config.yaml").read_text()), str(run / "config.yaml"))
+    elif args.config_file:
+        config = load_yaml(I2SConfig, args.config_file)
+    else:
+        config = preset(args.preset)
+    torch.manual_seed(args.seed)
+    heights = _height_sampler(args, config)
+    train_set = ScanSamples(
+        args.data, "train", config, heights, augment=True, seed=args.seed, limit=args.limit_frames, progress=rank == 0
+    )
+    val_set = ScanSamples(
+        args.data, "val", config, heights, seed=args.seed + 1, limit=args.limit_frames, progress=rank == 0
+    )
+    model = I2S(config).to(device)
+    optimizer = torch.optim.AdamW(model.parameter_groups(args.backbone_lr, args.head_lr, args.weight_decay))
+    total_steps = args.epochs * math.ceil(len(train_set) / (args.batch_size * world))
+
+    def lr_factor(step: int) -> float:  # 200 steps of warm-up, then a cosine decay to zero
+        return min(1.0, (step + 1) / 200) * 0.5 * (1 + math.cos(math.pi * min(1.0, step / total_steps)))
+
+    schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, lr_factor)
+    state = {"epoch": 0, "step": 0}
+    if args.resume:
+        state = load_training_state(run, model, optimizer)
+        schedule.last_epoch = state["step"]
+        for group, base in zip(optimizer.param_groups, schedule.base_lrs, strict=True):
+            group["lr"] = base * lr_factor(state["step"])
+        log.info("resuming %s at epoch %d", run, state["epoch"])
+    elif rank == 0:
+        _write_yaml(run / "train.yaml", asdict(args))
+    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    writer = None
+    if rank == 0:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(run / "tb"))
+    history = yaml.safe_load((run / "history.yaml").read_text()) if (run / "history.yaml").is_file() else []
+    history = [h for h in history if h["epoch"] < state["epoch"]]
+    for epoch in range(state["epoch"], args.epochs):
+        train_set.set_epoch(epoch)
+        sampler = (
+            torch.utils.data.DistributedSampler(train_set, world, rank, shuffle=True, seed=args.seed)
+            if world > 1
+            else torch.utils.data.RandomSampler(train_set, generator=torch.Generator().manual_seed(args.seed + epoch))
+        )
+        if world > 1:
+            sampler.set_epoch(epoch)
+        loader = torch.utils.data.DataLoader(
+            train_set, batch_size=args.batch_size, sampler=sampler, num_workers=args.workers, drop_last=True
+        )
+        w_depth, w_scan = curriculum_weights(args.curriculum, (epoch + 0.5) / args.epochs)
+        net.train()
+        sums, count, started = {"validity": 0.0, "regression": 0.0, "depth": 0.0, "loss": 0.0}, 0, time.perf_counter()
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{args.epochs}", unit="batch", disable=rank != 0)
+        for batch in bar:
+            batch = {k: v.to(device) for k, v in batch.items()}
+            with torch.autocast(device.type, enabled=device.type == "cuda"):
+                out = net(batch["image"], batch["h_max"], batch["camera"])
+            losses = scan_losses({k: v.float() for k, v in out.items()}, batch)
+            loss = w_scan * (10.0 * losses["validity"] + losses["regression"]) + w_depth * losses["depth"]
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            optimizer.step()
+            schedule.step()
+            state["step"] += 1
+            for k in losses:
+                sums[k] += losses[k].item()
+            sums["loss"] += loss.item()
+            count += 1
+            bar.set_postfix(loss=f"{sums['loss'] / count:.3f}")
+        if rank == 0:
+            metrics = {k: v / max(1, count) for k, v in sums.items()}
+            metrics.update(validate(model, val_set, args.batch_size, device))
+            metrics.update(epoch=epoch, w_depth=w_depth, w_scan=w_scan, seconds=time.perf_counter() - started)
+            history.append({k: round(float(v), 5) if isinstance(v, float) else v for k, v in metrics.items()})
+            for k, v in metrics.items():
+                writer.add_scalar(f"epoch/{k}", v, epoch)
+            state["epoch"] = epoch + 1
+            save_training_state(run, model, optimizer, state)
+            _write_yaml(run / "history.yaml", history)
+            log.info("epoch %d: %s", epoch + 1, history[-1])
+        else:
+            state["epoch"] = epoch + 1
+    if writer is not None:
+        writer.close()
+    if world > 1:
+        torch.distributed.destroy_process_group()
+    return run
+
+
+@torch.no_grad()
+def validate(model: I2S, samples: ScanSamples, batch_size: int, device: torch.device) -> dict[str, float]:
+    """Validation losses and the scan MAE (m) over obstacle columns (a predicted-free column counts r_max)."""
+    model.eval()
+    loader = torch.utils.data.DataLoader(samples, batch_size=batch_size)
+    total, errors, n = {"val_validity": 0.0, "val_regression": 0.0}, 0.0, 0.0
+    batches = 0
+    for batch in loader:
+        batch = {k: v.to(device) for k, v in batch.items()}
+        out = model(batch["image"], batch["h_max"], batch["camera"])
+        losses = scan_losses(out, batch)
+        total["val_validity"] += float(losses["validity"])
+        total["val_regression"] += float(losses["regression"])
+        batches += 1
+        obstacle = batch["validity"] * batch["supervised"]
+        r_true = torch.hypot(batch["x"], batch["z"])
+        r_max = model.config.depth_max
+        r_pred = torch.where(
+            out["logit"] > 0, torch.hypot(out["x"], out["z"]).clamp(max=r_max), torch.full_like(r_true, r_max)
+        )
+        errors += float((torch.abs(r_pred - r_true) * obstacle).sum())
+        n += float(obstacle.sum())
+    model.train()
+    return {**{k: v / max(1, batches) for k, v in total.items()}, "val_mae": errors / max(n, 1.0)}

@@ -1,0 +1,236 @@
+"""The I2S network: shapes, conditioning, learning, checkpoints, resume, ONNX and the inference API."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+import pytest
+import torch
+
+from agninav.config import save_yaml
+from agninav.data.format import Dataset, DatasetWriter
+from agninav.data.sample import render_sample_frame
+from agninav.errors import ConfigError, InputError
+from agninav.perception.checkpoint import load_model, save_model
+from agninav.perception.config import BackboneConfig, I2SConfig, preset
+from agninav.perception.data import HeightSampler, ScanSamples
+from agninav.perception.model import I2S
+from agninav.perception.train import TrainArgs, scan_losses, train
+from conftest import small_camera
+
+WIDTH, HEIGHT = 56, 42
+
+
+def tiny_config(**overrides) -> I2SConfig:
+    """A network small enough to train in seconds."""
+    base = I2SConfig(
+        preset="test",
+        image_width=WIDTH,
+        image_height=HEIGHT,
+        backbone=BackboneConfig(hidden_size=32, layers=2, heads=2, feature_layers=(1, 2)),
+        columns=28,
+        sdt_dim=32,
+        sdt_blocks=1,
+        decoder_dim=32,
+        decoder_heads=2,
+        height_bins=(0.3, 0.5, 0.7, 0.9),
+    )
+    return dataclasses.replace(base, **overrides)
+
+
+@pytest.fixture(scope="module")
+def sample_data(tmp_path_factory):
+    """Ten ray-cast frames of the sample room at three camera heights: 8 train, 2 val."""
+    root = tmp_path_factory.mktemp("i2s-data")
+    writer = DatasetWriter(root, name="i2s-test")
+    for i in range(10):
+        camera = small_camera((0.42, 0.60, 0.90)[i % 3], width=WIDTH, height=HEIGHT)
+        frame = render_sample_frame(camera, frame_id=f"f{i:02d}", seed=i)
+        split = "train" if i < 8 else "val"
+        writer.write(dataclasses.replace(frame, split=split, scene_id=f"{split}-room"))
+    return root
+
+
+def _camera_tensor(b: int = 2) -> torch.Tensor:
+    k = small_camera(width=WIDTH, height=HEIGHT).intrinsics
+    return torch.tensor([[k.fx, k.fy, k.cx, k.cy, 0.6]] * b)
+
+
+@pytest.mark.parametrize("head", ["scanformer", "columns"])
+@pytest.mark.parametrize("conditioning", ["concat", "height-bins"])
+def test_shapes_dtypes_and_h_max_changes_the_output(head, conditioning):
+    torch.manual_seed(0)
+    model = I2S(tiny_config(head=head, conditioning=conditioning)).eval()
+    images = torch.rand(2, 3, HEIGHT, WIDTH)
+    out = model(images, torch.tensor([[0.3, 0.9], [0.5, 0.6]]), _camera_tensor())
+    for key in ("logit", "z", "x"):
+        assert out[key].shape == (2, 2, 28) and out[key].dtype == torch.float32
+    assert out["depth"].shape == (2, 6, 8)
+    assert (out["z"] > 0).all()
+    assert not torch.allclose(out["logit"][:, 0], out["logit"][:, 1])  # H_max reaches the output
+
+
+def test_height_bins_are_monotone_in_h_max():
+    torch.manual_seed(1)
+    model = I2S(tiny_config(head="columns", conditioning="height-bins")).eval()
+    heights = torch.linspace(0.2, 1.0, 9)[None].expand(2, -1)
+    out = model(torch.rand(2, 3, HEIGHT, WIDTH), heights, _camera_tensor())
+    assert (out["logit"].diff(dim=1) >= 0).all()  # validity never falls as H_max grows
+    claims = torch.where(out["logit"] > 0, out["z"], torch.full_like(out["z"], 1e3))
+    assert (claims.diff(dim=1) <= 1e-6).all()  # an obstacle never moves away
+
+
+def test_bad_configs_name_the_field():
+    with pytest.raises(ConfigError, match="multiples of the patch size"):
+        tiny_config(image_width=50)
+    with pytest.raises(ConfigError, match="head"):
+        tiny_config(head="mlp")
+    with pytest.raises(ConfigError, match="preset"):
+        preset("huge")
+    with pytest.raises(ConfigError, match="feature_layers"):
+        BackboneConfig(layers=2, feature_layers=(3,))
+
+
+def test_samples_carry_labels_for_the_requested_heights(sample_data):
+    config = tiny_config()
+    samples = ScanSamples(str(sample_data), "train", config, HeightSampler("bins"), progress=False)
+    item = samples[0]
+    assert item["image"].shape == (3, HEIGHT, WIDTH) and item["validity"].shape == (4, 28)
+    # A taller robot meets at least the obstacles of a shorter one (the labels are monotone in H_max).
+    obstacle = item["validity"] * item["supervised"] > 0
+    both = obstacle[0] & obstacle[-1]
+    assert (obstacle[-1] >= obstacle[0]).all()
+    assert (item["z"][-1][both] <= item["z"][0][both] + 1e-6).all() and (item["z"][-1][both] < item["z"][0][both]).any()
+    flipped = ScanSamples(str(sample_data), "train", config, HeightSampler("bins"), augment=True, progress=False)
+    assert flipped[0]["image"].shape == item["image"].shape
+
+
+@pytest.mark.parametrize("head,conditioning", [("columns", "height-bins"), ("scanformer", "concat")])
+def test_a_tiny_model_overfits_eight_samples(sample_data, head, conditioning):
+    """The whole training path learns: the loss on 8 frames falls by at least 10x (seeded)."""
+    torch.manual_seed(0)
+    config = tiny_config(head=head, conditioning=conditioning)
+    mode = "bins" if conditioning == "height-bins" else "pair"
+    samples = ScanSamples(str(sample_data), "train", config, HeightSampler(mode, change_prob=1.0), progress=False)
+    batch = torch.utils.data.default_collate([samples[i] for i in range(8)])
+    model = I2S(config)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=2e-3)
+
+    def loss_of() -> torch.Tensor:
+        losses = scan_losses(model(batch["image"], batch["h_max"], batch["camera"]), batch)
+        return 10 * losses["validity"] + losses["regression"] + losses["depth"]
+
+    first = loss_of().item()
+    for _ in range(300):
+        loss = loss_of()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert loss_of().item() < first / 10
+
+
+def test_save_load_round_trip_is_exact_and_bad_checkpoints_are_refused(tmp_path):
+    torch.manual_seed(0)
+    model = I2S(tiny_config()).eval()
+    save_model(model, tmp_path / "run")
+    loaded = load_model(tmp_path / "run")
+    for key, value in model.state_dict().items():
+        assert torch.equal(value, loaded.state_dict()[key])
+    (tmp_path / "corrupt").mkdir()
+    (tmp_path / "corrupt" / "model.safetensors").write_bytes(b"\x80\x04 not a checkpoint")
+    save_yaml(model.config, tmp_path / "corrupt" / "config.yaml")
+    with pytest.raises(InputError, match="not a readable safetensors"):
+        load_model(tmp_path / "corrupt")
+    save_yaml(tiny_config(columns=14), tmp_path / "run" / "config.yaml")
+    with pytest.raises(InputError, match="does not match the configuration"):
+        load_model(tmp_path / "run")
+    with pytest.raises(InputError, match="no such model"):
+        load_model(tmp_path / "nowhere")
+
+
+def test_pretrained_backbone_weights_load_from_a_local_safetensors_file(tmp_path):
+    from safetensors.torch import save_file
+
+    config = tiny_config()
+    source = I2S(config).backbone.vit
+    path = tmp_path / "dinov2-test.safetensors"
+    save_file({f"dinov2.{k}": v.contiguous() for k, v in source.state_dict().items()}, path)
+    loaded = I2S(dataclasses.replace(config, backbone=dataclasses.replace(config.backbone, pretrained=str(path))))
+    for key, value in source.state_dict().items():
+        assert torch.equal(value, loaded.backbone.vit.state_dict()[key])
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "meta.pth").write_bytes(b"pickle")
+    for bad in (tmp_path / "empty", tmp_path / "meta.pth"):
+        with pytest.raises(InputError, match="safetensors"):
+            I2S(dataclasses.replace(config, backbone=dataclasses.replace(config.backbone, pretrained=str(bad))))
+
+
+def test_resume_repeats_the_uninterrupted_run(sample_data, tmp_path, monkeypatch):
+    import yaml
+
+    import agninav.perception.train as training
+
+    config_file = tmp_path / "net.yaml"
+    save_yaml(tiny_config(), config_file)
+    args = {"data": str(sample_data), "config_file": str(config_file), "batch_size": 4, "epochs": 2}
+    train(TrainArgs(out=str(tmp_path / "straight"), **args))
+    validate, calls = training.validate, []
+
+    def interrupted(*a, **k):  # stopped without warning during the second epoch, before its checkpoint
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return validate(*a, **k)
+
+    monkeypatch.setattr(training, "validate", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainArgs(out=str(tmp_path / "resumed"), **args))
+    monkeypatch.setattr(training, "validate", validate)
+    assert yaml.safe_load((tmp_path / "resumed" / "state.yaml").read_text())["epoch"] == 1
+    train(TrainArgs(out=str(tmp_path / "resumed"), resume=True, **args))
+    a, b = load_model(tmp_path / "straight"), load_model(tmp_path / "resumed")
+    for key, value in a.state_dict().items():
+        torch.testing.assert_close(value, b.state_dict()[key], rtol=0, atol=1e-6)
+    history = yaml.safe_load((tmp_path / "resumed" / "history.yaml").read_text())
+    assert [h["epoch"] for h in history] == [0, 1]
+
+
+def test_onnx_export_matches_pytorch(tmp_path, sample_data):
+    pytest.importorskip("onnxruntime")
+    from agninav.perception.predict import I2SPredictor, export_onnx
+
+    torch.manual_seed(0)
+    save_model(I2S(tiny_config(head="columns", conditioning="height-bins")).eval(), tmp_path / "run")
+    onnx_path = export_onnx(tmp_path / "run", tmp_path / "i2s.onnx")
+    frame = Dataset(sample_data).frame("f08")
+    a = I2SPredictor.load(tmp_path / "run").predict(frame.rgb, 0.6, frame.camera)
+    b = I2SPredictor.load(onnx_path).predict(frame.rgb, 0.6, frame.camera)
+    for key in ("x", "z", "validity"):
+        np.testing.assert_allclose(getattr(a, key), getattr(b, key), atol=1e-4, rtol=0)
+
+
+def test_predict_gives_scans_and_refuses_bad_input(tmp_path, sample_data, caplog):
+    from agninav.perception.predict import I2SPredictor
+
+    torch.manual_seed(0)
+    save_model(I2S(tiny_config()).eval(), tmp_path / "run")
+    predictor = I2SPredictor.load(tmp_path / "run")
+    frame = Dataset(sample_data).frame("f08")
+    pred = predictor.predict(frame.rgb, 0.6, frame.camera)
+    assert pred.x.shape == (28,) and len(pred.planner_scan.ranges) == 64
+    assert len(pred.laser_scan.ranges) == 28 and pred.laser_scan.angle_min < 0 < pred.laser_scan.angle_max
+    tilted = predictor.predict(frame.rgb, 0.6, frame.camera, attitude=(0.05, -0.02))
+    assert not np.allclose(tilted.z, pred.z)  # the image was levelled first
+    with pytest.raises(InputError, match="camera is 56x42"):
+        predictor.predict(np.zeros((10, 10, 3), np.uint8), 0.6, frame.camera)
+    with pytest.raises(InputError, match="uint8"):
+        predictor.predict(frame.rgb.astype(np.float32), 0.6, frame.camera)
+    with pytest.raises(InputError, match="h_max"):
+        predictor.predict(frame.rgb, float("nan"), frame.camera)
+    with pytest.raises(InputError, match="attitude"):
+        predictor.predict(frame.rgb, 0.6, frame.camera, attitude=(np.nan, 0.0))
+    with caplog.at_level(logging.WARNING):
+        predictor.predict(frame.rgb, 1.5, frame.camera)
+    assert "outside the trained range" in caplog.text
