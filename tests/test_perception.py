@@ -234,3 +234,50 @@ def test_predict_gives_scans_and_refuses_bad_input(tmp_path, sample_data, caplog
     with caplog.at_level(logging.WARNING):
         predictor.predict(frame.rgb, 1.5, frame.camera)
     assert "outside the trained range" in caplog.text
+
+
+@pytest.mark.slow
+def test_distributed_training_with_two_cpu_processes(sample_data, tmp_path):
+    """torchrun with 2 gloo processes over loopback trains one epoch and writes one checkpoint (bounded time)."""
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    config_file = tmp_path / "net.yaml"
+    save_yaml(tiny_config(), config_file)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "GLOO_SOCKET_IFNAME": "lo", "OMP_NUM_THREADS": "1"}
+    command = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc-per-node",
+        "2",
+        "--master-addr",
+        "127.0.0.1",
+        "--master-port",
+        str(port),
+        "-m",
+        "agninav.cli",
+        "train",
+        "--data",
+        str(sample_data),
+        "--config",
+        str(config_file),
+        "--epochs",
+        "1",
+        "--batch-size",
+        "2",
+        "--out",
+        str(tmp_path / "ddp"),
+    ]
+    result = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, (result.stdout + result.stderr)[-4000:]
+    import yaml
+
+    state = yaml.safe_load((tmp_path / "ddp" / "state.yaml").read_text())
+    assert state["epoch"] == 1 and state["step"] == 2  # 8 frames / (2 processes x batch 2)
+    load_model(tmp_path / "ddp")

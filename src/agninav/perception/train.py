@@ -204,7 +204,8 @@ def train(args: TrainArgs) -> Path:
         log.info("resuming %s at epoch %d", run, state["epoch"])
     elif rank == 0:
         _write_yaml(run / "train.yaml", asdict(args))
-    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
+    # DINOv2's mask token and final norm take no part in the scan (the SDT reads intermediate layers).
+    net = torch.nn.parallel.DistributedDataParallel(model, find_unused_parameters=True) if world > 1 else model
     writer = None
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
