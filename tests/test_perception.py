@@ -281,3 +281,35 @@ def test_distributed_training_with_two_cpu_processes(sample_data, tmp_path):
     state = yaml.safe_load((tmp_path / "ddp" / "state.yaml").read_text())
     assert state["epoch"] == 1 and state["step"] == 2  # 8 frames / (2 processes x batch 2)
     load_model(tmp_path / "ddp")
+
+
+@pytest.mark.parametrize("rule", ["colmin", "centerrow"])
+def test_depth_baseline_learns_depth_and_gives_scans_through_the_foundation_rules(sample_data, tmp_path, rule):
+    from agninav.perception.model import DepthNet, build_model
+    from agninav.perception.predict import I2SPredictor, export_onnx
+    from agninav.perception.train import depth_losses
+
+    torch.manual_seed(0)
+    config = tiny_config(head="depth")
+    model = build_model(config)
+    assert isinstance(model, DepthNet)
+    samples = ScanSamples(str(sample_data), "train", config, progress=False)
+    batch = torch.utils.data.default_collate([samples[i] for i in range(8)])
+    assert batch["depth"].shape == (8, HEIGHT, WIDTH)
+    optimizer = torch.optim.AdamW(model.parameters(), lr=2e-3)
+    first = None
+    for _ in range(60):
+        loss = depth_losses(model(batch["image"], batch["h_max"], batch["camera"]), batch)["depth"]
+        first = first if first is not None else loss.item()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert loss.item() < first / 3
+    save_model(model.eval(), tmp_path / "depth")
+    frame = Dataset(sample_data).frame("f08")
+    a = I2SPredictor.load(tmp_path / "depth", rule=rule).predict(frame.rgb, 0.6, frame.camera)
+    assert a.z.shape == (28,) and len(a.planner_scan.ranges) == 64
+    b = I2SPredictor.load(export_onnx(tmp_path / "depth", tmp_path / "depth.onnx"), rule=rule).predict(
+        frame.rgb, 0.6, frame.camera
+    )
+    np.testing.assert_allclose(a.z, b.z, atol=1e-3)

@@ -16,7 +16,7 @@ from agninav.atomic import atomic_write_bytes
 from agninav.config import load_yaml, save_yaml
 from agninav.errors import InputError
 from agninav.perception.config import I2SConfig
-from agninav.perception.model import I2S
+from agninav.perception.model import I2S, DepthNet, build_model
 
 
 def model_files(path: str | os.PathLike) -> tuple[Path, Path]:
@@ -35,7 +35,7 @@ def model_files(path: str | os.PathLike) -> tuple[Path, Path]:
     return weights, config
 
 
-def save_model(model: I2S, folder: str | os.PathLike) -> Path:
+def save_model(model: I2S | DepthNet, folder: str | os.PathLike) -> Path:
     """Write ``model.safetensors`` and ``config.yaml`` into ``folder`` atomically; returns the weights."""
     from safetensors.torch import save
 
@@ -49,7 +49,7 @@ def save_model(model: I2S, folder: str | os.PathLike) -> Path:
     return folder / "model.safetensors"
 
 
-def load_model_state(model: I2S, weights: str | os.PathLike) -> None:
+def load_model_state(model: I2S | DepthNet, weights: str | os.PathLike) -> None:
     """Load weights into ``model`` strictly.
 
     Raises:
@@ -74,9 +74,9 @@ def load_model_state(model: I2S, weights: str | os.PathLike) -> None:
     model.load_state_dict(state)
 
 
-def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> I2S:
-    """An I2S model in eval mode from a run folder or weights file (see :func:`model_files`)."""
+def load_model(path: str | os.PathLike, device: str | torch.device = "cpu") -> I2S | DepthNet:
+    """An I2S (or depth-baseline) model in eval mode from a run folder or weights file (see :func:`model_files`)."""
     weights, config_path = model_files(path)
-    model = I2S(load_yaml(I2SConfig, config_path))
+    model = build_model(load_yaml(I2SConfig, config_path))
     load_model_state(model, weights)
     return model.to(device).eval()

@@ -9,6 +9,8 @@ An I2S model is a DINOv2 ViT backbone (:mod:`agninav.perception.backbone`), the 
   pooled over rows per column, and each column predicts the image row q of its obstacle's ground
   contact below the horizon; z = z_cam f_y / q is then exact for a levelled camera of known height.
 
+(``depth`` makes the dense depth network of the depth baselines instead: backbone, SDT and a dense
+decoder; the scan then comes from the foundation's column-min or centre-row rule on the predicted depth),
 and one of two H_max conditionings: ``concat`` (the paper: an MLP embedding of H_max joined to every
 query) or ``height-bins`` (per column the nearest obstacle of each of K height bins, the scan for any
 H_max being the cumulative minimum over the bins below it: monotone in H_max by construction, one
@@ -21,7 +23,7 @@ from dataclasses import dataclass, field, replace
 
 from agninav.errors import ConfigError
 
-HEADS = ("scanformer", "columns")
+HEADS = ("scanformer", "columns", "depth")
 CONDITIONINGS = ("concat", "height-bins")
 
 
@@ -136,6 +138,19 @@ PRESETS: dict[str, I2SConfig] = {
     "tiny": I2SConfig(preset="tiny"),
     # The CPU default: geometry-informed column decoder and the monotone height-bin head.
     "tiny-geo": I2SConfig(preset="tiny-geo", head="columns", conditioning="height-bins"),
+    # The depth baselines (depth-colmin, depth-centerrow): the same backbone, dense depth out.
+    "tiny-depth": I2SConfig(preset="tiny-depth", head="depth"),
+    "small-depth": I2SConfig(
+        preset="small-depth",
+        image_width=224,
+        image_height=224,
+        backbone=BackboneConfig(hidden_size=384, layers=12, heads=6, feature_layers=(3, 6, 9, 12)),
+        head="depth",
+        columns=224,
+        sdt_dim=256,
+        decoder_dim=256,
+        decoder_heads=8,
+    ),
 }
 """Named configurations; ``agninav train --preset NAME``."""
 

@@ -148,7 +148,11 @@ class ScanSamples(torch.utils.data.Dataset):
         self.epoch = 0
         self.frame_ids = ids
         self.images, self.cameras, self.stores, self.depths, self.depth_masks = [], [], [], [], []
-        depth_size = (2 * config.patch_grid[0], 2 * config.patch_grid[1])
+        # The depth baselines learn depth at the input resolution; I2S's auxiliary head at twice the patch grid.
+        dense = config.head == "depth"
+        depth_size = (
+            (config.image_height, config.image_width) if dense else (2 * config.patch_grid[0], 2 * config.patch_grid[1])
+        )
         params = params or LabelParams()
         for fid in tqdm(ids, desc=f"load {split}", unit="frame", disable=not progress):
             frame = dataset.frame(fid)

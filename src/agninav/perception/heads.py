@@ -98,7 +98,7 @@ def cumulative_over_bins(logit: torch.Tensor, z: torch.Tensor, dx: torch.Tensor,
 def select_bins(h_max: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
     """(B, M) H_max -> (B, M) index of the first bin edge at or above it (the last for larger values)."""
     index = (h_max[..., None] > edges + 1e-6).sum(-1)
-    return index.clamp(max=len(edges) - 1)
+    return index.clamp(max=edges.shape[0] - 1)
 
 
 class _CrossAttentionLayer(nn.Module):
@@ -152,6 +152,21 @@ class ScanFormer(nn.Module):
         return raw[..., 0], z, 0.1 * torch.tanh(raw[..., 2])
 
 
+def image_stem(width: int, last_stride: tuple[int, int] = (2, 2)) -> nn.Sequential:
+    """Three 3x3 convolutions (strides 2, 2, ``last_stride``) on the image: fine detail the patch grid loses."""
+    return nn.Sequential(
+        nn.Conv2d(3, 24, 3, stride=2, padding=1),
+        nn.BatchNorm2d(24),
+        nn.GELU(),
+        nn.Conv2d(24, width, 3, stride=2, padding=1),
+        nn.BatchNorm2d(width),
+        nn.GELU(),
+        nn.Conv2d(width, width, 3, stride=last_stride, padding=1),
+        nn.BatchNorm2d(width),
+        nn.GELU(),
+    )
+
+
 class ColumnDecoder(nn.Module):
     """Geometry-informed decoder: image-resolution columns predict their ground-contact row offset q.
 
@@ -169,17 +184,7 @@ class ColumnDecoder(nn.Module):
         self.config = config
         self.bins = len(c.height_bins) if c.conditioning == "height-bins" else 1
         stem = 48
-        self.stem = nn.Sequential(
-            nn.Conv2d(3, 24, 3, stride=2, padding=1),
-            nn.BatchNorm2d(24),
-            nn.GELU(),
-            nn.Conv2d(24, stem, 3, stride=2, padding=1),
-            nn.BatchNorm2d(stem),
-            nn.GELU(),
-            nn.Conv2d(stem, stem, 3, stride=(2, 1), padding=1),
-            nn.BatchNorm2d(stem),
-            nn.GELU(),
-        )
+        self.stem = image_stem(stem, last_stride=(2, 1))
         half = lambda n: (n + 1) // 2  # noqa: E731  (a 3x3 stride-2 convolution with padding 1)
         self.rows = half(half(half(c.image_height)))
         self.fuse = nn.Sequential(
@@ -225,3 +230,32 @@ class DepthHead(nn.Module):
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         """(B, C, R, Q) -> (B, 2R, 2Q) log depth (log metres)."""
         return self.up(features)[:, 0]
+
+
+class DenseDepthDecoder(nn.Module):
+    """Full-resolution log depth for the depth baselines: the SDT map upsampled x4 and fused with a CNN stem."""
+
+    def __init__(self, config: I2SConfig) -> None:
+        super().__init__()
+        d = config.decoder_dim
+        self.size = (config.image_height, config.image_width)
+        self.stem = image_stem(48, last_stride=(1, 1))  # 1/4 resolution
+        self.up = nn.Sequential(
+            nn.ConvTranspose2d(config.sdt_dim, d, 2, stride=2),
+            nn.GELU(),
+            nn.ConvTranspose2d(d, d // 2, 2, stride=2),
+            nn.GELU(),
+        )
+        self.fuse = nn.Sequential(
+            nn.Conv2d(48 + d // 2, d // 2, 3, padding=1),
+            nn.BatchNorm2d(d // 2),
+            nn.GELU(),
+            nn.Conv2d(d // 2, 1, 3, padding=1),
+        )
+
+    def forward(self, images: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W), (B, C, R, Q) -> (B, H, W) log depth (log metres)."""
+        fine = self.stem(images)
+        coarse = F.interpolate(self.up(features), size=fine.shape[-2:], mode="bilinear", align_corners=False)
+        out = self.fuse(torch.cat([fine, coarse], 1))
+        return F.interpolate(out, size=self.size, mode="bilinear", align_corners=False)[:, 0]

@@ -19,6 +19,7 @@ from agninav.perception.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
 from agninav.perception.config import I2SConfig
 from agninav.perception.heads import (
     ColumnDecoder,
+    DenseDepthDecoder,
     DepthHead,
     ScanFormer,
     SpatialDepthTransformer,
@@ -70,3 +71,33 @@ class I2S(nn.Module):
             {"params": backbone, "lr": backbone_lr, "weight_decay": weight_decay},
             {"params": heads, "lr": head_lr, "weight_decay": weight_decay},
         ]
+
+
+class DepthNet(nn.Module):
+    """The depth baselines' network: the I2S backbone family with a dense log-depth decoder.
+
+    Same call as :class:`I2S` (``h_max`` and ``camera`` are ignored); outputs ``log_depth`` (B, H, W) at the
+    network input resolution. The scan comes from :func:`agninav.labels.column_min` or
+    :func:`agninav.labels.center_row` on ``exp(log_depth)`` (:mod:`agninav.perception.predict`).
+    """
+
+    def __init__(self, config: I2SConfig) -> None:
+        super().__init__()
+        self.config = config
+        b = config.backbone
+        self.backbone = Backbone(b, (config.image_height, config.image_width))
+        self.sdt = SpatialDepthTransformer(b.hidden_size, len(b.feature_layers), config.sdt_dim, config.sdt_blocks)
+        self.decoder = DenseDepthDecoder(config)
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, images: torch.Tensor, h_max: torch.Tensor, camera: torch.Tensor) -> dict[str, torch.Tensor]:
+        x = (images - self.mean) / self.std
+        return {"log_depth": self.decoder(x, self.sdt(self.backbone(x)))}
+
+    parameter_groups = I2S.parameter_groups
+
+
+def build_model(config: I2SConfig) -> I2S | DepthNet:
+    """The network a configuration describes."""
+    return DepthNet(config) if config.head == "depth" else I2S(config)

@@ -17,8 +17,10 @@ import numpy as np
 
 from agninav.config import CalibratedCamera
 from agninav.errors import InputError
+from agninav.geometry import level_height
+from agninav.labels import center_row, column_min
 from agninav.perception.config import I2SConfig
-from agninav.perception.data import camera_vector, prepare_image
+from agninav.perception.data import camera_vector, group_columns, prepare_image
 from agninav.scan import LaserScan, PlannerScan, columns_from_prediction, columns_to_laser_scan, planner_scan
 
 log = logging.getLogger(__name__)
@@ -41,40 +43,59 @@ class Prediction:
     planner_scan: PlannerScan
 
 
+def output_names(config: I2SConfig) -> tuple[str, ...]:
+    """The network outputs the predictor uses (and the ONNX export keeps)."""
+    return ("log_depth",) if config.head == "depth" else ("logit", "z", "x")
+
+
 class I2SPredictor:
-    """Runs an I2S model on single images (PyTorch or onnxruntime backend).
+    """Runs an I2S model (or a depth baseline) on single images, with PyTorch or onnxruntime.
 
     Args:
         config: the network configuration.
-        run: a function (images (1,3,H,W), h_max (1,1), camera (1,5)) float32 -> (logit, z, x) arrays (1,1,W_s).
+        run: a function (images (1,3,H,W), h_max (1,1), camera (1,5)) float32 -> the arrays of
+            :func:`output_names`: (logit, z, x) each (1, 1, W_s), or log_depth (1, H, W).
         tau: validity threshold (paper Eq. 6).
+        rule: for a depth network, how its depth becomes a scan: ``colmin`` (depth-colmin) or ``centerrow``
+            (depth-centerrow).
+        ground_tolerance_m: for a depth network, pixels lower than this above the floor are ground.
     """
 
-    def __init__(self, config: I2SConfig, run, tau: float = 0.5) -> None:
+    def __init__(
+        self, config: I2SConfig, run, tau: float = 0.5, rule: str = "colmin", ground_tolerance_m: float = 0.05
+    ) -> None:
+        if rule not in ("colmin", "centerrow"):
+            raise InputError(f"rule = {rule!r}: must be colmin or centerrow")
         self.config, self._run, self.tau = config, run, tau
+        self.rule, self.ground_tolerance_m = rule, ground_tolerance_m
         self._warned: set[str] = set()
 
     @classmethod
-    def load(cls, path: str | os.PathLike, *, device: str = "cpu", tau: float = 0.5, threads: int = 0) -> I2SPredictor:
+    def load(
+        cls, path: str | os.PathLike, *, device: str = "cpu", tau: float = 0.5, threads: int = 0, rule: str = "colmin"
+    ) -> I2SPredictor:
         """A predictor for a run folder, a ``model.safetensors`` or an exported ``.onnx`` file."""
         path = Path(path)
         if path.suffix == ".onnx":
-            return cls._onnx(path, tau, threads)
+            return cls._onnx(path, tau, threads, rule)
         import torch
 
         from agninav.perception.checkpoint import load_model
 
+        if threads:
+            torch.set_num_threads(threads)
         model = load_model(path, device)
+        names = output_names(model.config)
 
         @torch.no_grad()
         def run(images, h_max, camera):
             out = model(*(torch.from_numpy(a).to(device) for a in (images, h_max, camera)))
-            return tuple(out[k].float().cpu().numpy() for k in ("logit", "z", "x"))
+            return tuple(out[k].float().cpu().numpy() for k in names)
 
-        return cls(model.config, run, tau)
+        return cls(model.config, run, tau, rule)
 
     @classmethod
-    def _onnx(cls, path: Path, tau: float, threads: int) -> I2SPredictor:
+    def _onnx(cls, path: Path, tau: float, threads: int, rule: str) -> I2SPredictor:
         import onnxruntime as ort
 
         from agninav.config import load_yaml
@@ -89,11 +110,14 @@ class I2SPredictor:
         session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         half = session.get_inputs()[0].type == "tensor(float16)"
 
+        names = output_names(config)
+        wanted = {i.name for i in session.get_inputs()}
+
         def run(images, h_max, camera):
             feed = {"images": images.astype(np.float16) if half else images, "h_max": h_max, "camera": camera}
-            return tuple(o.astype(np.float32) for o in session.run(["logit", "z", "x"], feed))
+            return tuple(o.astype(np.float32) for o in session.run(list(names), {k: feed[k] for k in wanted}))
 
-        return cls(config, run, tau)
+        return cls(config, run, tau, rule)
 
     def _warn_once(self, key: str, message: str) -> None:
         if key not in self._warned:
@@ -140,15 +164,34 @@ class I2SPredictor:
                 raise InputError(f"attitude = {attitude}: pitch and roll must be finite radians")
             camera = CalibratedCamera(camera.intrinsics, replace(camera.mount, pitch=pitch, roll=roll))
         net_image, net_camera = prepare_image(image, camera, self.config)
-        logit, z, x = self._run(
+        outputs = self._run(
             net_image.transpose(2, 0, 1)[None].astype(np.float32) / 255.0,
             np.array([[h_max]], np.float32),
             camera_vector(net_camera)[None],
         )
-        validity = 1.0 / (1.0 + np.exp(-logit[0, 0].astype(np.float64)))
-        x_cols, z_cols = columns_from_prediction(x[0, 0], z[0, 0], validity, self.tau)
+        if self.config.head == "depth":
+            x, z, validity = self._scan_from_depth(np.exp(outputs[0][0]), net_camera, h_max)
+        else:
+            logit, z, x = (o[0, 0] for o in outputs)
+            validity = 1.0 / (1.0 + np.exp(-logit.astype(np.float64)))
+        x_cols, z_cols = columns_from_prediction(x, z, validity, self.tau)
         scan = columns_to_laser_scan(x_cols, z_cols, net_camera, range_max=self.config.depth_max)
-        return Prediction(x[0, 0], z[0, 0], validity, float(h_max), net_camera, scan, planner_scan(scan))
+        return Prediction(x, z, validity, float(h_max), net_camera, scan, planner_scan(scan))
+
+    def _scan_from_depth(self, depth: np.ndarray, camera: CalibratedCamera, h_max: float):
+        """A predicted depth map -> (x, z, validity) per scan column, by the column-min or centre-row rule.
+
+        Validity is 1 for an obstacle, 0 for free and NaN for unknown columns.
+        """
+        depth = depth.astype(np.float32)
+        if self.rule == "colmin":
+            rows = np.arange(depth.shape[0], dtype=np.float64)[:, None]
+            ground = level_height(rows, depth, camera.intrinsics, camera.mount.z_cam) < self.ground_tolerance_m
+            labels = column_min(depth, ground, camera, h_max, r_max=self.config.depth_max)
+        else:
+            labels = center_row(depth, camera, r_max=self.config.depth_max)
+        valid, z, x, supervised = group_columns(labels, self.config.columns)
+        return x, np.where(valid > 0, z, np.inf), np.where(supervised > 0, valid, np.nan)
 
 
 def export_onnx(model_path: str | os.PathLike, out: str | os.PathLike, *, fp16: bool = False) -> Path:
@@ -173,7 +216,7 @@ def export_onnx(model_path: str | os.PathLike, out: str | os.PathLike, *, fp16: 
 
         def forward(self, images, h_max, camera):
             out = self.model(images, h_max.to(images.dtype), camera.to(images.dtype))
-            return out["logit"], out["z"], out["x"]
+            return tuple(out[k] for k in output_names(c))
 
     dtype = torch.float16 if fp16 else torch.float32
     example = (
@@ -188,7 +231,7 @@ def export_onnx(model_path: str | os.PathLike, out: str | os.PathLike, *, fp16: 
             example,
             str(tmp),
             input_names=["images", "h_max", "camera"],
-            output_names=["logit", "z", "x"],
+            output_names=list(output_names(c)),
             dynamo=False,
             opset_version=17,
         )

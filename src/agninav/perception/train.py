@@ -36,7 +36,7 @@ from agninav.errors import ConfigError
 from agninav.perception.checkpoint import load_model_state, save_model
 from agninav.perception.config import I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
-from agninav.perception.model import I2S
+from agninav.perception.model import I2S, DepthNet, build_model
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +101,12 @@ def scan_losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) ->
     depth_mask = batch["depth_mask"]
     depth = (torch.abs(out["depth"] - batch["depth"]) * depth_mask).sum() / depth_mask.sum().clamp(min=1)
     return {"validity": focal_loss(out["logit"], batch["validity"], mask), "regression": regression, "depth": depth}
+
+
+def depth_losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The depth baselines' loss: L1 on log depth over pixels with a measurement."""
+    mask = batch["depth_mask"]
+    return {"depth": (torch.abs(out["log_depth"] - batch["depth"]) * mask).sum() / mask.sum().clamp(min=1)}
 
 
 def curriculum_weights(curriculum: str, progress: float) -> tuple[float, float]:
@@ -187,7 +193,8 @@ def train(args: TrainArgs) -> Path:
     val_set = ScanSamples(
         args.data, "val", config, heights, seed=args.seed + 1, limit=args.limit_frames, progress=rank == 0
     )
-    model = I2S(config).to(device)
+    model = build_model(config).to(device)
+    dense = config.head == "depth"
     optimizer = torch.optim.AdamW(model.parameter_groups(args.backbone_lr, args.head_lr, args.weight_decay))
     total_steps = args.epochs * math.ceil(len(train_set) / (args.batch_size * world))
 
@@ -227,14 +234,19 @@ def train(args: TrainArgs) -> Path:
         )
         w_depth, w_scan = curriculum_weights(args.curriculum, (epoch + 0.5) / args.epochs)
         net.train()
-        sums, count, started = {"validity": 0.0, "regression": 0.0, "depth": 0.0, "loss": 0.0}, 0, time.perf_counter()
+        sums, count, started = dict.fromkeys(("depth", "loss"), 0.0), 0, time.perf_counter()
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{args.epochs}", unit="batch", disable=rank != 0)
         for batch in bar:
             batch = {k: v.to(device) for k, v in batch.items()}
             with torch.autocast(device.type, enabled=device.type == "cuda"):
                 out = net(batch["image"], batch["h_max"], batch["camera"])
-            losses = scan_losses({k: v.float() for k, v in out.items()}, batch)
-            loss = w_scan * (10.0 * losses["validity"] + losses["regression"]) + w_depth * losses["depth"]
+            out = {k: v.float() for k, v in out.items()}
+            if dense:
+                losses = depth_losses(out, batch)
+                loss = losses["depth"]
+            else:
+                losses = scan_losses(out, batch)
+                loss = w_scan * (10.0 * losses["validity"] + losses["regression"]) + w_depth * losses["depth"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -242,7 +254,7 @@ def train(args: TrainArgs) -> Path:
             schedule.step()
             state["step"] += 1
             for k in losses:
-                sums[k] += losses[k].item()
+                sums[k] = sums.get(k, 0.0) + losses[k].item()
             sums["loss"] += loss.item()
             count += 1
             bar.set_postfix(loss=f"{sums['loss'] / count:.3f}")
@@ -267,10 +279,19 @@ def train(args: TrainArgs) -> Path:
 
 
 @torch.no_grad()
-def validate(model: I2S, samples: ScanSamples, batch_size: int, device: torch.device) -> dict[str, float]:
-    """Validation losses and the scan MAE (m) over obstacle columns (a predicted-free column counts r_max)."""
+def validate(model: I2S | DepthNet, samples: ScanSamples, batch_size: int, device: torch.device) -> dict[str, float]:
+    """Validation losses and, for I2S, the scan MAE (m) over obstacle columns (predicted free counts r_max)."""
     model.eval()
     loader = torch.utils.data.DataLoader(samples, batch_size=batch_size)
+    if isinstance(model, DepthNet):
+        total = [
+            depth_losses(
+                model(b["image"].to(device), b["h_max"], b["camera"]), {k: v.to(device) for k, v in b.items()}
+            )["depth"].item()
+            for b in loader
+        ]
+        model.train()
+        return {"val_depth": sum(total) / max(1, len(total))}
     total, errors, n = {"val_validity": 0.0, "val_regression": 0.0}, 0.0, 0.0
     batches = 0
     for batch in loader:
