@@ -313,3 +313,12 @@ def test_depth_baseline_learns_depth_and_gives_scans_through_the_foundation_rule
         frame.rgb, 0.6, frame.camera
     )
     np.testing.assert_allclose(a.z, b.z, atol=1e-3)
+
+
+def test_center_row_label_ablation_ignores_h_max(sample_data):
+    config = tiny_config()
+    rows = ScanSamples(str(sample_data), "train", config, HeightSampler("bins"), label_rule="centerrow", progress=False)
+    colmin = ScanSamples(str(sample_data), "train", config, HeightSampler("bins"), progress=False)
+    item = rows[0]
+    assert torch.equal(item["validity"][0], item["validity"][-1]) and torch.equal(item["z"][0], item["z"][-1])
+    assert not torch.equal(item["validity"] * item["supervised"], colmin[0]["validity"] * colmin[0]["supervised"])

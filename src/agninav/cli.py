@@ -230,6 +230,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             curriculum=args.curriculum,
             heights=args.heights,
             fixed_h_max=args.fixed_h_max,
+            labels=args.labels,
             limit_frames=args.limit_frames,
             workers=args.workers,
             resume=args.resume,
@@ -511,6 +512,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="H_max per sample: auto (bin edges or pairs, by head), pair, fixed (single-height ablation)",
     )
     p.add_argument("--fixed-h-max", type=float, default=0.60, help="H_max of --heights fixed, m (default 0.60)")
+    p.add_argument(
+        "--labels", default="colmin", choices=("colmin", "centerrow"), help="label rule (centerrow: the ablation)"
+    )
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")

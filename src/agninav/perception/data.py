@@ -26,7 +26,7 @@ from agninav.config import CalibratedCamera
 from agninav.data.format import Dataset
 from agninav.errors import DatasetError
 from agninav.geometry import rectify_depth, rectify_image
-from agninav.labels import FREE, OBSTACLE, LabelParams, LabelStore, ScanLabels
+from agninav.labels import FREE, OBSTACLE, LabelParams, LabelStore, ScanLabels, center_row
 from agninav.perception.config import I2SConfig
 
 
@@ -123,6 +123,8 @@ class ScanSamples(torch.utils.data.Dataset):
         augment: photometric jitter and horizontal flips (training).
         seed: augmentation and height draws depend only on (seed, epoch, index): a resumed run repeats them.
         limit: use only the first ``limit`` frames (0 = all).
+        label_rule: ``colmin`` (the paper's height-conditioned labels) or ``centerrow`` (the label ablation:
+            the centre-row rule of depthimage_to_laserscan, the same for every H_max).
     """
 
     def __init__(
@@ -137,7 +139,10 @@ class ScanSamples(torch.utils.data.Dataset):
         limit: int = 0,
         params: LabelParams | None = None,
         progress: bool = True,
+        label_rule: str = "colmin",
     ) -> None:
+        if label_rule not in ("colmin", "centerrow"):
+            raise DatasetError(f"label_rule = {label_rule!r}: must be colmin or centerrow")
         dataset = Dataset(root)
         ids = dataset.splits()[split]
         if limit:
@@ -148,6 +153,7 @@ class ScanSamples(torch.utils.data.Dataset):
         self.epoch = 0
         self.frame_ids = ids
         self.images, self.cameras, self.stores, self.depths, self.depth_masks = [], [], [], [], []
+        self.center_rows: list[tuple] = []
         # The depth baselines learn depth at the input resolution; I2S's auxiliary head at twice the patch grid.
         dense = config.head == "depth"
         depth_size = (
@@ -162,6 +168,10 @@ class ScanSamples(torch.utils.data.Dataset):
                     f"{root}/frames/{fid}.json: image width {store.camera.intrinsics.width} is not a multiple of "
                     f"the network's {config.columns} scan columns"
                 )
+            if label_rule == "centerrow":
+                level_depth = rectify_depth(frame.depth, frame.ground_mask, frame.camera)[0]
+                rows = center_row(level_depth, frame.camera.levelled(), r_min=params.r_min, r_max=params.r_max)
+                self.center_rows.append(group_columns(rows, config.columns))
             image, camera = prepare_image(frame.rgb, frame.camera, config)
             depth = frame.depth
             if not frame.camera.mount.is_level:
@@ -183,7 +193,10 @@ class ScanSamples(torch.utils.data.Dataset):
         rng = np.random.default_rng((self.seed, self.epoch, index))
         store, camera = self.stores[index], self.cameras[index].copy()
         heights = self.heights.draw(rng, store, self.config.height_bins)
-        targets = [group_columns(store.query(float(h)), self.config.columns) for h in heights]
+        if self.center_rows:
+            targets = [self.center_rows[index]] * len(heights)
+        else:
+            targets = [group_columns(store.query(float(h)), self.config.columns) for h in heights]
         validity, z, x, supervised = (np.stack([t[i] for t in targets]) for i in range(4))
         image = self.images[index].astype(np.float32) / 255.0
         depth, depth_mask = self.depths[index], self.depth_masks[index]

@@ -65,6 +65,8 @@ class TrainArgs:
     """H_max sampling: ``auto`` (bins for the height-bin head, pairs otherwise), ``pair``, ``fixed``."""
     fixed_h_max: float = 0.60
     """H_max of the single-height ablation (``heights: fixed``)."""
+    labels: str = "colmin"
+    """Label rule: ``colmin`` (the paper) or ``centerrow`` (the label ablation)."""
     limit_frames: int = 0
     """Use only the first N frames of each split (0 = all)."""
     workers: int = 0
@@ -74,6 +76,8 @@ class TrainArgs:
     def __post_init__(self) -> None:
         if self.curriculum not in CURRICULA:
             raise ConfigError(f"curriculum = {self.curriculum!r}: must be one of {CURRICULA}")
+        if self.labels not in ("colmin", "centerrow"):
+            raise ConfigError(f"labels = {self.labels!r}: must be colmin or centerrow")
         if self.heights not in ("auto", "pair", "fixed"):
             raise ConfigError(f"heights = {self.heights!r}: must be auto, pair or fixed")
         if self.epochs < 1 or self.batch_size < 1:
@@ -187,12 +191,9 @@ def train(args: TrainArgs) -> Path:
         config = preset(args.preset)
     torch.manual_seed(args.seed)
     heights = _height_sampler(args, config)
-    train_set = ScanSamples(
-        args.data, "train", config, heights, augment=True, seed=args.seed, limit=args.limit_frames, progress=rank == 0
-    )
-    val_set = ScanSamples(
-        args.data, "val", config, heights, seed=args.seed + 1, limit=args.limit_frames, progress=rank == 0
-    )
+    common = {"limit": args.limit_frames, "progress": rank == 0, "label_rule": args.labels}
+    train_set = ScanSamples(args.data, "train", config, heights, augment=True, seed=args.seed, **common)
+    val_set = ScanSamples(args.data, "val", config, heights, seed=args.seed + 1, **common)
     model = build_model(config).to(device)
     dense = config.head == "depth"
     optimizer = torch.optim.AdamW(model.parameter_groups(args.backbone_lr, args.head_lr, args.weight_decay))
