@@ -15,7 +15,7 @@ from agninav.config import to_dict
 from agninav.data.format import Dataset, depth_to_millimetres
 from agninav.data.labelfile import load_labels
 
-COMMANDS = ("robots", "labels", "sample", "synth", "import", "planner", "demo")
+COMMANDS = ("robots", "labels", "sample", "synth", "import", "planner", "train", "evaluate", "export", "demo")
 
 
 @pytest.mark.parametrize("command", COMMANDS)

@@ -322,3 +322,26 @@ def test_center_row_label_ablation_ignores_h_max(sample_data):
     item = rows[0]
     assert torch.equal(item["validity"][0], item["validity"][-1]) and torch.equal(item["z"][0], item["z"][-1])
     assert not torch.equal(item["validity"] * item["supervised"], colmin[0]["validity"] * colmin[0]["supervised"])
+
+
+def test_cli_trains_evaluates_and_exports(sample_data, tmp_path, capsys):
+    from agninav.cli import main
+
+    config_file = tmp_path / "net.yaml"
+    save_yaml(tiny_config(head="columns", conditioning="height-bins"), config_file)
+    run = tmp_path / "run"
+    common = ["--data", str(sample_data)]
+    assert (
+        main(["train", *common, "--config", str(config_file), "--epochs", "1", "--batch-size", "4", "--out", str(run)])
+        == 0
+    )
+    assert (run / "model.safetensors").is_file() and (run / "tb").is_dir()
+    out = tmp_path / "eval"
+    assert (
+        main(["evaluate", "perception", "--model", str(run), *common, "--split", "val", "--out", str(out), "-q"]) == 0
+    )
+    table = capsys.readouterr().out
+    assert "| run | all |" in table and "Conditioning:" in table and "Latency" in table
+    assert (out / "perception.md").is_file() and (out / "sweep.png").stat().st_size > 10_000
+    assert main(["export", "--model", str(run)]) == 0
+    assert (run / "model.onnx").is_file() and (run / "model.yaml").is_file()

@@ -267,3 +267,24 @@ def test_the_built_in_policy_loads_and_commands_within_the_limits():
     planner = DclpPlanner.default(80.0)
     v, w = planner.act(np.full(64, 5.0), (3.0, 0.0), (0.2, 0.0), (0.17, 0.17, 0.18), (0.5, 1.5, 0.8, 3.0))
     assert 0.0 <= v <= 0.5 and abs(w) <= 1.5 and v > 0.2  # open space, goal ahead: it accelerates
+
+
+def test_training_checkpoints_resumes_and_moves_to_another_field_of_view(tmp_path):
+    pytest.importorskip("torch")
+    import json
+
+    from agninav.planner.dclp import DclpPlanner
+    from agninav.planner.train import TrainArgs, train
+
+    args = {"steps": 400, "n_envs": 4, "eval_every": 200, "eval_per_cell": 1}
+    train(TrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, **args))
+    state = json.loads((tmp_path / "fov80" / "curriculum.json").read_text())
+    assert state["num_timesteps"] == 400 and len(state["history"]) == 2
+    train(TrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, resume=True, **{**args, "steps": 600}))
+    assert json.loads((tmp_path / "fov80" / "curriculum.json").read_text())["num_timesteps"] == 600
+    train(
+        TrainArgs(out=str(tmp_path / "fov360"), fov_deg=360.0, init_from=str(tmp_path / "fov80" / "policy.zip"), **args)
+    )
+    planner = DclpPlanner.load(tmp_path / "fov360" / "policy.zip", EnvConfig(fov_deg=360.0))
+    extractor = planner.model.actor.features_extractor
+    np.testing.assert_allclose(extractor.sin_a[:64].numpy(), np.sin(EnvConfig(fov_deg=360.0).bin_angles()), atol=1e-6)

@@ -183,6 +183,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 fov_deg=args.fov_deg,
                 eval_every=args.eval_every,
                 resume=args.resume,
+                init_from=args.init_from or "",
             )
         )
         print(f"policy: {run_dir / 'policy.zip'}; TensorBoard: tensorboard --logdir {run_dir / 'tb'}")
@@ -474,6 +475,11 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view, degrees: 80 or 360 (default 80)")
     pt.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations (default 20000)")
     pt.add_argument("--resume", action="store_true", help="continue the run in --out")
+    pt.add_argument(
+        "--init-from",
+        metavar="ZIP",
+        help="start from another policy (e.g. one trained with another --fov-deg); fresh buffer and curriculum",
+    )
     pe = psub.add_parser(
         "evaluate",
         help="success / collision / timeout on a fixed, seeded test set",

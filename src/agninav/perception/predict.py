@@ -43,6 +43,24 @@ class Prediction:
     planner_scan: PlannerScan
 
 
+MODEL_DIR = Path(__file__).parent / "models"
+"""Built-in trained models, one folder each (``model.safetensors``, ``config.yaml``, ``README.md`` card)."""
+DEFAULT_MODEL = "i2s-tiny-geo"
+
+
+def default_model_path(name: str = DEFAULT_MODEL) -> Path:
+    """The folder of a built-in model.
+
+    Raises:
+        InputError: when there is no such model (the message lists those that exist).
+    """
+    path = MODEL_DIR / name
+    if not (path / "model.safetensors").is_file():
+        have = sorted(p.name for p in MODEL_DIR.glob("*/model.safetensors"))
+        raise InputError(f"no built-in model {name!r}; built-in: {[Path(h).parent.name for h in have]}")
+    return path
+
+
 def output_names(config: I2SConfig) -> tuple[str, ...]:
     """The network outputs the predictor uses (and the ONNX export keeps)."""
     return ("log_depth",) if config.head == "depth" else ("logit", "z", "x")
@@ -74,8 +92,9 @@ class I2SPredictor:
     def load(
         cls, path: str | os.PathLike, *, device: str = "cpu", tau: float = 0.5, threads: int = 0, rule: str = "colmin"
     ) -> I2SPredictor:
-        """A predictor for a run folder, a ``model.safetensors`` or an exported ``.onnx`` file."""
-        path = Path(path)
+        """A predictor for a run folder, a ``model.safetensors``, an exported ``.onnx`` file, or ``default``
+        (the built-in model, :func:`default_model_path`)."""
+        path = default_model_path() if str(path) == "default" else Path(path)
         if path.suffix == ".onnx":
             return cls._onnx(path, tau, threads, rule)
         import torch

@@ -17,6 +17,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
@@ -25,6 +27,7 @@ from agninav.atomic import atomic_output, atomic_write_bytes
 from agninav.planner.dclp import SB3BatchedEnv, make_sac
 from agninav.planner.env import BatchedNavEnv, EnvConfig
 from agninav.planner.evaluate import fixed_episodes, run, sac_actions
+from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.sampling import Curriculum
 
 log = logging.getLogger(__name__)
@@ -46,6 +49,9 @@ class TrainArgs:
     eval_per_cell: int = 4
     """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
     resume: bool = False
+    init_from: str = ""
+    """Start from another run's policy.zip (e.g. trained with another field of view: the scan bins' angles
+    are replaced by this run's), with a fresh replay buffer and curriculum."""
 
 
 class _Progress(BaseCallback):
@@ -108,6 +114,15 @@ def save_checkpoint(model: SAC, run_dir: Path, curriculum: Curriculum) -> None:
     atomic_write_bytes(run_dir / "curriculum.json", json.dumps(state).encode())
 
 
+def set_scan_angles(model: SAC, config: EnvConfig) -> None:
+    """Point every DRL-DCLP extractor of ``model`` at the bin angles of ``config``'s field of view."""
+    angles = torch.as_tensor(np.concatenate([config.bin_angles(), MEMORY_ANGLES]), dtype=torch.float32)
+    for policy in (model.actor, model.critic, model.critic_target):
+        extractor = policy.features_extractor
+        extractor.sin_a.copy_(torch.sin(angles))
+        extractor.cos_a.copy_(torch.cos(angles))
+
+
 def train(args: TrainArgs) -> Path:
     """Train (or resume) a DRL-DCLP policy; returns the run folder."""
     run_dir = Path(args.out)
@@ -123,6 +138,10 @@ def train(args: TrainArgs) -> Path:
     vec = SB3BatchedEnv(env)
     if args.resume:
         model = SAC.load(run_dir / "policy.zip", env=vec, device="cpu", tensorboard_log=str(run_dir / "tb"))
+    elif args.init_from:
+        model = SAC.load(args.init_from, env=vec, device="cpu", tensorboard_log=str(run_dir / "tb"))
+        set_scan_angles(model, config)
+        model.num_timesteps = 0
     else:
         model = make_sac(vec, config, seed=args.seed, tensorboard_log=str(run_dir / "tb"))
     callback = _Progress(args, run_dir, env, curriculum)
