@@ -5,6 +5,8 @@
    pictures.
 2. Generates a small synthetic dataset of procedural scenes with MuJoCo and writes its statistics table
    and contact sheet.
+3. Runs the built-in I2S perception model on those frames for every robot's H_max: scans, the accuracy
+   table and a picture of the boundary moving with H_max.
 
 The closed-loop demo replaces this once perception and planning exist.
 """
@@ -84,7 +86,40 @@ def run_demo(out: str | os.PathLike, seed: int = 0) -> list[str]:
     )
     label_dataset(dataset, LabelJob(h_max=0.42), out / "labels_h0.42.npz", progress=False)
     lines += ["", *synthetic_demo(out / "synth", seed=seed)]
+    lines += ["", *perception_demo(out, out / "synth")]
     return lines
+
+
+def perception_demo(out: Path, synthetic: Path) -> list[str]:
+    """The built-in I2S model on the synthetic demo frames (scenes it never saw): per-robot scans, the
+    accuracy table and the H_max sweep picture."""
+    from agninav.perception.evaluate import evaluate, plot_sweep
+    from agninav.perception.predict import I2SPredictor
+
+    predictor = I2SPredictor.load("default")
+    dataset = Dataset(synthetic)
+    frame = dataset.frame(dataset.frame_ids[0])
+    lines = [
+        f"I2S ({predictor.config.preset}, built-in) on {frame.frame_id} for each robot's H_max:",
+        "",
+        "| robot | H_max (m) | obstacle bins of 64 | nearest obstacle (m) |",
+        "|---|---|---|---|",
+    ]
+    for name in BUILTIN_ROBOTS:
+        h = load_robot(name).embodiment.h_max
+        bins = predictor.predict(frame.rgb, h, frame.camera).planner_scan.ranges
+        hits = bins < predictor.config.depth_max
+        lines.append(f"| {name} | {h:.2f} | {int(hits.sum())} | {bins.min():.2f} |")
+    report = evaluate(predictor, synthetic, split=None, heights=(0.42, 0.60, 0.95), pair=(0.42, 0.95), progress=False)
+    plot_sweep(out / "pictures" / "i2s_sweep.png", predictor, synthetic, split=None)
+    return [
+        *lines,
+        "",
+        f"I2S accuracy on the {report.frames} synthetic demo frames:",
+        "",
+        report.table(),
+        f"H_max sweep picture: {out / 'pictures' / 'i2s_sweep.png'}",
+    ]
 
 
 def synthetic_demo(out: Path, seed: int = 0) -> list[str]:
@@ -93,7 +128,10 @@ def synthetic_demo(out: Path, seed: int = 0) -> list[str]:
     from agninav.sim.synth import SynthConfig, synthesize
     from agninav.viz import contact_sheet
 
-    synthesize(SynthConfig(out=str(out), scenes=4, frames_per_scene=3, seed=seed), progress=False)
+    # 168x126: the built-in I2S model's input size and the built-in cameras' aspect ratio.
+    synthesize(
+        SynthConfig(out=str(out), scenes=4, frames_per_scene=3, seed=seed, width=168, height=126), progress=False
+    )
     synthetic = Dataset(out)
     contact_sheet(out / "contact_sheet.png", [synthetic.frame(f) for f in synthetic.frame_ids[::2]])
     return [

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from agninav.atomic import atomic_output
 from agninav.data.format import Dataset
 from agninav.data.stats import column_hazards, hazard_table, level_frame
+from agninav.errors import DatasetError
 from agninav.labels import LabelParams, LabelStore
 from agninav.perception.data import group_columns
 from agninav.perception.predict import I2SPredictor
@@ -85,17 +86,17 @@ def evaluate(
     predictor: I2SPredictor,
     data: str | os.PathLike,
     *,
-    split: str = "test",
+    split: str | None = "test",
     heights: tuple[float, ...] = (0.30, 0.45, 0.60, 0.75, 0.85),
     pair: tuple[float, float] = (0.30, 0.85),
     limit: int = 0,
     params: LabelParams | None = None,
     progress: bool = True,
 ) -> PerceptionReport:
-    """Evaluate ``predictor`` on a dataset split (see the module docstring)."""
+    """Evaluate ``predictor`` on a dataset split (``None``: every frame; see the module docstring)."""
     params = params or LabelParams()
     dataset = Dataset(data)
-    ids = dataset.splits()[split][: limit or None]
+    ids = _frame_ids(dataset, split)[: limit or None]
     report = PerceptionReport(tuple(heights), tuple(pair))
     r_max, columns = predictor.config.depth_max, predictor.config.columns
     cache: dict = {}
@@ -140,12 +141,19 @@ def evaluate(
     return report
 
 
+def _frame_ids(dataset: Dataset, split: str | None) -> list[str]:
+    ids = dataset.frame_ids if split is None else dataset.splits()[split]
+    if not ids:
+        raise DatasetError(f"{dataset.root}: no frames in split {split!r}")
+    return ids
+
+
 def plot_sweep(
     path: str | os.PathLike,
     predictor: I2SPredictor,
     data: str | os.PathLike,
     *,
-    split: str = "test",
+    split: str | None = "test",
     frames: int = 4,
     heights: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0),
 ) -> None:
@@ -157,7 +165,8 @@ def plot_sweep(
     import matplotlib.pyplot as plt
 
     dataset = Dataset(data)
-    ids = dataset.splits()[split][:: max(1, len(dataset.splits()[split]) // frames)][:frames]
+    ids = _frame_ids(dataset, split)
+    ids = ids[:: max(1, len(ids) // frames)][:frames]
     fig, axes = plt.subplots(2, len(ids), figsize=(3.6 * len(ids), 6.4), squeeze=False)
     colours = plt.cm.viridis(np.linspace(0, 1, len(heights)))
     for col, fid in enumerate(ids):
