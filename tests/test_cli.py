@@ -79,9 +79,11 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys, argv, needle):
 def test_demo_writes_labels_and_pictures(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert out.count("| dmr") == 5
+    assert out.count("| dmr") == 10  # the label table and the I2S table, one row per robot each
+    assert "I2S accuracy on the 12 synthetic demo frames" in out and "| I2S | all |" in out
     pictures = sorted(p.name for p in (tmp_path / "pictures").glob("*.png"))
-    assert "dmr5_colmin.png" in pictures and "dmr1_center_row.png" in pictures and len(pictures) == 11
+    assert "dmr5_colmin.png" in pictures and "dmr1_center_row.png" in pictures and "i2s_sweep.png" in pictures
+    assert len(pictures) == 12
     assert len(load_labels(tmp_path / "labels_h0.42.npz")) == 5
 
 
