@@ -120,37 +120,29 @@ class I2SConfig:
         return self.image_height // p, self.image_width // p
 
 
+_SMALL = I2SConfig(
+    preset="small",
+    image_width=224,
+    image_height=224,
+    backbone=BackboneConfig(hidden_size=384, layers=12, heads=6, feature_layers=(3, 6, 9, 12)),
+    head="scanformer",
+    conditioning="concat",
+    columns=224,
+    sdt_dim=256,
+    decoder_dim=256,
+    decoder_heads=8,
+)
+
 PRESETS: dict[str, I2SConfig] = {
-    # The paper's I2S: DINOv2-S/14 at 224 px, 640 queries, concatenated H_max.
-    "small": I2SConfig(
-        preset="small",
-        image_width=224,
-        image_height=224,
-        backbone=BackboneConfig(hidden_size=384, layers=12, heads=6, feature_layers=(3, 6, 9, 12)),
-        head="scanformer",
-        conditioning="concat",
-        columns=224,
-        sdt_dim=256,
-        decoder_dim=256,
-        decoder_heads=8,
-    ),
+    # The paper's I2S: DINOv2-S/14 at 224 px, one query per input column, concatenated H_max.
+    "small": _SMALL,
     # A narrow ViT that trains on two CPU cores; the paper's decoder and conditioning.
     "tiny": I2SConfig(preset="tiny"),
     # The CPU default: geometry-informed column decoder and the monotone height-bin head.
     "tiny-geo": I2SConfig(preset="tiny-geo", head="columns", conditioning="height-bins"),
     # The depth baselines (depth-colmin, depth-centerrow): the same backbone, dense depth out.
     "tiny-depth": I2SConfig(preset="tiny-depth", head="depth"),
-    "small-depth": I2SConfig(
-        preset="small-depth",
-        image_width=224,
-        image_height=224,
-        backbone=BackboneConfig(hidden_size=384, layers=12, heads=6, feature_layers=(3, 6, 9, 12)),
-        head="depth",
-        columns=224,
-        sdt_dim=256,
-        decoder_dim=256,
-        decoder_heads=8,
-    ),
+    "small-depth": replace(_SMALL, preset="small-depth", head="depth"),
 }
 """Named configurations; ``agninav train --preset NAME``."""
 

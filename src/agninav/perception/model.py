@@ -28,19 +28,24 @@ from agninav.perception.heads import (
 )
 
 
+def _add_encoder(module: nn.Module, config: I2SConfig) -> None:
+    """Give ``module`` the parts I2S and the depth baselines share: backbone, SDT neck, input normalisation."""
+    b = config.backbone
+    module.backbone = Backbone(b, (config.image_height, config.image_width))
+    module.sdt = SpatialDepthTransformer(b.hidden_size, len(b.feature_layers), config.sdt_dim, config.sdt_blocks)
+    module.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+    module.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+
 class I2S(nn.Module):
     """image2scan: one RGB image and H_max -> a W_s-column pseudo-scan."""
 
     def __init__(self, config: I2SConfig) -> None:
         super().__init__()
         self.config = config
-        b = config.backbone
-        self.backbone = Backbone(b, (config.image_height, config.image_width))
-        self.sdt = SpatialDepthTransformer(b.hidden_size, len(b.feature_layers), config.sdt_dim, config.sdt_blocks)
+        _add_encoder(self, config)
         self.decoder = ScanFormer(config) if config.head == "scanformer" else ColumnDecoder(config)
         self.depth_head = DepthHead(config.sdt_dim)
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("edges", torch.tensor(config.height_bins, dtype=torch.float32), persistent=False)
         self.register_buffer(
             "column_centres",
@@ -84,12 +89,8 @@ class DepthNet(nn.Module):
     def __init__(self, config: I2SConfig) -> None:
         super().__init__()
         self.config = config
-        b = config.backbone
-        self.backbone = Backbone(b, (config.image_height, config.image_width))
-        self.sdt = SpatialDepthTransformer(b.hidden_size, len(b.feature_layers), config.sdt_dim, config.sdt_blocks)
+        _add_encoder(self, config)
         self.decoder = DenseDepthDecoder(config)
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
     def forward(self, images: torch.Tensor, h_max: torch.Tensor, camera: torch.Tensor) -> dict[str, torch.Tensor]:
         x = (images - self.mean) / self.std
