@@ -258,13 +258,14 @@ def test_training_improves_success_over_the_untrained_policy():
     assert after.rate("success") >= max(0.5, before + 0.3), (before, after.table())
 
 
-def test_the_built_in_policy_loads_and_commands_within_the_limits():
+@pytest.mark.parametrize("fov", [80.0, 360.0])
+def test_the_built_in_policies_load_and_command_within_the_limits(fov):
     from agninav.planner.dclp import DclpPlanner, default_policy_path
 
-    assert default_policy_path(80.0).with_suffix(".md").is_file()  # every built-in policy has its card
+    assert default_policy_path(fov).with_suffix(".md").is_file()  # every built-in policy has its card
     with pytest.raises(InputError, match="no built-in policy for a 45 deg scan"):
         default_policy_path(45.0)
-    planner = DclpPlanner.default(80.0)
+    planner = DclpPlanner.default(fov)
     v, w = planner.act(np.full(64, 5.0), (3.0, 0.0), (0.2, 0.0), (0.17, 0.17, 0.18), (0.5, 1.5, 0.8, 3.0))
     assert 0.0 <= v <= 0.5 and abs(w) <= 1.5 and v > 0.2  # open space, goal ahead: it accelerates
 
