@@ -248,12 +248,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from agninav.perception.evaluate import evaluate, plot_sweep
     from agninav.perception.predict import I2SPredictor
 
-    predictor = I2SPredictor.load(args.model)
+    predictor = I2SPredictor.load(args.model, rule=args.rule)
     heights = tuple(float(h) for h in args.h_max.split(","))
     report = evaluate(
         predictor, args.data, split=args.split, heights=heights, limit=args.limit, progress=not args.quiet
     )
-    table = report.table(Path(args.model).name)
+    name = Path(args.model).name + (f" ({args.rule})" if predictor.config.head == "depth" else "")
+    table = report.table(name)
     print(table)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -540,6 +541,12 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--split", default="test", choices=("train", "val", "test"), help="split (default test)")
     ep.add_argument("--h-max", default="0.30,0.45,0.60,0.75,0.85", metavar="M,M,...", help="heights to evaluate, m")
     ep.add_argument("--limit", type=int, default=0, help="evaluate only the first N frames")
+    ep.add_argument(
+        "--rule",
+        default="colmin",
+        choices=("colmin", "centerrow"),
+        help="for a depth-baseline model: depth -> scan rule (depth-colmin or depth-centerrow)",
+    )
     ep.add_argument("--out", default="runs/perception-eval", metavar="DIR", help="where the table and picture go")
     ep.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_evaluate)
