@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_i2s.py [--model RUN] [--threads 2] [--calls 100]
 
 Each configuration runs in its own process (so peak resident memory is its own): the presets ``tiny-geo``,
+``tiny-depth`` (depth-colmin: the depth network then column-min), ``small-depth``,
 ``tiny`` and ``small`` with random weights (latency does not depend on the weights), or ``--model RUN``
 for a trained one, with PyTorch and with onnxruntime (exported in the run). The input is a 640x480 RGB
 image from the DMR1 camera, so the timing includes the resize to the network input, the network, and
@@ -31,13 +32,13 @@ def _child(model: str, backend: str, threads: int, calls: int) -> dict:
     from agninav.config import load_robot
     from agninav.perception.checkpoint import save_model
     from agninav.perception.config import PRESETS, preset
-    from agninav.perception.model import I2S
+    from agninav.perception.model import build_model
     from agninav.perception.predict import I2SPredictor, export_onnx
 
     work = Path(tempfile.mkdtemp())
     if model in PRESETS:
         torch.manual_seed(0)
-        save_model(I2S(preset(model)).eval(), work / "run")
+        save_model(build_model(preset(model)).eval(), work / "run")
         model = str(work / "run")
     path = export_onnx(model, work / "i2s.onnx") if backend == "onnxruntime" else model
     predictor = I2SPredictor.load(path, threads=threads)
@@ -55,7 +56,7 @@ def _child(model: str, backend: str, threads: int, calls: int) -> dict:
         "median_ms": float(np.median(times)),
         "p95_ms": float(np.percentile(times, 95)),
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-        "parameters_m": sum(p.numel() for p in I2S(predictor.config).parameters()) / 1e6,
+        "parameters_m": sum(p.numel() for p in build_model(predictor.config).parameters()) / 1e6,
     }
 
 
@@ -69,7 +70,7 @@ def main() -> None:
     if args.child:
         print(json.dumps(_child(args.child[0], args.child[1], args.threads, args.calls)))
         return
-    models = [args.model] if args.model else ["tiny-geo", "tiny", "small"]
+    models = [args.model] if args.model else ["tiny-geo", "tiny", "tiny-depth", "small", "small-depth"]
     print(f"| model | backend | parameters (M) | median (ms) | p95 (ms) | peak memory (MB) |  ({args.threads} threads)")
     print("|---|---|---|---|---|---|")
     for model in models:
