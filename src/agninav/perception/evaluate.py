@@ -121,7 +121,8 @@ def evaluate(
             r_true = np.hypot(x, z)
             obstacle = (valid > 0) & (supervised > 0)
             free = (valid == 0) & (supervised > 0)
-            state_right[h] = np.where(obstacle, says_obstacle, np.where(free, ~says_obstacle, False)), supervised > 0
+            right = np.where(obstacle, says_obstacle, np.where(free, ~says_obstacle, False))
+            state_right[h] = right, supervised > 0, valid > 0
             if h not in heights:
                 continue
             report.errors[h].extend(np.abs(r_pred - r_true)[obstacle].tolist())
@@ -131,9 +132,7 @@ def evaluate(
                 report.fn[(h, c)][1] += int((obstacle & (cls == c)).sum())
             report.fp[h][0] += int((free & says_obstacle).sum())
             report.fp[h][1] += int(free.sum())
-        (right_a, known_a), (right_b, known_b) = state_right[pair[0]], state_right[pair[1]]
-        a_obst = group_columns(store.query(pair[0]), columns)[0] > 0
-        b_obst = group_columns(store.query(pair[1]), columns)[0] > 0
+        (right_a, known_a, a_obst), (right_b, known_b, b_obst) = state_right[pair[0]], state_right[pair[1]]
         differs = known_a & known_b & (a_obst != b_obst)
         report.pair_right[0] += int((differs & right_a & right_b).sum())
         report.pair_right[1] += int(differs.sum())
