@@ -285,14 +285,13 @@ def validate(model: I2S | DepthNet, samples: ScanSamples, batch_size: int, devic
     model.eval()
     loader = torch.utils.data.DataLoader(samples, batch_size=batch_size)
     if isinstance(model, DepthNet):
-        total = [
-            depth_losses(
-                model(b["image"].to(device), b["h_max"], b["camera"]), {k: v.to(device) for k, v in b.items()}
-            )["depth"].item()
-            for b in loader
-        ]
+        losses = []
+        for batch in loader:
+            batch = {k: v.to(device) for k, v in batch.items()}
+            out = model(batch["image"], batch["h_max"], batch["camera"])
+            losses.append(depth_losses(out, batch)["depth"].item())
         model.train()
-        return {"val_depth": sum(total) / max(1, len(total))}
+        return {"val_depth": sum(losses) / max(1, len(losses))}
     total, errors, n = {"val_validity": 0.0, "val_regression": 0.0}, 0.0, 0.0
     batches = 0
     for batch in loader:
