@@ -197,6 +197,25 @@ def test_resume_repeats_the_uninterrupted_run(sample_data, tmp_path, monkeypatch
     assert [h["epoch"] for h in history] == [0, 1]
 
 
+def test_init_from_starts_from_the_trained_weights_and_configuration(sample_data, tmp_path):
+    import yaml
+
+    config_file = tmp_path / "net.yaml"
+    save_yaml(tiny_config(), config_file)
+    common = {"data": str(sample_data), "batch_size": 4, "seed": 1}
+    train(TrainArgs(out=str(tmp_path / "source"), config_file=str(config_file), epochs=3, **common))
+    train(TrainArgs(out=str(tmp_path / "fresh"), config_file=str(config_file), epochs=1, **common))
+    # the default preset differs from the source's configuration: init_from's configuration wins
+    train(TrainArgs(out=str(tmp_path / "more"), init_from=str(tmp_path / "source"), epochs=1, **common))
+    assert load_model(tmp_path / "more").config == load_model(tmp_path / "source").config
+    val = {run: yaml.safe_load((tmp_path / run / "history.yaml").read_text()) for run in ("source", "fresh", "more")}
+    # one more epoch from the trained weights is at least as good as the source, and better than from scratch
+    assert val["more"][0]["val_mae"] < val["fresh"][0]["val_mae"]
+    assert val["more"][0]["val_mae"] <= val["source"][-1]["val_mae"] * 1.1
+    with pytest.raises(ConfigError, match="exclude each other"):
+        TrainArgs(out=str(tmp_path / "x"), data=str(sample_data), resume=True, init_from=str(tmp_path / "source"))
+
+
 def test_onnx_export_matches_pytorch(tmp_path, sample_data):
     pytest.importorskip("onnxruntime")
     from agninav.perception.predict import I2SPredictor, export_onnx

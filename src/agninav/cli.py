@@ -217,6 +217,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from agninav.perception.predict import default_model_path
     from agninav.perception.train import TrainArgs, train
 
     run = train(
@@ -235,6 +236,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             limit_frames=args.limit_frames,
             workers=args.workers,
             resume=args.resume,
+            init_from=str(default_model_path()) if args.init_from == "default" else args.init_from or "",
         )
     )
     print(
@@ -525,6 +527,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument(
+        "--init-from",
+        metavar="MODEL",
+        help="start from a trained model's weights and configuration (run folder, model directory or 'default' "
+        "for the built-in model), with a fresh optimizer and schedule: e.g. to go on training on more data",
+    )
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser(

@@ -33,7 +33,7 @@ from tqdm import tqdm
 from agninav.atomic import atomic_write_bytes
 from agninav.config import from_dict, load_yaml
 from agninav.errors import ConfigError
-from agninav.perception.checkpoint import load_model_state, save_model
+from agninav.perception.checkpoint import load_model_state, model_files, save_model
 from agninav.perception.config import I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
 from agninav.perception.model import I2S, DepthNet, build_model
@@ -72,8 +72,13 @@ class TrainArgs:
     workers: int = 0
     """DataLoader worker processes."""
     resume: bool = False
+    init_from: str = ""
+    """Start from the weights of a trained model (a run folder or model directory) whose configuration equals
+    this run's, with a fresh optimizer and learning-rate schedule: to go on training on more data."""
 
     def __post_init__(self) -> None:
+        if self.resume and self.init_from:
+            raise ConfigError("resume and init_from exclude each other: a resumed run keeps its own weights")
         if self.curriculum not in CURRICULA:
             raise ConfigError(f"curriculum = {self.curriculum!r}: must be one of {CURRICULA}")
         if self.labels not in ("colmin", "centerrow"):
@@ -185,6 +190,8 @@ def train(args: TrainArgs) -> Path:
         saved = yaml.safe_load((run / "train.yaml").read_text())
         args = from_dict(TrainArgs, {**saved, "resume": True}, str(run / "train.yaml"))
         config = from_dict(I2SConfig, yaml.safe_load((run / "config.yaml").read_text()), str(run / "config.yaml"))
+    elif args.init_from:
+        config = load_yaml(I2SConfig, model_files(args.init_from)[1])
     elif args.config_file:
         config = load_yaml(I2SConfig, args.config_file)
     else:
@@ -194,7 +201,10 @@ def train(args: TrainArgs) -> Path:
     common = {"limit": args.limit_frames, "progress": rank == 0, "label_rule": args.labels}
     train_set = ScanSamples(args.data, "train", config, heights, augment=True, seed=args.seed, **common)
     val_set = ScanSamples(args.data, "val", config, heights, seed=args.seed + 1, **common)
-    model = build_model(config).to(device)
+    model = build_model(config)
+    if args.init_from:
+        load_model_state(model, model_files(args.init_from)[0])
+    model = model.to(device)
     dense = config.head == "depth"
     optimizer = torch.optim.AdamW(model.parameter_groups(args.backbone_lr, args.head_lr, args.weight_decay))
     total_steps = args.epochs * math.ceil(len(train_set) / (args.batch_size * world))
