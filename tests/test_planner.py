@@ -216,13 +216,18 @@ def test_dwa_reaches_open_goals_and_refuses_to_drive_into_a_wall():
     assert v < 0.5  # brakes rather than keeps going into the wall
 
 
-def test_deployment_wrapper_safety_rules(tmp_path):
-    pytest.importorskip("torch")
-    from agninav.planner.dclp import DclpPlanner, SB3BatchedEnv, make_sac
+@pytest.mark.parametrize("kind", ["dclp", "dwa"])
+def test_deployment_planners_follow_the_safety_rules(kind):
+    from agninav.planner.dwa import DWALocalPlanner
 
     config = EnvConfig()
-    model = make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0)
-    planner = DclpPlanner(model, config)
+    if kind == "dclp":
+        pytest.importorskip("torch")
+        from agninav.planner.dclp import DclpPlanner, SB3BatchedEnv, make_sac
+
+        planner = DclpPlanner(make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0), config)
+    else:
+        planner = DWALocalPlanner(config)
     scan = np.full(64, 3.0)
     limits = (0.5, 1.0, 0.8, 2.0)
     with pytest.raises(InputError, match="64 bins"):

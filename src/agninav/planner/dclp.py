@@ -9,14 +9,13 @@ feature, joined with the goal (distance, sin and cos of its bearing), the curren
 limits, and the limits themselves. SB3's SAC puts its actor and twin critics (MLPs) on top. One policy
 serves every footprint and limit set.
 
-:class:`DclpPlanner` is the deployment interface, shared with the DWA baseline:
-``act(scan, goal, velocity, footprint, limits) -> (v, w)``, with the safety rules of ``docs/planner.md``.
+:class:`DclpPlanner` deploys a trained policy behind the interface it shares with the DWA baseline
+(:class:`agninav.planner.local.LocalPlanner`): ``act(scan, goal, velocity, footprint, limits) -> (v, w)``,
+with the safety rules of ``docs/planner.md``.
 """
 
 from __future__ import annotations
 
-import logging
-import math
 import os
 from pathlib import Path
 
@@ -30,11 +29,9 @@ from torch import nn
 
 from agninav.errors import InputError
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, observation_bounds
-from agninav.planner.memory import MEMORY_ANGLES, ScanMemory
-from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
-from agninav.scan import PLANNER_BINS
-
-log = logging.getLogger(__name__)
+from agninav.planner.local import LocalPlanner
+from agninav.planner.memory import MEMORY_ANGLES
+from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, V_RANGE, W_RANGE
 
 POLICY_DIR = Path(__file__).parent / "policies"
 """Built-in trained policies (``dclp-fov<deg>.zip``), each with a card (``.md``) saying how it was made."""
@@ -174,29 +171,12 @@ def make_sac(env: VecEnv, config: EnvConfig, *, seed: int, tensorboard_log: str 
     )
 
 
-class DclpPlanner:
-    """A trained DRL-DCLP policy for deployment: one robot, one command per call.
-
-    The planner is stateful: its scan memory integrates the ``velocity`` passed to each call over the
-    control period ``config.dt``; call :meth:`reset` when the robot is moved by hand or after a pause.
-
-    Safety rules (``docs/planner.md``): the scan must have 64 bins; +inf (free) and NaN (unknown) bins
-    read as range_max and -inf (too close) as range_min; an all-NaN scan (no perception) stops the robot; a
-    non-finite goal is an error; a footprint or limits outside the trained range are clamped for the
-    network with a warning; the command always respects the robot's own limits and acceleration window.
-    """
+class DclpPlanner(LocalPlanner):
+    """A trained DRL-DCLP policy for deployment: one robot, one command per call (rules: :class:`LocalPlanner`)."""
 
     def __init__(self, model: SAC, config: EnvConfig) -> None:
-        self.model, self.config = model, config
-        self.memory = ScanMemory(1, config.memory_steps, range_max=config.range_max)
-        self.angles = config.bin_angles()
-        self._warned: set[str] = set()
-        self._started = False
-
-    def reset(self) -> None:
-        """Forget the scan memory (a new start pose)."""
-        self.memory.clear()
-        self._started = False
+        super().__init__(config)
+        self.model = model
 
     @classmethod
     def default(cls, fov_deg: float = 80.0) -> DclpPlanner:
@@ -211,66 +191,6 @@ class DclpPlanner:
             raise InputError(f"{path}: no such policy file")
         return cls(SAC.load(path, device="cpu"), config)
 
-    def _warn_once(self, key: str, message: str) -> None:
-        if key not in self._warned:
-            self._warned.add(key)
-            log.warning(message)
-
-    def observation(self, scan, goal, velocity, footprint, limits) -> np.ndarray:
-        """The network input for one robot (see :meth:`act` for the arguments); updates the scan memory."""
-        c = self.config
-        scan = np.asarray(scan, dtype=np.float64)
-        if scan.shape != (PLANNER_BINS,):
-            raise InputError(f"scan has shape {scan.shape}: the planner takes {PLANNER_BINS} bins")
-        goal = np.asarray(goal, dtype=np.float64)
-        if goal.shape != (2,) or not np.isfinite(goal).all():
-            raise InputError(f"goal = {goal.tolist()}: must be a finite (x, y) in the base frame, metres")
-        scan = np.where(np.isnan(scan) | (scan == np.inf), c.range_max, np.where(scan == -np.inf, c.range_min, scan))
-        scan = np.clip(scan, c.range_min, c.range_max)
-        fp = np.asarray(footprint, dtype=np.float64)
-        fp_net = np.clip(fp, MIN_SIDE_M / 4, MAX_SIDE_M)
-        if not np.allclose(fp, fp_net):
-            self._warn_once("footprint", f"footprint {fp.tolist()} outside the trained range: clamped for the policy")
-        lim = np.asarray(limits, dtype=np.float64)
-        lo = [V_RANGE[0], W_RANGE[0], A_RANGE[0], ALPHA_RANGE[0]]
-        hi = [V_RANGE[1], W_RANGE[1], A_RANGE[1], ALPHA_RANGE[1]]
-        lim_net = np.clip(lim, lo, hi)
-        if not np.allclose(lim, lim_net):
-            self._warn_once("limits", f"limits {lim.tolist()} outside the trained range: clamped for the policy")
-        distance = float(np.linalg.norm(goal))
-        bearing = math.atan2(goal[1], goal[0])
-        measured = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
-        vel = np.clip(measured, [0.0, -lim_net[1]], lim_net[:2])
-        if self._started:  # the robot moved at about ``velocity`` since the previous scan
-            self.memory.move_by_velocity(measured[:1], measured[1:], c.dt)
-        self._started = True
-        self.memory.add(scan[None], self.angles)
-        ring = self.memory.ring()[0]
-        return np.concatenate(
-            [scan, ring, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]
-        ).astype(np.float32)
-
-    def act(self, scan, goal, velocity, footprint, limits) -> tuple[float, float]:
-        """Command (v, w) in m/s and rad/s.
-
-        Args:
-            scan: (64,) planner scan, metres (REP-117 values allowed).
-            goal: (2,) goal in the base frame, metres.
-            velocity: (2,) current (v, w).
-            footprint: (L1, L2, W/2), metres.
-            limits: (v_max, w_max, a_max, alpha_max) of the robot.
-        """
-        if np.isnan(np.asarray(scan, dtype=np.float64)).all():
-            self._warn_once("blind", "scan is all NaN (no perception): stopping")
-            self.reset()  # the memory cannot follow motion it does not hear about
-            return 0.0, 0.0
-        obs = self.observation(scan, goal, velocity, footprint, limits)
+    def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
         action, _ = self.model.predict(obs[None], deterministic=True)
-        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
-        v = (float(action[0, 0]) + 1) / 2 * v_max
-        w = float(action[0, 1]) * w_max
-        v0, w0 = (float(x) for x in np.nan_to_num(np.asarray(velocity, dtype=np.float64)))
-        dt = self.config.dt
-        v = min(max(v, v0 - a_max * dt, 0.0), v0 + a_max * dt, v_max)
-        w = min(max(w, w0 - alpha_max * dt, -w_max), w0 + alpha_max * dt, w_max)
-        return v, w
+        return (float(action[0, 0]) + 1) / 2 * float(limits[0]), float(action[0, 1]) * float(limits[1])

@@ -3,7 +3,9 @@
 Velocity samples inside the acceleration-limited window, constant-command rollouts of ``horizon_s``, a
 rollout rejected when any scan point falls inside the footprint rectangle (plus ``margin_m``) at any pose,
 and score = heading toward the goal + progress + clearance + speed. When every sample is rejected the
-planner stops. Same interface as the learned policy: ``act(scan, goal, velocity, footprint, limits)``.
+planner stops. :class:`DWAPlanner` is the algorithm on one scan; :class:`DWALocalPlanner` deploys it with the
+scan memory and the safety rules of the learned policy (:class:`agninav.planner.local.LocalPlanner`), so the
+two are interchangeable: ``act(scan, goal, velocity, footprint, limits)``.
 """
 
 from __future__ import annotations
@@ -11,6 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from agninav.planner.env import OBS, EnvConfig
+from agninav.planner.local import LocalPlanner
+from agninav.planner.memory import MEMORY_ANGLES
 
 
 @dataclass(frozen=True)
@@ -103,3 +109,21 @@ class DWAPlanner:
         score[collides] = -np.inf
         best = int(np.argmax(score))
         return float(v[best]), float(w[best])
+
+
+class DWALocalPlanner(LocalPlanner):
+    """The DWA baseline behind the deployment interface; it sees the scan and the scan memory."""
+
+    def __init__(self, config: EnvConfig, dwa_config: DWAConfig | None = None) -> None:
+        super().__init__(config)
+        self.dwa = DWAPlanner(np.concatenate([config.bin_angles(), MEMORY_ANGLES]), config.range_max, dwa_config)
+
+    def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
+        distance, sin_b, cos_b = obs[OBS["goal"]]
+        return self.dwa.act(
+            np.concatenate([obs[OBS["scan"]], obs[OBS["memory"]]]),
+            np.array([distance * cos_b, distance * sin_b]),
+            obs[OBS["velocity"]],
+            footprint,
+            limits,
+        )

@@ -15,9 +15,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agninav.atomic import atomic_output
-from agninav.planner.dwa import DWAConfig, DWAPlanner
+from agninav.planner.dwa import DWAConfig, DWALocalPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig
-from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.sampling import KINEMATIC_BANDS, SIZE_GROUPS
 from agninav.planner.world import DIFFICULTY_LEVELS
 
@@ -114,20 +113,13 @@ def sac_actions(model) -> Planner:
 
 def dwa_actions(config: EnvConfig, dwa_config: DWAConfig | None = None) -> Planner:
     """The DWA baseline as a batched planner; it sees the scan and the scan memory, as DRL-DCLP does."""
-    dwa = DWAPlanner(np.concatenate([config.bin_angles(), MEMORY_ANGLES]), config.range_max, dwa_config)
+    dwa = DWALocalPlanner(config, dwa_config)
 
     def planner(obs: np.ndarray) -> np.ndarray:
         actions = np.zeros((len(obs), 2), np.float32)
         for i, o in enumerate(obs):
-            distance, sin_b, cos_b = o[OBS["goal"]]
             limits = o[OBS["limits"]]
-            v, w = dwa.act(
-                np.concatenate([o[OBS["scan"]], o[OBS["memory"]]]),
-                np.array([distance * cos_b, distance * sin_b]),
-                o[OBS["velocity"]],
-                o[OBS["footprint"]],
-                limits,
-            )
+            v, w = dwa.command(o, o[OBS["footprint"]], limits)
             actions[i] = (2 * v / limits[0] - 1, w / limits[1])
         return actions
 

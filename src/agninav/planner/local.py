@@ -1,0 +1,115 @@
+"""The deployment interface of a local planner: one robot, one velocity command per scan.
+
+``act(scan, goal, velocity, footprint, limits) -> (v, w)`` is shared by DRL-DCLP
+(:class:`agninav.planner.dclp.DclpPlanner`) and the DWA baseline (:class:`agninav.planner.dwa.DWALocalPlanner`),
+so a closed loop or a ROS node swaps one for the other. This module holds what both must do the same way:
+input checks, REP-117 values, the scan memory, and the limits. A subclass only turns the observation
+into a raw command (:meth:`LocalPlanner.command`).
+
+Safety rules (``docs/planner.md``): the scan must have 64 bins; +inf (free) and NaN (unknown) bins read as
+range_max and -inf (too close) as range_min; an all-NaN scan (no perception) stops the robot and forgets
+the memory; a non-finite goal is an error; a footprint or limits outside the trained range are clamped for
+the network with a warning; the command always respects the robot's own limits and acceleration window.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from agninav.errors import InputError
+from agninav.planner.env import EnvConfig
+from agninav.planner.memory import ScanMemory
+from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
+from agninav.scan import PLANNER_BINS
+
+log = logging.getLogger(__name__)
+
+
+class LocalPlanner:
+    """Base of the deployable planners; stateful (the scan memory).
+
+    The memory integrates the ``velocity`` passed to each call over the control period ``config.dt``; call
+    :meth:`reset` when the robot is moved by hand or after a pause.
+    """
+
+    def __init__(self, config: EnvConfig) -> None:
+        self.config = config
+        self.memory = ScanMemory(1, config.memory_steps, range_max=config.range_max)
+        self.angles = config.bin_angles()
+        self._warned: set[str] = set()
+        self._started = False
+
+    def reset(self) -> None:
+        """Forget the scan memory (a new start pose)."""
+        self.memory.clear()
+        self._started = False
+
+    def _warn_once(self, key: str, message: str) -> None:
+        if key not in self._warned:
+            self._warned.add(key)
+            log.warning(message)
+
+    def observation(self, scan, goal, velocity, footprint, limits) -> np.ndarray:
+        """The observation vector of the training world (:data:`agninav.planner.env.OBS`) for one robot (see
+        :meth:`act` for the arguments); updates the scan memory."""
+        c = self.config
+        scan = np.asarray(scan, dtype=np.float64)
+        if scan.shape != (PLANNER_BINS,):
+            raise InputError(f"scan has shape {scan.shape}: the planner takes {PLANNER_BINS} bins")
+        goal = np.asarray(goal, dtype=np.float64)
+        if goal.shape != (2,) or not np.isfinite(goal).all():
+            raise InputError(f"goal = {goal.tolist()}: must be a finite (x, y) in the base frame, metres")
+        scan = np.where(np.isnan(scan) | (scan == np.inf), c.range_max, np.where(scan == -np.inf, c.range_min, scan))
+        scan = np.clip(scan, c.range_min, c.range_max)
+        fp = np.asarray(footprint, dtype=np.float64)
+        fp_net = np.clip(fp, MIN_SIDE_M / 4, MAX_SIDE_M)
+        if not np.allclose(fp, fp_net):
+            self._warn_once("footprint", f"footprint {fp.tolist()} outside the trained range: clamped for the policy")
+        lim = np.asarray(limits, dtype=np.float64)
+        lo = [V_RANGE[0], W_RANGE[0], A_RANGE[0], ALPHA_RANGE[0]]
+        hi = [V_RANGE[1], W_RANGE[1], A_RANGE[1], ALPHA_RANGE[1]]
+        lim_net = np.clip(lim, lo, hi)
+        if not np.allclose(lim, lim_net):
+            self._warn_once("limits", f"limits {lim.tolist()} outside the trained range: clamped for the policy")
+        distance = float(np.linalg.norm(goal))
+        bearing = math.atan2(goal[1], goal[0])
+        measured = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
+        vel = np.clip(measured, [0.0, -lim_net[1]], lim_net[:2])
+        if self._started:  # the robot moved at about ``velocity`` since the previous scan
+            self.memory.move_by_velocity(measured[:1], measured[1:], c.dt)
+        self._started = True
+        self.memory.add(scan[None], self.angles)
+        ring = self.memory.ring()[0]
+        return np.concatenate(
+            [scan, ring, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]
+        ).astype(np.float32)
+
+    def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
+        """The raw (v, w) for an observation; :meth:`act` then applies the limits and window."""
+        raise NotImplementedError
+
+    def act(self, scan, goal, velocity, footprint, limits) -> tuple[float, float]:
+        """Command (v, w) in m/s and rad/s.
+
+        Args:
+            scan: (64,) planner scan, metres (REP-117 values allowed).
+            goal: (2,) goal in the base frame, metres.
+            velocity: (2,) current (v, w).
+            footprint: (L1, L2, W/2), metres.
+            limits: (v_max, w_max, a_max, alpha_max) of the robot.
+        """
+        if np.isnan(np.asarray(scan, dtype=np.float64)).all():
+            self._warn_once("blind", "scan is all NaN (no perception): stopping")
+            self.reset()  # the memory cannot follow motion it does not hear about
+            return 0.0, 0.0
+        obs = self.observation(scan, goal, velocity, footprint, limits)
+        v, w = self.command(obs, np.asarray(footprint, dtype=np.float64), np.asarray(limits, dtype=np.float64))
+        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
+        v0, w0 = (float(x) for x in np.nan_to_num(np.asarray(velocity, dtype=np.float64)))
+        dt = self.config.dt
+        v = min(max(v, v0 - a_max * dt, 0.0), v0 + a_max * dt, v_max)
+        w = min(max(w, w0 - alpha_max * dt, -w_max), w0 + alpha_max * dt, w_max)
+        return v, w
