@@ -284,6 +284,37 @@ def _cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from agninav.errors import ConfigError
+    from agninav.evaluate.benchmark import DEFAULT_METHODS, QUICK_METHODS, BenchmarkConfig, run_benchmark
+
+    models = {}
+    for spec in args.model or []:
+        method, sep, path = spec.partition("=")
+        if not sep or not path:
+            raise ConfigError(f"--model {spec!r}: expected METHOD=MODEL, e.g. i2s-single-height=runs/i2s-single")
+        models[method] = path
+    methods = args.methods.split(",") if args.methods else QUICK_METHODS if args.quick else DEFAULT_METHODS
+    config = BenchmarkConfig(
+        out=args.out,
+        robots=tuple(args.robots.split(",")),
+        methods=tuple(methods),
+        trials=args.trials,
+        seed=args.seed,
+        workers=args.workers,
+        backend=args.backend,
+        faults=args.faults,
+        quick=args.quick,
+        models=models,
+        policy=args.policy or "",
+        resume=args.resume,
+    )
+    tables = run_benchmark(config)
+    print(tables.read_text())
+    print(f"tables: {tables}; results: {tables.parent / 'results.jsonl'}; galleries: {tables.parent}/gallery_*.png")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from agninav.demo import run_demo
 
@@ -570,6 +601,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fp16", action="store_true", help="half-precision weights and image input")
     p.add_argument("--out", metavar="FILE", help="output file (default RUN/model.onnx)")
     p.set_defaults(func=_cmd_export)
+
+    p = sub.add_parser(
+        "benchmark",
+        help="closed-loop trials of perception + planner for DMR1-DMR5 in held-out MuJoCo scenes",
+        description="Every robot drives the same held-out routes with every method (docs/benchmark.md): "
+        "success / collision / other with 95 %% bootstrap intervals, perception errors on the frames of the "
+        "trials, per-stage latency, a trajectory gallery per robot. Trials run in worker processes (or on "
+        "Ray); results are appended per trial, --resume continues an interrupted run.",
+    )
+    p.add_argument("--robots", default="dmr1,dmr2,dmr3,dmr4,dmr5", help="comma-separated robots or profile YAMLs")
+    p.add_argument(
+        "--methods",
+        help="comma-separated methods (default agninav,depth-colmin,depth-centerrow,gt-depth-colmin,lidar-2d,"
+        "agninav-dwa); ablations i2s-centerrow-labels, i2s-single-height, i2s-scan-only, i2s-static need "
+        "--model; controls mismatch-hmax, mismatch-footprint",
+    )
+    p.add_argument("--trials", type=int, default=0, help="routes per robot (default 40 wheeled, 20 legged)")
+    p.add_argument("--seed", type=int, default=0, help="route and noise seed (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="parallel trials (default 2)")
+    p.add_argument("--backend", default="process", choices=("process", "ray"), help="where trials run")
+    p.add_argument("--faults", action="store_true", help="inject frame drops, blur, exposure and IMU faults")
+    p.add_argument("--quick", action="store_true", help="one 15 s trial per robot and method (a pipeline check)")
+    p.add_argument("--model", action="append", metavar="METHOD=MODEL", help="perception model of a method")
+    p.add_argument("--policy", metavar="ZIP", help="DRL-DCLP policy (default: built-in for the camera FOV)")
+    p.add_argument("--resume", action="store_true", help="continue the benchmark in --out")
+    p.add_argument("--out", default="runs/benchmark", metavar="DIR", help="output folder (default runs/benchmark)")
+    p.set_defaults(func=_cmd_benchmark)
 
     p = sub.add_parser(
         "demo",

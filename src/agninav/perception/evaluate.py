@@ -22,9 +22,9 @@ from agninav.atomic import atomic_output
 from agninav.data.format import Dataset
 from agninav.data.stats import column_hazards, hazard_table, level_frame
 from agninav.errors import DatasetError
-from agninav.labels import LabelParams, LabelStore
+from agninav.labels import LabelParams, LabelStore, ScanLabels
 from agninav.perception.data import group_columns
-from agninav.perception.predict import I2SPredictor
+from agninav.perception.predict import I2SPredictor, Prediction
 
 HAZARDS = ("overhanging", "low-lying", "ordinary")
 FN_MARGIN_M = 0.25
@@ -42,6 +42,44 @@ class PerceptionReport:
     pair_right: list = field(default_factory=lambda: [0, 0])
     latency_ms: list = field(default_factory=list)
     frames: int = 0
+
+    def add(
+        self, pred: Prediction, labels: ScanLabels, classes: np.ndarray, tau: float, *, counted: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Count one prediction against the labels of its frame at ``pred.h_max``.
+
+        Args:
+            pred: the model's output for the frame.
+            labels: the frame's column-min labels at the same H_max (image columns; grouped here as in training).
+            classes: (W,) hazard class of each image column's label (:func:`agninav.data.stats.column_hazards`).
+            tau: the validity threshold.
+            counted: add to the MAE, FN and FP counts (False: only return the states, for the diagnostic).
+
+        Returns:
+            Per scan column: predicted right, supervised, labelled obstacle (for the conditioning diagnostic).
+        """
+        columns = len(pred.z)
+        r_max = pred.laser_scan.range_max
+        valid, z, x, supervised = group_columns(labels, columns)
+        group = labels.width // columns
+        nearest = np.argmin(np.where(labels.state == 1, labels.z, np.inf).reshape(columns, group), axis=1)
+        cls = classes.reshape(columns, group)[np.arange(columns), nearest]
+        says_obstacle = pred.validity >= tau
+        r_pred = np.where(says_obstacle, np.minimum(np.hypot(pred.x, pred.z), r_max), r_max)
+        r_true = np.hypot(x, z)
+        obstacle = (valid > 0) & (supervised > 0)
+        free = (valid == 0) & (supervised > 0)
+        right = np.where(obstacle, says_obstacle, np.where(free, ~says_obstacle, False))
+        if counted:
+            h = pred.h_max
+            self.errors[h].extend(np.abs(r_pred - r_true)[obstacle].tolist())
+            missed = obstacle & (~says_obstacle | (r_pred > r_true + FN_MARGIN_M))
+            for c in HAZARDS:
+                self.fn[(h, c)][0] += int((missed & (cls == c)).sum())
+                self.fn[(h, c)][1] += int((obstacle & (cls == c)).sum())
+            self.fp[h][0] += int((free & says_obstacle).sum())
+            self.fp[h][1] += int(free.sum())
+        return right, supervised > 0, valid > 0
 
     def table(self, name: str = "I2S") -> str:
         """Markdown: one row per H_max and one for all."""
@@ -98,7 +136,6 @@ def evaluate(
     dataset = Dataset(data)
     ids = _frame_ids(dataset, split)[: limit or None]
     report = PerceptionReport(tuple(heights), tuple(pair))
-    r_max, columns = predictor.config.depth_max, predictor.config.columns
     cache: dict = {}
     for fid in tqdm(ids, desc=f"evaluate {split}", unit="frame", disable=not progress):
         frame = dataset.frame(fid)
@@ -110,28 +147,8 @@ def evaluate(
             started = time.perf_counter()
             pred = predictor.predict(frame.rgb, h, frame.camera)
             report.latency_ms.append(1000 * (time.perf_counter() - started))
-            labels = store.query(h)
-            valid, z, x, supervised = group_columns(labels, columns)
-            group = labels.width // columns
             classes = column_hazards(depth, mask, segment, camera, hazards, h, params)
-            nearest = np.argmin(np.where(labels.state == 1, labels.z, np.inf).reshape(columns, group), axis=1)
-            cls = classes.reshape(columns, group)[np.arange(columns), nearest]
-            says_obstacle = pred.validity >= predictor.tau
-            r_pred = np.where(says_obstacle, np.minimum(np.hypot(pred.x, pred.z), r_max), r_max)
-            r_true = np.hypot(x, z)
-            obstacle = (valid > 0) & (supervised > 0)
-            free = (valid == 0) & (supervised > 0)
-            right = np.where(obstacle, says_obstacle, np.where(free, ~says_obstacle, False))
-            state_right[h] = right, supervised > 0, valid > 0
-            if h not in heights:
-                continue
-            report.errors[h].extend(np.abs(r_pred - r_true)[obstacle].tolist())
-            missed = obstacle & (~says_obstacle | (r_pred > r_true + FN_MARGIN_M))
-            for c in HAZARDS:
-                report.fn[(h, c)][0] += int((missed & (cls == c)).sum())
-                report.fn[(h, c)][1] += int((obstacle & (cls == c)).sum())
-            report.fp[h][0] += int((free & says_obstacle).sum())
-            report.fp[h][1] += int(free.sum())
+            state_right[h] = report.add(pred, store.query(h), classes, predictor.tau, counted=h in heights)
         (right_a, known_a, a_obst), (right_b, known_b, b_obst) = state_right[pair[0]], state_right[pair[1]]
         differs = known_a & known_b & (a_obst != b_obst)
         report.pair_right[0] += int((differs & right_a & right_b).sum())

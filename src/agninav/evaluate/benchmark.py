@@ -1,0 +1,526 @@
+"""``agninav benchmark``: closed-loop trials of every (robot, method, route), the paper's tables and pictures.
+
+Every method drives the same routes (:mod:`agninav.evaluate.routes`) with the same noise seeds; only the
+scan source, the planner or the c_e given to them differ (:data:`METHODS`). Trials run in worker
+processes (each with its own MuJoCo GL context and models), or on Ray (``backend="ray"``). Each finished
+trial is appended to ``results.jsonl`` at once, so an interrupted benchmark resumes where it stopped
+(``resume=True``); the tables are then computed from that file:
+
+- ``tables.md``: success / collision / other per robot and method with 95 % bootstrap percentile
+  intervals (B = 10,000); the perception errors on the frames seen in the trials; per-stage latency;
+- ``summary.json``: the same figures for machines;
+- ``gallery_<robot>.png``: top-down trajectories per route, footprint outlines, S and E, collisions.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from collections import defaultdict
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from agninav.atomic import atomic_output, atomic_write_bytes
+from agninav.config import BUILTIN_ROBOTS, Embodiment, RobotProfile, load_robot
+from agninav.errors import ConfigError
+from agninav.evaluate.closed_loop import ERROR_BIN_M, FaultConfig, TrialConfig, TrialResult, run_trial
+from agninav.evaluate.motion import gait_of
+from agninav.evaluate.routes import Route, held_out_scene, trial_routes
+from agninav.evaluate.stats import bootstrap_interval
+from agninav.perception.evaluate import HAZARDS
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """How one compared method senses and plans."""
+
+    scan: str
+    """``network`` (a perception network), ``gt`` (perfect depth + column-min) or ``lidar`` (2D LiDAR)."""
+    planner: str = "dclp"
+    """``dclp`` (DRL-DCLP) or ``dwa`` (the DWA baseline)."""
+    model: str = "default"
+    """Perception model: a built-in name, or "" when the user must give one (``models``)."""
+    rule: str = "colmin"
+    """For a depth network: ``colmin`` or ``centerrow``."""
+    mismatch: str = ""
+    """Configuration-mismatch control: ``h_max`` or ``footprint`` of another robot given to a correct robot."""
+    about: str = ""
+
+
+METHODS = {
+    "agninav": MethodSpec("network", about="I2S + DRL-DCLP"),
+    "depth-colmin": MethodSpec("network", model="i2s-tiny-depth", about="monocular depth + column-min + DRL-DCLP"),
+    "depth-centerrow": MethodSpec(
+        "network", model="i2s-tiny-depth", rule="centerrow", about="monocular depth, centre row + DRL-DCLP"
+    ),
+    "gt-depth-colmin": MethodSpec("gt", about="perfect depth camera + column-min + DRL-DCLP (upper bound)"),
+    "lidar-2d": MethodSpec("lidar", about="planar LiDAR at 0.30 m + DRL-DCLP"),
+    "agninav-dwa": MethodSpec("network", planner="dwa", about="I2S + DWA"),
+    "i2s-centerrow-labels": MethodSpec("network", model="", about="ablation: I2S trained on centre-row labels"),
+    "i2s-single-height": MethodSpec("network", model="", about="ablation: I2S trained at one H_max"),
+    "i2s-scan-only": MethodSpec("network", model="", about="ablation: I2S trained without the depth stage"),
+    "i2s-static": MethodSpec("network", model="", about="ablation: I2S trained with static loss weights"),
+    "mismatch-hmax": MethodSpec("network", mismatch="h_max", about="control: another robot's H_max"),
+    "mismatch-footprint": MethodSpec("network", mismatch="footprint", about="control: another robot's footprint"),
+}
+"""Every method ``agninav benchmark --methods`` knows."""
+DEFAULT_METHODS = ("agninav", "depth-colmin", "depth-centerrow", "gt-depth-colmin", "lidar-2d", "agninav-dwa")
+QUICK_METHODS = ("agninav", "gt-depth-colmin", "lidar-2d", "agninav-dwa")
+LIDAR_HEIGHT_M = 0.30
+
+
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """Options of ``agninav benchmark``."""
+
+    out: str
+    robots: tuple[str, ...] = BUILTIN_ROBOTS
+    """Built-in robot names or profile YAML paths."""
+    methods: tuple[str, ...] = DEFAULT_METHODS
+    trials: int = 0
+    """Routes per robot; 0 = the paper's counts (40 for wheeled robots, 20 for legged ones)."""
+    seed: int = 0
+    workers: int = 2
+    backend: str = "process"
+    """``process`` (a local pool) or ``ray`` (a Ray cluster, or a local Ray instance)."""
+    faults: bool = False
+    quick: bool = False
+    """One short trial (150 steps) per robot and method: checks the whole pipeline in a few minutes."""
+    models: dict[str, str] = field(default_factory=dict)
+    """Perception model per method name (run folder, model directory, .onnx or a built-in name)."""
+    policy: str = ""
+    """DRL-DCLP policy zip; default: the built-in one for the camera's field of view."""
+    resume: bool = False
+
+    def __post_init__(self) -> None:
+        unknown = [m for m in self.methods if m not in METHODS]
+        if unknown:
+            raise ConfigError(f"methods {unknown}: unknown; choose from {sorted(METHODS)}")
+        for method in self.methods:
+            if not METHODS[method].model and method not in self.models:
+                raise ConfigError(
+                    f"method {method} needs its model: --model {method}=RUN ({METHODS[method].about}; train it "
+                    "with `agninav train`, docs/benchmark.md)"
+                )
+        if self.backend not in ("process", "ray"):
+            raise ConfigError(f"backend = {self.backend!r}: must be process or ray")
+        if self.trials < 0 or self.workers < 1:
+            raise ConfigError(f"trials = {self.trials}, workers = {self.workers}: must be >= 0 and >= 1")
+
+    def trial_config(self) -> TrialConfig:
+        return TrialConfig(max_steps=150 if self.quick else 500, faults=FaultConfig() if self.faults else None)
+
+    def trials_for(self, profile: RobotProfile) -> int:
+        if self.quick:
+            return 1
+        return self.trials or (20 if gait_of(profile) else 40)
+
+    def model_for(self, method: str) -> str:
+        return self.models.get(method) or METHODS[method].model
+
+
+@dataclass(frozen=True)
+class WorkItem:
+    robot: str
+    method: str
+    route: Route
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Workers: one renderer and one copy of each model per process, kept across trials.
+
+_CACHE: dict = {}
+
+
+def _predictor(path: str, rule: str):
+    from agninav.perception.predict import MODEL_DIR, I2SPredictor, default_model_path
+
+    key = ("predictor", path, rule)
+    if key not in _CACHE:
+        location = default_model_path(path) if (MODEL_DIR / path / "model.safetensors").is_file() else path
+        _CACHE[key] = I2SPredictor.load(location, rule=rule, threads=1)
+    return _CACHE[key]
+
+
+def _planner(kind: str, policy: str, fov_deg: float):
+    from agninav.planner.env import EnvConfig
+
+    key = ("planner", kind, policy, fov_deg)
+    if key not in _CACHE:
+        if kind == "dwa":
+            from agninav.planner.dwa import DWALocalPlanner
+
+            _CACHE[key] = DWALocalPlanner(EnvConfig(fov_deg=fov_deg))
+        else:
+            from agninav.planner.dclp import DclpPlanner
+
+            _CACHE[key] = (
+                DclpPlanner.load(policy, EnvConfig(fov_deg=fov_deg)) if policy else DclpPlanner.default(fov_deg)
+            )
+    return _CACHE[key]
+
+
+def _renderer(size: tuple[int, int]):
+    from agninav.sim.render import SceneRenderer
+
+    if _CACHE.get("renderer_size") != size:
+        if "renderer" in _CACHE:
+            _CACHE["renderer"].close()
+        _CACHE["renderer"], _CACHE["renderer_size"] = SceneRenderer(*size, shadow_size=512), size
+    return _CACHE["renderer"]
+
+
+def _scene(index: int, seed: int):
+    if _CACHE.get("scene_key") != (index, seed):
+        _CACHE["scene"], _CACHE["scene_key"] = held_out_scene(index, seed), (index, seed)
+    return _CACHE["scene"]
+
+
+def camera_fov_deg(profile: RobotProfile) -> float:
+    """The camera's horizontal field of view, whole degrees (the planner's scan span)."""
+    return float(round(math.degrees(profile.camera.intrinsics.hfov)))
+
+
+def mismatched(profile: RobotProfile, kind: str) -> Embodiment:
+    """The wrong c_e of the mismatch control: a tall robot is told DMR1's H_max 0.42 m and a short one DMR5's
+    0.95 m; a robot is told DMR1's footprint (DMR3's, the widest, if it is DMR1-sized)."""
+    e = profile.embodiment
+    if kind == "h_max":
+        source = load_robot("dmr1" if e.h_max > 0.6 else "dmr5").embodiment
+        return replace(e, h_max=source.h_max)
+    small = load_robot("dmr1").embodiment
+    same = (e.l1, e.l2, e.half_width) == (small.l1, small.l2, small.half_width)
+    source = load_robot("dmr3").embodiment if same else small
+    return replace(e, l1=source.l1, l2=source.l2, half_width=source.half_width)
+
+
+def run_item(item: WorkItem, config: BenchmarkConfig) -> TrialResult:
+    """Run one trial in this process (models and renderer cached between calls)."""
+    import torch
+
+    from agninav.evaluate.sensing import GroundTruthColumnMin, NetworkScan, PlanarLidar
+    from agninav.planner.env import EnvConfig
+
+    torch.set_num_threads(1)
+    profile = load_robot(item.robot)
+    spec = METHODS[item.method]
+    trial = config.trial_config()
+    fov = camera_fov_deg(profile)
+    if spec.scan == "network":
+        source = NetworkScan(_predictor(config.model_for(item.method), spec.rule), rectify=profile.rectify_with_imu)
+    elif spec.scan == "gt":
+        source = GroundTruthColumnMin()
+    else:
+        source = PlanarLidar(EnvConfig(fov_deg=fov).bin_angles(), LIDAR_HEIGHT_M, seed=item.route.scene_index)
+    given = mismatched(profile, spec.mismatch) if spec.mismatch else None
+    return run_trial(
+        profile,
+        item.route,
+        _scene(item.route.scene_index, config.seed),
+        _renderer(trial.image_size),
+        source,
+        _planner(spec.planner, config.policy, fov),
+        method=item.method,
+        config=trial,
+        given=given,
+        seed=config.seed,
+    )
+
+
+def _run_packed(args: tuple[WorkItem, BenchmarkConfig]) -> dict:
+    return asdict(run_item(*args))
+
+
+def _init_process() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _execute(items: list[WorkItem], config: BenchmarkConfig) -> Iterator[dict]:
+    if config.backend == "ray":
+        yield from _execute_ray(items, config)
+        return
+    if config.workers == 1:
+        for item in items:
+            yield _run_packed((item, config))
+        return
+    import multiprocessing
+
+    # spawn: every worker opens its own GL context; a forked copy of the parent's would be unusable
+    with multiprocessing.get_context("spawn").Pool(config.workers, initializer=_init_process) as pool:
+        yield from pool.imap_unordered(_run_packed, [(item, config) for item in items])
+
+
+def _execute_ray(items: list[WorkItem], config: BenchmarkConfig) -> Iterator[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("backend ray needs the ray package: pip install 'agninav[ray]'") from None
+    started_here = not ray.is_initialized()
+    if started_here:  # joins RAY_ADDRESS when set, else starts a local instance on this machine only
+        ray.init(num_cpus=config.workers, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(num_cpus=1)(_run_packed)
+    pending = [remote.remote((item, config)) for item in items]
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The benchmark: plan, run (resumable), report.
+
+
+def plan_items(config: BenchmarkConfig) -> list[WorkItem]:
+    """Every (robot, method, route) of the benchmark, routes first so workers reuse their scenes."""
+    items = []
+    for robot in config.robots:
+        profile = load_robot(robot)
+        for route in trial_routes(profile.embodiment, config.trials_for(profile), config.seed, profile.name):
+            items += [WorkItem(robot, method, route) for method in config.methods]
+    return sorted(items, key=lambda i: (i.route.scene_index, i.robot))
+
+
+def _key(robot: str, method: str, index: int) -> str:
+    return f"{robot}/{method}/{index}"
+
+
+def read_results(path: Path) -> list[dict]:
+    """The complete lines of a results file (a line cut by an interruption is dropped)."""
+    if not path.is_file():
+        return []
+    results = []
+    for line in path.read_text().splitlines():
+        try:
+            results.append(json.loads(line))
+        except json.JSONDecodeError:
+            log.warning("%s: dropping an incomplete line (an interrupted run)", path)
+    return results
+
+
+def run_benchmark(config: BenchmarkConfig, *, progress: bool = True) -> Path:
+    """Run (or resume) the benchmark into ``config.out``; returns the path of ``tables.md``."""
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.jsonl"
+    done = read_results(results_path) if config.resume else []
+    if config.resume:  # rewrite without a torn last line before appending
+        atomic_write_bytes(results_path, "".join(json.dumps(r) + "\n" for r in done).encode())
+    else:
+        results_path.unlink(missing_ok=True)
+    atomic_write_bytes(out / "config.json", json.dumps(asdict(config), indent=1).encode())
+    finished = {_key(r["robot"], r["method"], r["index"]) for r in done}
+    items = [i for i in plan_items(config) if _key(i.robot, i.method, i.route.scene_index) not in finished]
+    with open(results_path, "a") as sink:
+        for result in tqdm(_execute(items, config), total=len(items), desc="trials", disable=not progress):
+            sink.write(json.dumps(result) + "\n")
+            sink.flush()
+            os.fsync(sink.fileno())
+            done.append(result)
+    return write_reports(done, config)
+
+
+def rates(results: list[dict], seed: int = 0) -> dict:
+    """Counts and 95 % bootstrap intervals of success, collision and other (timeout or stuck)."""
+    outcomes = np.array([r["outcome"] for r in results])
+    out = {"trials": len(results)}
+    for name, hit in (
+        ("success", outcomes == "success"),
+        ("collision", outcomes == "collision"),
+        ("other", np.isin(outcomes, ("timeout", "stuck"))),
+    ):
+        out[name] = int(hit.sum())
+        out[f"{name}_ci"] = bootstrap_interval(hit, seed=seed)
+    return out
+
+
+def perception_summary(results: list[dict]) -> dict | None:
+    """Scan MAE, p95 and FN / FP rates over the frames of the given trials (None without perception)."""
+    counted = [r["perception"] for r in results if r.get("perception")]
+    if not counted:
+        return None
+    hist = np.sum([np.asarray(p["error_hist"]) for p in counted], axis=0)
+    centres = np.arange(len(hist)) * ERROR_BIN_M
+    n = hist.sum()
+    out = {"columns": int(n), "mae": float((hist * centres).sum() / max(n, 1))}
+    out["p95"] = float(centres[np.searchsorted(np.cumsum(hist), 0.95 * n)]) if n else float("nan")
+    for c in HAZARDS:
+        bad, total = (sum(p["fn"][c][i] for p in counted) for i in (0, 1))
+        out[f"fn_{c}"] = bad / total if total else float("nan")
+    bad, total = (sum(p["fp"][i] for p in counted) for i in (0, 1))
+    out["fp"] = bad / total if total else float("nan")
+    return out
+
+
+def latency_summary(results: list[dict]) -> dict:
+    """Median and p95 ms per stage, and closed-loop steps per second (compute only) of the given trials."""
+    stages = defaultdict(list)
+    for r in results:
+        for stage, values in r["latency_ms"].items():
+            stages[stage].extend(values)
+    out = {s: (float(np.median(v)), float(np.percentile(v, 95))) for s, v in stages.items() if v}
+    steps = sum(r["steps"] for r in results)
+    total_ms = sum(sum(sum(v) for v in r["latency_ms"].values()) for r in results)
+    out["steps_per_s"] = 1000 * steps / total_ms if total_ms else float("nan")
+    return out
+
+
+def _pct(count: int, n: int, ci: tuple[float, float]) -> str:
+    return f"{count}/{n} [{100 * ci[0]:.0f}-{100 * ci[1]:.0f} %]"
+
+
+def write_reports(results: list[dict], config: BenchmarkConfig) -> Path:
+    """``tables.md``, ``summary.json`` and the galleries from the trial results."""
+    out = Path(config.out)
+    groups = defaultdict(list)
+    for r in results:
+        groups[(r["robot"], r["method"])].append(r)
+    robots = [load_robot(n).name for n in config.robots]
+    methods = list(config.methods)
+    lines = [
+        "# Closed-loop benchmark",
+        "",
+        f"Seed {config.seed}; faults {'on' if config.faults else 'off'}; {'quick mode; ' if config.quick else ''}"
+        "success / collision / other (timeout or stuck) with 95 % bootstrap percentile intervals (B = 10,000).",
+        "",
+        "| robot | method | S | C | O |",
+        "|---|---|---|---|---|",
+    ]
+    summary: dict = {"config": asdict(config), "rates": {}, "perception": {}, "latency": {}}
+    for robot in robots:
+        for method in methods:
+            rs = groups.get((robot, method), [])
+            if not rs:
+                continue
+            rate = rates(rs, config.seed)
+            summary["rates"][f"{robot}/{method}"] = rate
+            n = rate["trials"]
+            lines.append(
+                f"| {robot} | {method} | {_pct(rate['success'], n, rate['success_ci'])} | "
+                f"{_pct(rate['collision'], n, rate['collision_ci'])} | {_pct(rate['other'], n, rate['other_ci'])} |"
+            )
+    lines += [
+        "",
+        "## Perception on the frames seen in the trials",
+        "",
+        "Column-min labels of the rendered depth at the H_max given to perception; MAE and p95 over labelled "
+        "obstacle columns (predicted free = r_max), FN per hazard class, FP over labelled free columns.",
+        "",
+        "| method | columns | MAE (m) | p95 (m) | " + " | ".join(f"FN {c}" for c in HAZARDS) + " | FP |",
+        "|---|---|---|---|" + "---|" * (len(HAZARDS) + 1),
+    ]
+    for method in methods:
+        p = perception_summary([r for r in results if r["method"] == method])
+        if p is None:
+            continue
+        summary["perception"][method] = p
+        fns = " | ".join(f"{100 * p[f'fn_{c}']:.1f} %" for c in HAZARDS)
+        lines.append(f"| {method} | {p['columns']} | {p['mae']:.3f} | {p['p95']:.2f} | {fns} | {100 * p['fp']:.1f} % |")
+    stages = ("render", "perception", "planner", "collision")
+    lines += [
+        "",
+        "## Latency per control step (median / p95 ms, one core per worker)",
+        "",
+        "| method | " + " | ".join(stages) + " | steps/s |",
+        "|---|" + "---|" * (len(stages) + 1),
+    ]
+    for method in methods:
+        lat = latency_summary([r for r in results if r["method"] == method])
+        if "steps_per_s" not in lat or not any(s in lat for s in stages):
+            continue
+        summary["latency"][method] = lat
+        cells = " | ".join(f"{lat[s][0]:.1f} / {lat[s][1]:.1f}" if s in lat else "-" for s in stages)
+        lines.append(f"| {method} | {cells} | {lat['steps_per_s']:.1f} |")
+    path = out / "tables.md"
+    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
+    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=1).encode())
+    for robot in robots:
+        robot_results = [r for r in results if r["robot"] == robot]
+        if robot_results:
+            plot_gallery(out / f"gallery_{robot}.png", robot_results, load_robot(robot), methods, config.seed)
+    return path
+
+
+def plot_gallery(
+    path: Path, results: list[dict], profile: RobotProfile, methods: list[str], seed: int, max_routes: int = 12
+) -> None:
+    """Top-down trajectories of up to ``max_routes`` routes of one robot, every method in its colour."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    e = profile.embodiment
+    routes = sorted({r["index"] for r in results})[:max_routes]
+    cols = min(4, len(routes))
+    rows = math.ceil(len(routes) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.2 * rows + 0.4), squeeze=False)
+    colours = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
+    corners = np.array([[e.l1, e.half_width], [-e.l2, e.half_width], [-e.l2, -e.half_width], [e.l1, -e.half_width]])
+    for ax, index in zip(axes.ravel(), routes, strict=False):
+        scene = held_out_scene(index, seed)
+        for p in scene.primitives:
+            if p.name == "ceiling":
+                continue
+            blocking = p.z_min <= e.h_max
+            outline = _primitive_outline(p)
+            ax.add_patch(
+                Polygon(outline, color="0.35" if blocking else "0.82", hatch=None if blocking else "///", lw=0)
+            )
+        for r in (r for r in results if r["index"] == index):
+            pts = np.asarray(r["path"])
+            c = colours.get(r["method"], "k")
+            ax.plot(pts[:, 0], pts[:, 1], "-", color=c, lw=1.1, label=r["method"])
+            if r["method"] == methods[0]:
+                for x, y, yaw in pts[::10]:
+                    ca, sa = math.cos(yaw), math.sin(yaw)
+                    box = corners @ np.array([[ca, sa], [-sa, ca]]) + (x, y)
+                    ax.add_patch(Polygon(box, fill=False, ec=c, lw=0.5))
+            if r["outcome"] == "collision":
+                ax.plot(pts[-1, 0], pts[-1, 1], "x", color="red", ms=9, mew=2)
+        start = next(r for r in results if r["index"] == index)
+        ax.plot(*start["start"][:2], "g^", ms=8)
+        ax.text(*start["start"][:2], " S", fontsize=8)
+        ax.plot(*start["goal"], "r*", ms=10)
+        ax.text(*start["goal"], " E", fontsize=8)
+        x0, y0, x1, y1 = scene.bounds
+        ax.set_xlim(x0 - 0.2, x1 + 0.2)
+        ax.set_ylim(y0 - 0.2, y1 + 0.2)
+        ax.set_aspect("equal")
+        ax.set_title(f"route {index} ({scene.layout})", fontsize=8)
+        ax.tick_params(labelsize=6)
+    for ax in axes.ravel()[len(routes) :]:
+        ax.axis("off")
+    handles = [plt.Line2D([], [], color=colours[m], label=m) for m in methods]
+    handles += [
+        plt.Line2D([], [], color="red", marker="x", ls="", label="collision"),
+        Polygon([[0, 0]], color="0.35", label=f"reaches below H_max {e.h_max:.2f} m"),
+        Polygon([[0, 0]], color="0.82", hatch="///", label="entirely above H_max"),
+    ]
+    fig.legend(handles=handles, loc="lower center", ncol=min(5, len(handles)), fontsize=7)
+    fig.suptitle(f"{profile.name}: closed-loop trajectories (footprint of {methods[0]} every 1 s)", fontsize=9)
+    fig.tight_layout(rect=(0, 0.06, 1, 0.97))
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+
+
+def _primitive_outline(p) -> np.ndarray:
+    if p.shape == "cylinder":
+        a = np.linspace(0, 2 * math.pi, 20, endpoint=False)
+        return np.stack([p.x + p.size[0] * np.cos(a), p.y + p.size[0] * np.sin(a)], 1)
+    hx, hy = p.size[0] / 2, p.size[1] / 2
+    c, s = math.cos(p.yaw), math.sin(p.yaw)
+    return np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]) @ np.array([[c, s], [-s, c]]) + (p.x, p.y)

@@ -1,0 +1,143 @@
+"""Held-out scenes and the routes of the closed-loop trials.
+
+Scenes: :func:`agninav.sim.generate.generate_scene` with seeds from :data:`HELD_OUT_SEED_BASE` up. The
+synthetic-data generator draws its scene seeds below 2**31 (:func:`agninav.sim.synth.plan`), so no trial
+scene is ever a training scene. Layouts cycle through room, office, lab, corridor and junction.
+
+A route is a start pose and a goal for one robot in one scene: 4-10 m apart (straight line), both with
+room for the robot, and connected by a path that keeps W/2 + 5 cm from every obstacle that reaches into
+[0, H_max] (an occupancy grid of 5 cm cells, OpenCV distance transform and connected components), so no
+trial is unsolvable by construction. A tall and a short robot get different routes in the same scene: what
+blocks one may not block the other. Among candidate routes the one passing most overhanging and low-lying
+objects is kept, so the trials test what column-min labels are for. The start faces the goal within
++-30 deg.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import shapely
+
+from agninav.config import Embodiment
+from agninav.errors import ConfigError
+from agninav.sim.collision import CollisionWorld, Pose2D
+from agninav.sim.generate import generate_scene
+from agninav.sim.scene import Scene
+
+HELD_OUT_SEED_BASE = 2**31
+"""Trial scenes use seeds from here up; training scenes use seeds below it."""
+TRIAL_LAYOUTS = ("room", "office", "lab", "corridor", "junction")
+GRID_M = 0.05
+PASSAGE_MARGIN_M = 0.05
+ROUTE_LENGTH_M = (4.0, 10.0)
+_CANDIDATES = 24
+_HAZARD_NEAR_M = 0.5
+
+
+@dataclass(frozen=True)
+class Route:
+    """One trial's task: a start pose and a goal (world frame, metres) in a held-out scene."""
+
+    scene_index: int
+    start: Pose2D
+    goal: tuple[float, float]
+    hazards_near: int
+    """Overhanging and low-lying objects within 0.5 m of the straight start-goal line."""
+
+    @property
+    def length_m(self) -> float:
+        """Straight-line start-goal distance, metres."""
+        return math.hypot(self.goal[0] - self.start.x, self.goal[1] - self.start.y)
+
+
+def held_out_scene(index: int, seed: int = 0) -> Scene:
+    """Trial scene ``index`` of a benchmark seeded ``seed`` (the same for every robot and method)."""
+    layout = TRIAL_LAYOUTS[index % len(TRIAL_LAYOUTS)]
+    scene_seed = HELD_OUT_SEED_BASE + seed * 100_003 + index
+    return generate_scene(scene_seed, layout, scene_id=f"trial{index:03d}-{layout}")
+
+
+def passable(world: CollisionWorld, scene: Scene, embodiment: Embodiment) -> tuple[np.ndarray, np.ndarray]:
+    """(clearance in metres of each 5 cm cell, connected-component label of the passable cells).
+
+    Rows run along y from the scene's lower bound, columns along x; a cell is passable when its centre keeps
+    W/2 + 5 cm from every obstacle reaching into [0, H_max] and lies inside the scene bounds.
+    """
+    x0, y0, x1, y1 = scene.bounds
+    shape = (math.ceil((y1 - y0) / GRID_M), math.ceil((x1 - x0) / GRID_M))
+    free = np.ones(shape, np.uint8)
+    for polygon, z_min in zip(world.polygons, world.z_min, strict=True):
+        if z_min > embodiment.h_max:
+            continue
+        ring = np.asarray(polygon.exterior.coords)
+        pixels = np.round((ring - (x0, y0)) / GRID_M - 0.5).astype(np.int32)
+        cv2.fillPoly(free, [pixels], 0)
+    free[[0, -1], :] = 0  # the scene's bounds are walls
+    free[:, [0, -1]] = 0
+    clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * GRID_M
+    passable_cells = (clearance >= embodiment.half_width + PASSAGE_MARGIN_M).astype(np.uint8)
+    _, labels = cv2.connectedComponents(passable_cells, connectivity=8)
+    return clearance, labels
+
+
+def plan_route(scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng: np.random.Generator, index: int):
+    """A route for ``embodiment`` in ``scene`` (see the module docstring), or None when the scene has none."""
+    x0, y0, _, _ = scene.bounds
+    clearance, labels = passable(world, scene, embodiment)
+    reach = max(embodiment.l1, embodiment.l2, embodiment.half_width) + 0.1
+    rows, cols = np.nonzero((labels > 0) & (clearance >= reach))
+    if len(rows) < 2:
+        return None
+    points = np.stack([x0 + (cols + 0.5) * GRID_M, y0 + (rows + 0.5) * GRID_M], 1)
+    component = labels[rows, cols]
+    hazards = [
+        p
+        for p, hazard, name in zip(world.polygons, world.hazards, world.names, strict=True)
+        if hazard in ("overhanging", "low-lying") and name != "ceiling"
+    ]
+    tree = shapely.STRtree(hazards) if hazards else None
+    best, candidates = None, 0
+    for _ in range(_CANDIDATES * 20):
+        i, j = rng.integers(len(points), size=2)
+        start, goal = points[i], points[j]
+        if component[i] != component[j] or not ROUTE_LENGTH_M[0] <= np.linalg.norm(goal - start) <= ROUTE_LENGTH_M[1]:
+            continue
+        heading = math.atan2(goal[1] - start[1], goal[0] - start[0]) + rng.uniform(-math.pi / 6, math.pi / 6)
+        pose = Pose2D(float(start[0]), float(start[1]), float(heading))
+        padded = Embodiment(embodiment.h_max, embodiment.l1 + 0.05, embodiment.l2 + 0.05, embodiment.half_width + 0.05)
+        if world.collides(pose, padded):
+            continue
+        near = 0
+        if tree is not None:
+            line = shapely.LineString([start, goal]).buffer(_HAZARD_NEAR_M)
+            near = len(tree.query(line, predicate="intersects"))
+        if best is None or near > best.hazards_near:
+            best = Route(index, pose, (float(goal[0]), float(goal[1])), near)
+        candidates += 1
+        if candidates == _CANDIDATES:
+            break
+    return best
+
+
+def trial_routes(embodiment: Embodiment, n: int, seed: int = 0, robot: str = "") -> list[Route]:
+    """The first ``n`` routes of a benchmark for one robot: route i in held-out scene i, or the next scene
+    that has a route for this robot.
+
+    Raises:
+        ConfigError: when 5 n scenes in a row give no route (a robot too wide for indoor scenes).
+    """
+    routes, index = [], 0
+    while len(routes) < n:
+        if index >= 5 * n + 10:
+            raise ConfigError(f"robot {robot or embodiment}: found {len(routes)} of {n} routes in {index} scenes")
+        scene = held_out_scene(index, seed)
+        rng = np.random.default_rng([seed, index, *robot.encode()])
+        route = plan_route(scene, CollisionWorld(scene), embodiment, rng, index)
+        if route is not None:
+            routes.append(route)
+        index += 1
+    return routes

@@ -1,0 +1,127 @@
+"""Closed-loop evaluation: routes, the trial loop (outcomes, watchdog, sensing), the benchmark and its reports."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from agninav.config import load_robot
+from agninav.errors import ConfigError
+from agninav.evaluate.routes import HELD_OUT_SEED_BASE, ROUTE_LENGTH_M, held_out_scene, trial_routes
+from agninav.evaluate.stats import bootstrap_interval
+from agninav.sim.collision import CollisionWorld
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+
+def test_routes_are_reproducible_feasible_and_in_scenes_never_used_for_training():
+    robot = load_robot("dmr3")  # the widest built-in robot
+    routes = trial_routes(robot.embodiment, 4, seed=0, robot=robot.name)
+    assert routes == trial_routes(robot.embodiment, 4, seed=0, robot=robot.name)
+    assert routes != trial_routes(robot.embodiment, 4, seed=1, robot=robot.name)
+    for route in routes:
+        scene = held_out_scene(route.scene_index, 0)
+        assert scene.seed >= HELD_OUT_SEED_BASE  # sim.synth draws training seeds below 2**31
+        assert ROUTE_LENGTH_M[0] <= route.length_m <= ROUTE_LENGTH_M[1]
+        assert not CollisionWorld(scene).collides(route.start, robot.embodiment)
+        bearing = math.atan2(route.goal[1] - route.start.y, route.goal[0] - route.start.x)
+        assert abs(math.remainder(bearing - route.start.yaw, 2 * math.pi)) <= math.pi / 6 + 1e-9
+
+
+def test_bootstrap_interval_brackets_the_rate_and_narrows_with_more_trials():
+    hits = np.array([1] * 36 + [0] * 4)
+    lo, hi = bootstrap_interval(hits, seed=0)
+    assert lo < 0.9 < hi and 0.78 <= lo and hi <= 0.99
+    lo_big, hi_big = bootstrap_interval(np.tile(hits, 10), seed=0)
+    assert hi_big - lo_big < (hi - lo) / 2
+    assert bootstrap_interval(np.ones(20), seed=0) == (1.0, 1.0)
+    assert all(math.isnan(v) for v in bootstrap_interval(np.array([])))
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    from agninav.sim.render import SceneRenderer
+
+    with SceneRenderer(168, 126, shadow_size=512) as r:
+        yield r
+
+
+def _trial(robot: str, source_kind: str, renderer, **config):
+    from agninav.evaluate.closed_loop import TrialConfig, run_trial
+    from agninav.evaluate.sensing import GroundTruthColumnMin, PlanarLidar
+    from agninav.planner.dclp import DclpPlanner
+    from agninav.planner.env import EnvConfig
+
+    profile = load_robot(robot)
+    route = trial_routes(profile.embodiment, 1, seed=0, robot=profile.name)[0]
+    source = GroundTruthColumnMin() if source_kind == "gt" else PlanarLidar(EnvConfig().bin_angles(), 0.30, seed=0)
+    return run_trial(
+        profile,
+        route,
+        held_out_scene(route.scene_index, 0),
+        renderer,
+        source,
+        DclpPlanner.default(80.0),
+        method=source_kind,
+        config=TrialConfig(**config),
+    )
+
+
+def test_perfect_depth_and_the_built_in_policy_reach_the_goal(renderer):
+    result = _trial("dmr5", "gt", renderer)
+    assert result.outcome == "success", result.outcome
+    end = result.path[-1]
+    assert math.hypot(end[0] - result.goal[0], end[1] - result.goal[1]) <= 0.3
+    assert result.stale_steps == 0 and len(result.latency_ms["render"]) == result.steps
+
+
+def test_a_planar_lidar_is_blind_to_what_a_tall_robot_meets_above_its_plane(renderer):
+    result = _trial("dmr5", "lidar", renderer)
+    scene = held_out_scene(0, 0)
+    hit = next(p for p in scene.primitives if p.name == result.collision_with)
+    assert result.outcome == "collision" and hit.z_min > 0.30  # entirely above the LiDAR's plane
+
+
+def test_the_watchdog_stops_the_robot_when_no_frame_arrives(renderer):
+    from agninav.evaluate.closed_loop import FaultConfig
+
+    result = _trial("dmr1", "gt", renderer, faults=FaultConfig(drop_rate=1.0), max_steps=200, stuck_s=5.0)
+    assert result.outcome == "stuck" and result.stale_steps == result.steps == 50
+    start = np.asarray(result.path[0][:2])
+    assert np.allclose(np.asarray(result.path)[:, :2], start)  # never moved
+
+
+def test_benchmark_config_errors_name_the_method():
+    from agninav.evaluate.benchmark import BenchmarkConfig, mismatched
+
+    with pytest.raises(ConfigError, match="unknown"):
+        BenchmarkConfig(out="x", methods=("agninav", "teleport"))
+    with pytest.raises(ConfigError, match="i2s-single-height=RUN"):
+        BenchmarkConfig(out="x", methods=("i2s-single-height",))
+    assert mismatched(load_robot("dmr5"), "h_max").h_max == pytest.approx(0.42)
+    assert mismatched(load_robot("dmr1"), "h_max").h_max == pytest.approx(0.95)
+    assert mismatched(load_robot("dmr3"), "footprint").half_width == pytest.approx(0.18)
+
+
+def test_benchmark_writes_tables_gallery_and_resumes_without_rerunning(tmp_path):
+    from agninav.evaluate.benchmark import BenchmarkConfig, read_results, run_benchmark
+
+    config = BenchmarkConfig(
+        out=str(tmp_path / "bench"), robots=("dmr1",), methods=("agninav", "lidar-2d"), quick=True, workers=1
+    )
+    tables = run_benchmark(config, progress=False).read_text()
+    assert "| dmr1 | agninav |" in tables and "| dmr1 | lidar-2d |" in tables
+    assert "| agninav |" in tables.split("## Perception")[1]  # perception figures for the network method
+    summary = json.loads((tmp_path / "bench" / "summary.json").read_text())
+    assert set(summary["rates"]) == {"dmr1/agninav", "dmr1/lidar-2d"}
+    assert (tmp_path / "bench" / "gallery_dmr1.png").stat().st_size > 10_000
+    results = tmp_path / "bench" / "results.jsonl"
+    first = read_results(results)
+    assert len(first) == 2 and all(r["steps"] <= 150 for r in first)
+    with open(results, "a") as f:
+        f.write('{"robot": "dmr1", "meth')  # an interrupted write
+    run_benchmark(BenchmarkConfig(**{**config.__dict__, "resume": True}), progress=False)
+    assert read_results(results) == first  # nothing re-run, the torn line is gone
