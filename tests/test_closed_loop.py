@@ -34,7 +34,7 @@ def test_routes_are_reproducible_feasible_and_in_scenes_never_used_for_training(
 def test_bootstrap_interval_brackets_the_rate_and_narrows_with_more_trials():
     hits = np.array([1] * 36 + [0] * 4)
     lo, hi = bootstrap_interval(hits, seed=0)
-    assert lo < 0.9 < hi and 0.78 <= lo and hi <= 0.99
+    assert lo < 0.9 < hi and lo >= 0.78 and hi <= 0.99
     lo_big, hi_big = bootstrap_interval(np.tile(hits, 10), seed=0)
     assert hi_big - lo_big < (hi - lo) / 2
     assert bootstrap_interval(np.ones(20), seed=0) == (1.0, 1.0)
