@@ -15,7 +15,19 @@ from agninav.config import to_dict
 from agninav.data.format import Dataset, depth_to_millimetres
 from agninav.data.labelfile import load_labels
 
-COMMANDS = ("robots", "labels", "sample", "synth", "import", "planner", "train", "evaluate", "export", "demo")
+COMMANDS = (
+    "robots",
+    "labels",
+    "sample",
+    "synth",
+    "import",
+    "planner",
+    "train",
+    "evaluate",
+    "export",
+    "benchmark",
+    "demo",
+)
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -76,15 +88,23 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys, argv, needle):
     assert needle in capsys.readouterr().err
 
 
-def test_demo_writes_labels_and_pictures(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path)]) == 0
+def test_demo_writes_labels_pictures_and_closed_loop_bags(tmp_path, capsys):
+    from rosbags.highlevel import AnyReader
+
+    assert main(["demo", "--out", str(tmp_path), "--steps", "30"]) == 0
     out = capsys.readouterr().out
-    assert out.count("| dmr") == 10  # the label table and the I2S table, one row per robot each
+    assert out.count("| dmr") == 15  # the label, I2S and closed-loop tables, one row per robot each
     assert "I2S accuracy on the 12 synthetic demo frames" in out and "| I2S | all |" in out
     pictures = sorted(p.name for p in (tmp_path / "pictures").glob("*.png"))
     assert "dmr5_colmin.png" in pictures and "dmr1_center_row.png" in pictures and "i2s_sweep.png" in pictures
     assert len(pictures) == 12
     assert len(load_labels(tmp_path / "labels_h0.42.npz")) == 5
+    assert (tmp_path / "closed_loop" / "gallery.png").stat().st_size > 10_000
+    with AnyReader([tmp_path / "closed_loop" / "bags" / "dmr4"]) as bag:
+        counts = {c.topic: c.msgcount for c in bag.connections}
+        scans = [bag.deserialize(raw, c.msgtype) for c, _, raw in bag.messages() if c.topic == "/scan"]
+    assert counts["/scan"] == counts["/cmd_vel"] == counts["/pose"] == 30 and counts["/camera/image_raw"] == 30
+    assert len(scans[0].ranges) == 64 and scans[0].header.frame_id == "base_link"
 
 
 def test_parser_has_no_undocumented_options():

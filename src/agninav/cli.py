@@ -318,9 +318,9 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from agninav.demo import run_demo
 
-    lines = run_demo(args.out, seed=args.seed)
+    lines = run_demo(args.out, seed=args.seed, closed_loop_steps=args.steps)
     print("\n".join(lines))
-    print(f"\noutputs in {args.out}/ (dataset/, pictures/, labels_h0.42.npz, synth/)")
+    print(f"\noutputs in {args.out}/ (dataset/, pictures/, labels_h0.42.npz, synth/, closed_loop/)")
     return 0
 
 
@@ -632,10 +632,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "demo",
         help="run the most complete pipeline on built-in data (what `make demo` runs)",
-        description="Sample room -> labels for DMR1-DMR5 and the center-row baseline -> pictures.",
+        description="Sample room -> labels for DMR1-DMR5 and the center-row baseline -> pictures; a small "
+        "synthetic dataset; the built-in I2S on it; then each robot drives a held-out route with the built-in "
+        "models (outcomes, trajectory gallery, one MCAP bag per robot).",
     )
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder (default runs/demo)")
     p.add_argument("--seed", type=int, default=0, help="image-noise seed (default 0)")
+    p.add_argument("--steps", type=int, default=500, help="closed-loop steps per robot at 10 Hz (default 500)")
     p.set_defaults(func=_cmd_demo)
     return parser
 

@@ -7,8 +7,9 @@
    and contact sheet.
 3. Runs the built-in I2S perception model on those frames for every robot's H_max: scans, the accuracy
    table and a picture of the boundary moving with H_max.
-
-The closed-loop demo replaces this once perception and planning exist.
+4. Closes the loop: each robot DMR1-DMR5 drives one route through the same held-out scene with the built-in
+   I2S model and DRL-DCLP policy; prints the outcomes, writes the trajectory gallery and one MCAP bag per
+   robot (camera image, scan, command, pose).
 """
 
 from __future__ import annotations
@@ -43,8 +44,11 @@ def missed_by_baseline(labels: ScanLabels, baseline: ScanLabels, margin_m: float
     return obstacle & farther
 
 
-def run_demo(out: str | os.PathLike, seed: int = 0) -> list[str]:
-    """Write the sample dataset, per-robot labels and pictures under ``out``; return summary lines."""
+def run_demo(out: str | os.PathLike, seed: int = 0, closed_loop_steps: int = 500) -> list[str]:
+    """Write the sample dataset, per-robot labels and pictures under ``out``; return summary lines.
+
+    ``closed_loop_steps`` bounds each robot's drive (500 = the trials' 50 s timeout).
+    """
     out = Path(out)
     dataset = write_sample_dataset(out / "dataset", seed=seed)
     lines = [
@@ -87,7 +91,66 @@ def run_demo(out: str | os.PathLike, seed: int = 0) -> list[str]:
     label_dataset(dataset, LabelJob(h_max=0.42), out / "labels_h0.42.npz", progress=False)
     lines += ["", *synthetic_demo(out / "synth", seed=seed)]
     lines += ["", *perception_demo(out, out / "synth")]
+    lines += ["", *closed_loop_demo(out / "closed_loop", seed=seed, max_steps=closed_loop_steps)]
     return lines
+
+
+def closed_loop_demo(out: Path, seed: int = 0, max_steps: int = 500) -> list[str]:
+    """One route per built-in robot through one held-out scene, driven by the built-in models."""
+    from dataclasses import asdict
+
+    from agninav.evaluate.benchmark import GalleryPanel, camera_fov_deg, plot_gallery
+    from agninav.evaluate.closed_loop import TrialConfig, run_trial
+    from agninav.evaluate.record import TrialRecorder
+    from agninav.evaluate.routes import held_out_scene, plan_route
+    from agninav.evaluate.sensing import NetworkScan
+    from agninav.perception.predict import I2SPredictor
+    from agninav.planner.dclp import DclpPlanner
+    from agninav.sim.collision import CollisionWorld
+    from agninav.sim.render import SceneRenderer
+
+    profiles = [load_robot(name) for name in BUILTIN_ROBOTS]
+    for index in range(50):  # the first held-out scene with a route for every robot
+        scene = held_out_scene(index, seed)
+        world = CollisionWorld(scene)
+        routes = [
+            plan_route(scene, world, p.embodiment, np.random.default_rng([seed, index, i]), index)
+            for i, p in enumerate(profiles)
+        ]
+        if all(routes):
+            break
+    predictor = I2SPredictor.load("default", threads=1)
+    config = TrialConfig(max_steps=max_steps)
+    lines = [
+        f"Closed loop in held-out scene {scene.scene_id} (I2S {predictor.config.preset} + DRL-DCLP, built-in):",
+        "",
+        "| robot | route (m) | outcome | steps | bag |",
+        "|---|---|---|---|---|",
+    ]
+    panels = []
+    with SceneRenderer(*config.image_size, shadow_size=512) as renderer:
+        for profile, route in zip(profiles, routes, strict=True):
+            planner = DclpPlanner.default(camera_fov_deg(profile))
+            source = NetworkScan(predictor, rectify=profile.rectify_with_imu)
+            bag = out / "bags" / profile.name
+            with TrialRecorder(bag) as recorder:
+                result = run_trial(
+                    profile,
+                    route,
+                    scene,
+                    renderer,
+                    source,
+                    planner,
+                    method="agninav",
+                    config=config,
+                    seed=seed,
+                    on_step=recorder,
+                )
+            panels.append(GalleryPanel(f"{profile.name}: {result.outcome}", scene, profile, [asdict(result)]))
+            lines.append(f"| {profile.name} | {route.length_m:.1f} | {result.outcome} | {result.steps} | {bag} |")
+    gallery = out / "gallery.png"
+    plot_gallery(gallery, panels, ["agninav"], f"{scene.scene_id}: one route per robot (footprint every 1 s)")
+    return [*lines, "", f"Trajectory gallery: {gallery}"]
 
 
 def perception_demo(out: Path, synthetic: Path) -> list[str]:
