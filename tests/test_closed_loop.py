@@ -125,3 +125,15 @@ def test_benchmark_writes_tables_gallery_and_resumes_without_rerunning(tmp_path)
         f.write('{"robot": "dmr1", "meth')  # an interrupted write
     run_benchmark(BenchmarkConfig(**{**config.__dict__, "resume": True}), progress=False)
     assert read_results(results) == first  # nothing re-run, the torn line is gone
+
+
+def test_the_ray_backend_gives_the_process_backends_results(tmp_path):
+    pytest.importorskip("ray")
+    from agninav.evaluate.benchmark import BenchmarkConfig, read_results, run_benchmark
+
+    common = {"robots": ("dmr4",), "methods": ("gt-depth-colmin",), "quick": True, "workers": 1}
+    for backend in ("process", "ray"):
+        run_benchmark(BenchmarkConfig(out=str(tmp_path / backend), backend=backend, **common), progress=False)
+    local, on_ray = (read_results(tmp_path / b / "results.jsonl") for b in ("process", "ray"))
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "latency_ms"} for r in rs]  # noqa: E731
+    assert strip(local) == strip(on_ray) and len(local) == 1

@@ -307,6 +307,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         quick=args.quick,
         models=models,
         policy=args.policy or "",
+        runtime=args.runtime,
         resume=args.resume,
     )
     tables = run_benchmark(config)
@@ -625,6 +626,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="one 15 s trial per robot and method (a pipeline check)")
     p.add_argument("--model", action="append", metavar="METHOD=MODEL", help="perception model of a method")
     p.add_argument("--policy", metavar="ZIP", help="DRL-DCLP policy (default: built-in for the camera FOV)")
+    p.add_argument(
+        "--runtime",
+        default="onnxruntime",
+        choices=("onnxruntime", "pytorch"),
+        help="perception runtime (default onnxruntime: models exported once into OUT/onnx/)",
+    )
     p.add_argument("--resume", action="store_true", help="continue the benchmark in --out")
     p.add_argument("--out", default="runs/benchmark", metavar="DIR", help="output folder (default runs/benchmark)")
     p.set_defaults(func=_cmd_benchmark)

@@ -18,6 +18,7 @@ import json
 import logging
 import math
 import os
+import zlib
 from collections import defaultdict
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
@@ -98,6 +99,9 @@ class BenchmarkConfig:
     """Perception model per method name (run folder, model directory, .onnx or a built-in name)."""
     policy: str = ""
     """DRL-DCLP policy zip; default: the built-in one for the camera's field of view."""
+    runtime: str = "onnxruntime"
+    """Perception runtime: ``onnxruntime`` (each model exported once into ``out/onnx/``; ~1.7x faster on one
+    core, the same outputs) or ``pytorch``."""
     resume: bool = False
 
     def __post_init__(self) -> None:
@@ -110,6 +114,8 @@ class BenchmarkConfig:
                     f"method {method} needs its model: --model {method}=RUN ({METHODS[method].about}; train it "
                     "with `agninav train`, docs/benchmark.md)"
                 )
+        if self.runtime not in ("onnxruntime", "pytorch"):
+            raise ConfigError(f"runtime = {self.runtime!r}: must be onnxruntime or pytorch")
         if self.backend not in ("process", "ray"):
             raise ConfigError(f"backend = {self.backend!r}: must be process or ray")
         if self.trials < 0 or self.workers < 1:
@@ -141,12 +147,11 @@ _CACHE: dict = {}
 
 
 def _predictor(path: str, rule: str):
-    from agninav.perception.predict import MODEL_DIR, I2SPredictor, default_model_path
+    from agninav.perception.predict import I2SPredictor
 
     key = ("predictor", path, rule)
     if key not in _CACHE:
-        location = default_model_path(path) if (MODEL_DIR / path / "model.safetensors").is_file() else path
-        _CACHE[key] = I2SPredictor.load(location, rule=rule, threads=1)
+        _CACHE[key] = I2SPredictor.load(_model_location(path), rule=rule, threads=1)
     return _CACHE[key]
 
 
@@ -202,8 +207,9 @@ def mismatched(profile: RobotProfile, kind: str) -> Embodiment:
     return replace(e, l1=source.l1, l2=source.l2, half_width=source.half_width)
 
 
-def run_item(item: WorkItem, config: BenchmarkConfig) -> TrialResult:
-    """Run one trial in this process (models and renderer cached between calls)."""
+def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None = None) -> TrialResult:
+    """Run one trial in this process (models and renderer cached between calls); ``trial`` overrides the
+    benchmark's trial options."""
     import torch
 
     from agninav.evaluate.sensing import GroundTruthColumnMin, NetworkScan, PlanarLidar
@@ -212,7 +218,7 @@ def run_item(item: WorkItem, config: BenchmarkConfig) -> TrialResult:
     torch.set_num_threads(1)
     profile = load_robot(item.robot)
     spec = METHODS[item.method]
-    trial = config.trial_config()
+    trial = trial or config.trial_config()
     fov = camera_fov_deg(profile)
     if spec.scan == "network":
         source = NetworkScan(_predictor(config.model_for(item.method), spec.rule), rectify=profile.rectify_with_imu)
@@ -265,8 +271,19 @@ def _execute_ray(items: list[WorkItem], config: BenchmarkConfig) -> Iterator[dic
     except ImportError:
         raise ConfigError("backend ray needs the ray package: pip install 'agninav[ray]'") from None
     started_here = not ray.is_initialized()
-    if started_here:  # joins RAY_ADDRESS when set, else starts a local instance on this machine only
-        ray.init(num_cpus=config.workers, include_dashboard=False, log_to_driver=False)
+    if started_here:
+        os.environ.setdefault("RAY_ACCEL_ENV_VAR_OVERRIDE_ON_ZERO", "0")  # we ask for no GPUs; silence its notice
+        env = {"env_vars": {"OMP_NUM_THREADS": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}}
+        if os.environ.get("RAY_ADDRESS"):  # a cluster: each trial asks for one CPU of it
+            ray.init(runtime_env=env, log_to_driver=False)
+        else:  # a local instance on this machine only, reachable on loopback
+            ray.init(
+                num_cpus=config.workers,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env=env,
+                _node_ip_address="127.0.0.1",
+            )
     remote = ray.remote(num_cpus=1)(_run_packed)
     pending = [remote.remote((item, config)) for item in items]
     try:
@@ -280,6 +297,35 @@ def _execute_ray(items: list[WorkItem], config: BenchmarkConfig) -> Iterator[dic
 
 # ---------------------------------------------------------------------------------------------------------
 # The benchmark: plan, run (resumable), report.
+
+
+def _model_location(path: str) -> str:
+    from agninav.perception.predict import MODEL_DIR, default_model_path
+
+    if path == "default":
+        return str(default_model_path())
+    return str(default_model_path(path)) if (MODEL_DIR / path / "model.safetensors").is_file() else path
+
+
+def exported(config: BenchmarkConfig) -> BenchmarkConfig:
+    """``config`` with every network method's model exported to ONNX under ``out/onnx/`` (once, reused on resume)
+    when the runtime is onnxruntime."""
+    if config.runtime != "onnxruntime":
+        return config
+    from agninav.perception.predict import export_onnx
+
+    models = dict(config.models)
+    for method in config.methods:
+        model = config.model_for(method)
+        if METHODS[method].scan != "network" or model.endswith(".onnx"):
+            continue
+        location = Path(_model_location(model))
+        tag = zlib.crc32(str(location.resolve()).encode())
+        target = Path(config.out) / "onnx" / f"{location.name}-{tag:08x}.onnx"
+        if not target.is_file():
+            export_onnx(location, target)
+        models[method] = str(target)
+    return replace(config, models=models)
 
 
 def plan_items(config: BenchmarkConfig) -> list[WorkItem]:
@@ -321,9 +367,10 @@ def run_benchmark(config: BenchmarkConfig, *, progress: bool = True) -> Path:
         results_path.unlink(missing_ok=True)
     atomic_write_bytes(out / "config.json", json.dumps(asdict(config), indent=1).encode())
     finished = {_key(r["robot"], r["method"], r["index"]) for r in done}
+    runnable = exported(config)
     items = [i for i in plan_items(config) if _key(i.robot, i.method, i.route.scene_index) not in finished]
     with open(results_path, "a") as sink:
-        for result in tqdm(_execute(items, config), total=len(items), desc="trials", disable=not progress):
+        for result in tqdm(_execute(items, runnable), total=len(items), desc="trials", disable=not progress):
             sink.write(json.dumps(result) + "\n")
             sink.flush()
             os.fsync(sink.fileno())
