@@ -41,3 +41,10 @@ def test_robot_table_matches_the_profiles(name):
         k.alpha_max,
         r.camera.intrinsics.fx,
     ]
+
+
+def test_benchmark_methods_table_lists_every_method():
+    from agninav.evaluate.benchmark import METHODS
+
+    listed = re.findall(r"^\| `([a-z0-9-]+)` \|", (DOCS / "benchmark.md").read_text(), re.MULTILINE)
+    assert listed == list(METHODS)
