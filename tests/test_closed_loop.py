@@ -45,7 +45,7 @@ def test_bootstrap_interval_brackets_the_rate_and_narrows_with_more_trials():
 def renderer():
     from agninav.sim.render import SceneRenderer
 
-    with SceneRenderer(168, 126, shadow_size=512) as r:
+    with SceneRenderer(168, 126, shadow_size=1024) as r:
         yield r
 
 

@@ -364,3 +364,16 @@ def test_cli_trains_evaluates_and_exports(sample_data, tmp_path, capsys):
     assert (out / "perception.md").is_file() and (out / "sweep.png").stat().st_size > 10_000
     assert main(["export", "--model", str(run)]) == 0
     assert (run / "model.onnx").is_file() and (run / "model.yaml").is_file()
+
+
+def test_levelled_network_input_replicates_the_border_instead_of_black_wedges():
+    from agninav.config import CalibratedCamera, CameraMount
+    from agninav.geometry import rectify_image
+    from agninav.perception.data import prepare_image
+
+    camera = small_camera(width=WIDTH, height=HEIGHT)
+    tilted = CalibratedCamera(camera.intrinsics, CameraMount(z_cam=0.6, pitch=0.06, roll=0.07))
+    grey = np.full((HEIGHT, WIDTH, 3), 120, np.uint8)
+    assert (rectify_image(grey, camera.intrinsics, 0.06, 0.07) == 0).any()  # the plain warp leaves wedges
+    levelled, net_camera = prepare_image(grey, tilted, tiny_config())
+    assert (levelled == 120).all() and net_camera.mount.is_level

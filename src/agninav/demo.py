@@ -128,7 +128,7 @@ def closed_loop_demo(out: Path, seed: int = 0, max_steps: int = 500) -> list[str
         "|---|---|---|---|---|",
     ]
     panels = []
-    with SceneRenderer(*config.image_size, shadow_size=512) as renderer:
+    with SceneRenderer(*config.image_size, shadow_size=1024) as renderer:
         for profile, route in zip(profiles, routes, strict=True):
             planner = DclpPlanner.default(camera_fov_deg(profile))
             source = NetworkScan(predictor, rectify=profile.rectify_with_imu)

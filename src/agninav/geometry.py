@@ -109,18 +109,24 @@ def optical_to_base_points(points: np.ndarray, mount: CameraMount) -> np.ndarray
 
 
 def rectify_image(
-    image: np.ndarray, intrinsics: PinholeCamera, pitch: float, roll: float, *, nearest: bool = False
+    image: np.ndarray,
+    intrinsics: PinholeCamera,
+    pitch: float,
+    roll: float,
+    *,
+    nearest: bool = False,
+    replicate_border: bool = False,
 ) -> np.ndarray:
     """Warp an image taken with attitude (pitch, roll) to the nominal level frame (same K and size).
 
-    Pixels that fall outside the measured image are zero. ``nearest=True`` keeps label values intact.
+    Pixels that fall outside the measured image are zero, or with ``replicate_border`` copy the nearest
+    measured pixel. ``nearest=True`` keeps label values intact.
     """
     intrinsics.check_image(image.shape, "image")
     h = rectification_homography(intrinsics, pitch, roll)
     flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
-    return cv2.warpPerspective(
-        image, h, (intrinsics.width, intrinsics.height), flags=flags, borderMode=cv2.BORDER_CONSTANT
-    )
+    border = cv2.BORDER_REPLICATE if replicate_border else cv2.BORDER_CONSTANT
+    return cv2.warpPerspective(image, h, (intrinsics.width, intrinsics.height), flags=flags, borderMode=border)
 
 
 def rectify_depth(

@@ -179,7 +179,7 @@ def _renderer(size: tuple[int, int]):
     if _CACHE.get("renderer_size") != size:
         if "renderer" in _CACHE:
             _CACHE["renderer"].close()
-        _CACHE["renderer"], _CACHE["renderer_size"] = SceneRenderer(*size, shadow_size=512), size
+        _CACHE["renderer"], _CACHE["renderer_size"] = SceneRenderer(*size, shadow_size=1024), size
     return _CACHE["renderer"]
 
 

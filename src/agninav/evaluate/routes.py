@@ -10,7 +10,7 @@ room for the robot, and connected by a path that keeps W/2 + 5 cm from every obs
 trial is unsolvable by construction. A tall and a short robot get different routes in the same scene: what
 blocks one may not block the other. Among candidate routes the one passing most overhanging and low-lying
 objects is kept, so the trials test what column-min labels are for. The start faces the goal within
-+-30 deg.
++-30 deg, with at least 1 m free straight ahead (the robot does not start with its camera against a chair).
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ TRIAL_LAYOUTS = ("room", "office", "lab", "corridor", "junction")
 GRID_M = 0.05
 PASSAGE_MARGIN_M = 0.05
 ROUTE_LENGTH_M = (4.0, 10.0)
+START_VIEW_M = 1.0
 _CANDIDATES = 24
 _HAZARD_NEAR_M = 0.5
 
@@ -110,6 +111,9 @@ def plan_route(scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng:
         pose = Pose2D(float(start[0]), float(start[1]), float(heading))
         padded = Embodiment(embodiment.h_max, embodiment.l1 + 0.05, embodiment.l2 + 0.05, embodiment.half_width + 0.05)
         if world.collides(pose, padded):
+            continue
+        ahead, _ = world.ray_cast((pose.x, pose.y), np.array([pose.yaw]), (0.0, embodiment.h_max))
+        if ahead[0] < START_VIEW_M:  # a route starts with the way ahead in view, not facing a chair back
             continue
         near = 0
         if tree is not None:

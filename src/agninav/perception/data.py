@@ -46,7 +46,9 @@ def prepare_image(rgb: np.ndarray, camera: CalibratedCamera, config: I2SConfig) 
     """Level (when tilted) and resize an (H, W, 3) uint8 RGB image -> (image at network size, its camera)."""
     if not camera.mount.is_level:
         m = camera.mount
-        rgb = rectify_image(rgb, camera.intrinsics, m.pitch, m.roll)
+        # Black wedges at the borders read as near obstacles to a network trained on level frames (in the
+        # closed loop FP rose from 7 % to 28 % at 3-4 deg of gait tilt); copied edge pixels do not.
+        rgb = rectify_image(rgb, camera.intrinsics, m.pitch, m.roll, replicate_border=True)
         camera = camera.levelled()
     size = (config.image_width, config.image_height)
     if rgb.shape[1::-1] != size:
