@@ -543,7 +543,7 @@ def plot_gallery(path: Path, panels: list[GalleryPanel], methods: list[str], tit
         e, scene = panel.profile.embodiment, panel.scene
         corners = np.array([[e.l1, e.half_width], [-e.l2, e.half_width], [-e.l2, -e.half_width], [e.l1, -e.half_width]])
         for p in scene.primitives:
-            if p.name == "ceiling":
+            if p.semantic == "ceiling":
                 continue
             blocking = p.z_min <= e.h_max
             ax.add_patch(

@@ -96,9 +96,9 @@ def plan_route(scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng:
     points = np.stack([x0 + (cols + 0.5) * GRID_M, y0 + (rows + 0.5) * GRID_M], 1)
     component = labels[rows, cols]
     hazards = [
-        p
-        for p, hazard, name in zip(world.polygons, world.hazards, world.names, strict=True)
-        if hazard in ("overhanging", "low-lying") and name != "ceiling"
+        polygon
+        for polygon, p in zip(world.polygons, scene.primitives, strict=True)
+        if p.hazard in ("overhanging", "low-lying") and p.semantic != "ceiling"
     ]
     tree = shapely.STRtree(hazards) if hazards else None
     best, candidates = None, 0
