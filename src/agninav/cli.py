@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -284,6 +285,42 @@ def _cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_robot_from_urdf(args: argparse.Namespace) -> int:
+    from agninav.config import save_yaml
+    from agninav.errors import ConfigError
+    from agninav.urdf import embodiment_from_urdf, profile_from_urdf
+
+    joints = {}
+    for spec in args.joint or []:
+        name, _, value = spec.partition("=")
+        try:
+            joints[name] = float(value)
+        except ValueError:
+            joints[name] = math.nan
+        if not name or not math.isfinite(joints[name]):
+            raise ConfigError(f"--joint {spec!r}: expected NAME=VALUE (radians or metres)")
+    result = embodiment_from_urdf(
+        args.urdf, args.base_link, args.camera_link, margin_m=args.margin, joints=joints or None
+    )
+    name = args.name or Path(args.urdf).stem
+    profile = profile_from_urdf(result, name, like=args.like, source=str(args.urdf))
+    e, m = profile.embodiment, profile.camera.mount
+    print(f"| field | value | how |\n|---|---|---|\n| floor | | {result.provenance['floor']} |")
+    for label, value, key in (
+        ("H_max", e.h_max, "h_max"),
+        ("L1", e.l1, "l1"),
+        ("L2", e.l2, "l2"),
+        ("W/2", e.half_width, "half_width"),
+        ("z_cam", m.z_cam, "z_cam"),
+        ("x_cam", m.x_cam, "x_cam"),
+        ("pitch (rad)", m.pitch, "pitch"),
+    ):
+        print(f"| {label} | {value:.3f} | {result.provenance[key]} |")
+    save_yaml(profile, args.out)
+    print(f"\nprofile: {args.out} (kinematic limits and intrinsics copied from {args.like}: set your robot's)")
+    return 0
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from agninav.errors import ConfigError
     from agninav.evaluate.benchmark import DEFAULT_METHODS, QUICK_METHODS, BenchmarkConfig, run_benchmark
@@ -345,6 +382,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--show", metavar="NAME|FILE", help="print one profile (built-in name or YAML file) as YAML")
     p.set_defaults(func=_cmd_robots)
+
+    p = sub.add_parser("robot", help="make a robot profile (from-urdf)", description="Robot profile tools.")
+    robot_sub = p.add_subparsers(dest="robot_command", required=True, metavar="ACTION")
+    pu = robot_sub.add_parser(
+        "from-urdf",
+        help="compute c_e and the camera mounting from a URDF's collision geometry",
+        description="H_max, L1, L2, W/2 from the collision primitives and meshes of every link in the base link's "
+        "frame (default joint configuration, floor at the lowest collision point), the camera's z_cam, x_cam, "
+        "pitch and roll from the camera link; prints how each number was obtained and writes a profile "
+        "(kinematic limits and intrinsics copied from --like). docs/robots.md.",
+    )
+    pu.add_argument("urdf", help="the robot's URDF file")
+    pu.add_argument("--base-link", default="base_link", help="the base frame (default base_link)")
+    pu.add_argument("--camera-link", default="camera_link", help="the camera frame (default camera_link)")
+    pu.add_argument("--margin", type=float, default=0.0, help="safety margin added to H_max, L1, L2, W/2, m")
+    pu.add_argument("--joint", action="append", metavar="NAME=VALUE", help="a joint position other than 0")
+    pu.add_argument("--name", help="profile name (default: the URDF's file name)")
+    pu.add_argument("--like", default="dmr1", help="profile to copy limits and intrinsics from (default dmr1)")
+    pu.add_argument("--out", required=True, metavar="PROFILE.yaml", help="the profile to write")
+    pu.set_defaults(func=_cmd_robot_from_urdf)
 
     p = sub.add_parser(
         "labels",
