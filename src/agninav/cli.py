@@ -321,6 +321,26 @@ def _cmd_robot_from_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_ros_bag(args: argparse.Namespace) -> int:
+    from agninav.config import load_robot
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.bag import process_bag
+
+    report = process_bag(
+        args.bag,
+        args.out,
+        robot=load_robot(args.robot),
+        predictor=I2SPredictor.load(args.model),
+        image_topic=args.image_topic,
+        info_topic=args.info_topic or "",
+        imu_topic=args.imu_topic or "",
+        debug=not args.no_debug,
+    )
+    print(report.summary())
+    print(f"bag: {args.out} (MCAP; open in Foxglove, or `ros2 bag play {args.out}`)")
+    return 0
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from agninav.errors import ConfigError
     from agninav.evaluate.benchmark import DEFAULT_METHODS, QUICK_METHODS, BenchmarkConfig, run_benchmark
@@ -659,6 +679,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fp16", action="store_true", help="half-precision weights and image input")
     p.add_argument("--out", metavar="FILE", help="output file (default RUN/model.onnx)")
     p.set_defaults(func=_cmd_export)
+
+    p = sub.add_parser("ros", help="ROS 2: perception on recorded bags", description="ROS 2 tools (docs/ros.md).")
+    ros_sub = p.add_subparsers(dest="ros_command", required=True, metavar="ACTION")
+    pb = ros_sub.add_parser(
+        "bag",
+        help="run perception on a rosbag2 and write a new MCAP bag with /scan added",
+        description="Read a rosbag2 (MCAP or sqlite3) with a camera topic (+ CameraInfo, + Imu for robots that "
+        "rectify), run I2S on every image and write an MCAP bag (version 8) holding every input message plus "
+        "/scan (sensor_msgs/LaserScan, base_link) and /agninav/debug_image. Unusable images are logged, counted "
+        "and skipped.",
+    )
+    pb.add_argument("bag", help="the input bag folder or file")
+    pb.add_argument("--out", required=True, metavar="DIR", help="the output bag folder")
+    pb.add_argument("--robot", default="dmr1", metavar="NAME|FILE", help="robot profile (default dmr1)")
+    pb.add_argument("--model", default="default", help="I2S model: run folder, .onnx or default (built-in)")
+    pb.add_argument("--image-topic", required=True, help="sensor_msgs Image or CompressedImage topic")
+    pb.add_argument("--info-topic", help="CameraInfo topic (default: the profile's intrinsics)")
+    pb.add_argument("--imu-topic", help="Imu topic (used when the profile rectifies with the IMU)")
+    pb.add_argument("--no-debug", action="store_true", help="do not write /agninav/debug_image")
+    pb.set_defaults(func=_cmd_ros_bag)
 
     p = sub.add_parser(
         "benchmark",

@@ -60,8 +60,8 @@ class ImportReport:
         return "\n".join(lines)
 
 
-class _Skip(Exception):
-    """A frame that cannot be imported; the message is the reason."""
+class UnusableMessage(Exception):
+    """A recorded frame or message that cannot be used (the message is the reason): skipped and counted."""
 
 
 def _undistort(rgb: np.ndarray, depth: np.ndarray, k: PinholeCamera, distortion: tuple[float, ...]):
@@ -75,15 +75,17 @@ def _undistort(rgb: np.ndarray, depth: np.ndarray, k: PinholeCamera, distortion:
 def _frame(rgb, depth_m, camera, distortion, frame_id, scene_id, split, source, extra) -> Frame:
     k = camera.intrinsics
     if rgb.shape[:2] != (k.height, k.width):
-        raise _Skip(f"colour image {rgb.shape[1]}x{rgb.shape[0]} does not match the calibration {k.width}x{k.height}")
+        raise UnusableMessage(
+            f"colour image {rgb.shape[1]}x{rgb.shape[0]} does not match the calibration {k.width}x{k.height}"
+        )
     if depth_m.shape != (k.height, k.width):
-        raise _Skip(
+        raise UnusableMessage(
             f"depth image {depth_m.shape[1]}x{depth_m.shape[0]} does not match the colour camera "
             f"{k.width}x{k.height} (register depth to colour first)"
         )
     rgb, depth_m = _undistort(rgb, depth_m.astype(np.float32), k, distortion)
     if not (depth_m > 0).any():
-        raise _Skip("depth image has no valid pixel")
+        raise UnusableMessage("depth image has no valid pixel")
     fit = fit_floor(depth_m, camera)
     mask = floor_mask(depth_m, camera, fit)
     extra = {**extra, "floor_fit": "ransac" if fit.fitted else "nominal", "floor_share": round(fit.inlier_share, 3)}
@@ -205,7 +207,7 @@ def import_folder(
                         {"colour": colour.name, "depth": depth.name},
                     ),
                 )
-            except _Skip as exc:
+            except UnusableMessage as exc:
                 yield frame_id, str(exc)
 
     report = ImportReport()
@@ -235,14 +237,16 @@ def decode_colour(msg, msgtype: str) -> np.ndarray:
     if msgtype.endswith("CompressedImage"):
         image = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
         if image is None:
-            raise _Skip(f"undecodable compressed colour image (format {msg.format!r})")
+            raise UnusableMessage(f"undecodable compressed colour image (format {msg.format!r})")
         return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     if msg.encoding not in COLOUR_ENCODINGS:
-        raise _Skip(f"unsupported colour encoding {msg.encoding!r} (use one of {sorted(COLOUR_ENCODINGS)})")
+        raise UnusableMessage(f"unsupported colour encoding {msg.encoding!r} (use one of {sorted(COLOUR_ENCODINGS)})")
     channels = {"mono8": 1, "rgba8": 4, "bgra8": 4}.get(msg.encoding, 3)
     data = np.frombuffer(bytes(msg.data), np.uint8)
     if len(data) != msg.step * msg.height or msg.step < msg.width * channels:
-        raise _Skip(f"colour image data of {len(data)} bytes does not fit {msg.width}x{msg.height} {msg.encoding}")
+        raise UnusableMessage(
+            f"colour image data of {len(data)} bytes does not fit {msg.width}x{msg.height} {msg.encoding}"
+        )
     image = data.reshape(msg.height, msg.step)[:, : msg.width * channels].reshape(msg.height, msg.width, channels)
     if channels == 1:
         image = image[..., 0]
@@ -253,17 +257,19 @@ def decode_colour(msg, msgtype: str) -> np.ndarray:
 def decode_depth(msg) -> np.ndarray:
     """sensor_msgs Image with 16UC1 (mm) or 32FC1 (m) depth -> (H, W) float32 metres."""
     if msg.encoding not in DEPTH_ENCODINGS:
-        raise _Skip(f"unsupported depth encoding {msg.encoding!r} (use 16UC1 millimetres or 32FC1 metres)")
+        raise UnusableMessage(f"unsupported depth encoding {msg.encoding!r} (use 16UC1 millimetres or 32FC1 metres)")
     dtype, per_metre = DEPTH_ENCODINGS[msg.encoding]
     dtype = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
     data = np.frombuffer(bytes(msg.data), np.uint8)
     if len(data) != msg.step * msg.height:
-        raise _Skip(f"depth image data of {len(data)} bytes does not fit {msg.width}x{msg.height} {msg.encoding}")
+        raise UnusableMessage(
+            f"depth image data of {len(data)} bytes does not fit {msg.width}x{msg.height} {msg.encoding}"
+        )
     rows = data.reshape(msg.height, msg.step)[:, : msg.width * dtype.itemsize]
     return (rows.copy().view(dtype).astype(np.float32) / np.float32(per_metre)).reshape(msg.height, msg.width)
 
 
-def _roll_pitch(q) -> tuple[float, float]:
+def quaternion_roll_pitch(q) -> tuple[float, float]:
     """REP-103 roll and pitch of a quaternion (x, y, z, w)."""
     x, y, z, w = q.x, q.y, q.z, q.w
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -322,7 +328,7 @@ def import_bag(
         if imu_topic:
             for c, _, raw in reader.messages([topics[imu_topic]]):
                 msg = reader.deserialize(raw, c.msgtype)
-                imu.append((_stamp(msg), _roll_pitch(msg.orientation)))
+                imu.append((_stamp(msg), quaternion_roll_pitch(msg.orientation)))
         imu.sort(key=lambda sample: sample[0])  # header stamps need not follow bag order
         imu_stamps, imu_rp = [t for t, _ in imu], [rp for _, rp in imu]
         frames = _bag_frames(
@@ -363,7 +369,7 @@ def _bag_frames(
             if imu_stamps:
                 roll, pitch = imu_rp[nearest_index(imu_stamps, stamp)]
                 if not (math.isfinite(roll) and math.isfinite(pitch)):
-                    raise _Skip("non-finite IMU orientation")
+                    raise UnusableMessage("non-finite IMU orientation")
                 cam_mount = CameraMount(mount.z_cam, mount.x_cam, mount.pitch + pitch, mount.roll + roll)
             rgb = decode_colour(msg, msgtype)
             depth = decode_depth(best[1])
@@ -378,7 +384,7 @@ def _bag_frames(
                 source,
                 {"stamp": stamp, "depth_dt": best[0] - stamp},
             )
-        except _Skip as exc:
+        except UnusableMessage as exc:
             return frame_id, str(exc)
 
     for conn, _, raw in reader.messages([rgb_conn, depth_conn]):

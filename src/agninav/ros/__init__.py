@@ -1,0 +1,1 @@
+"""ROS 2 integration without a ROS installation: messages, bag processing."""

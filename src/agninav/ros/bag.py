@@ -1,0 +1,164 @@
+"""``agninav ros bag IN --out OUT``: perception on a recorded rosbag2, written back as a new MCAP bag.
+
+The input (MCAP or sqlite3, read with ``rosbags``) holds a camera topic (sensor_msgs Image or
+CompressedImage), optionally CameraInfo (else the robot profile's intrinsics) and, for robots whose profile
+rectifies with the IMU, an Imu topic (the nearest sample's roll and pitch level each image). The output is an
+MCAP bag (rosbag2 version 8, readable by Humble) with every input message copied unchanged, plus
+``/scan`` (sensor_msgs/LaserScan in ``base_link``, stamped like its image) and, optionally,
+``/agninav/debug_image`` (the boundary drawn on the network input). Messages that cannot be used (an
+unsupported encoding, a size that does not match CameraInfo, a non-finite IMU) are logged and counted,
+and processing goes on with the next one. The output appears complete or not at all.
+"""
+
+from __future__ import annotations
+
+import bisect
+import logging
+import math
+import os
+import shutil
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from agninav.config import CalibratedCamera, PinholeCamera, RobotProfile
+from agninav.data.importers import UnusableMessage, decode_colour, quaternion_roll_pitch
+from agninav.errors import DatasetError, InputError
+from agninav.perception.data import prepare_image
+from agninav.ros.messages import debug_image, image_message, laser_scan_message, typestore
+
+log = logging.getLogger(__name__)
+
+SCAN_TOPIC = "/scan"
+DEBUG_TOPIC = "/agninav/debug_image"
+
+
+@dataclass
+class BagReport:
+    """What a bag run did."""
+
+    scans: int = 0
+    copied: int = 0
+    skipped: Counter = field(default_factory=Counter)
+
+    def summary(self) -> str:
+        lines = [f"wrote {self.scans} scans; copied {self.copied} input messages"]
+        return "\n".join(lines + [f"skipped {n} images: {reason}" for reason, n in self.skipped.most_common()])
+
+
+def _stamp_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def process_bag(
+    bag: str | os.PathLike,
+    out: str | os.PathLike,
+    *,
+    robot: RobotProfile,
+    predictor,
+    image_topic: str,
+    info_topic: str = "",
+    imu_topic: str = "",
+    debug: bool = True,
+    progress: bool = True,
+) -> BagReport:
+    """Run ``predictor`` (an :class:`agninav.perception.predict.I2SPredictor`) on every image of ``bag``.
+
+    Raises:
+        DatasetError: an unreadable bag, or a named topic it does not have (the message lists its topics).
+        InputError: ``out`` exists and is not a bag folder this command wrote.
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    bag, out = Path(bag), Path(out)
+    if out.exists() and not (out / "metadata.yaml").is_file():
+        raise InputError(f"{out}: exists and is not a bag folder; choose another --out")
+    ts = typestore()
+    try:
+        reader = AnyReader([bag], default_typestore=ts)
+        reader.open()
+    except Exception as exc:  # rosbags raises several types for unreadable bags
+        raise DatasetError(f"{bag}: cannot read bag ({exc})") from None
+    partial = out.with_name(out.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    report = BagReport()
+    try:
+        topics = {c.topic: c for c in reader.connections}
+        missing = [t for t in (image_topic, info_topic, imu_topic) if t and t not in topics]
+        if missing:
+            raise DatasetError(f"{bag}: no topic(s) {missing}; the bag has {sorted(topics)}")
+        intrinsics = robot.camera.intrinsics
+        if info_topic:
+            info = next((reader.deserialize(r, c.msgtype) for c, _, r in reader.messages([topics[info_topic]])), None)
+            if info is None:
+                raise DatasetError(f"{bag}: no CameraInfo message on {info_topic}")
+            intrinsics = PinholeCamera.from_matrix(np.reshape(info.k, (3, 3)), int(info.width), int(info.height))
+        attitudes: list[tuple[int, tuple[float, float]]] = []
+        if imu_topic:
+            for c, _, raw in reader.messages([topics[imu_topic]]):
+                msg = reader.deserialize(raw, c.msgtype)
+                attitudes.append((_stamp_ns(msg), quaternion_roll_pitch(msg.orientation)))
+            attitudes.sort(key=lambda a: a[0])
+        imu_stamps = [a[0] for a in attitudes]
+        camera = CalibratedCamera(intrinsics, robot.camera.mount)
+        h_max = robot.embodiment.h_max
+        with Writer(partial, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+            copies = {}
+            for c in reader.connections:
+                known = c.msgtype in ts.types
+                copies[c.id] = writer.add_connection(
+                    c.topic, c.msgtype, typestore=ts if known else None, msgdef=None if known else c.msgdef.data
+                )
+            scan_conn = writer.add_connection(SCAN_TOPIC, "sensor_msgs/msg/LaserScan", typestore=ts)
+            debug_conn = writer.add_connection(DEBUG_TOPIC, "sensor_msgs/msg/Image", typestore=ts) if debug else None
+            total = sum(c.msgcount for c in reader.connections)
+            for conn, timestamp, raw in tqdm(reader.messages(), total=total, desc="bag", disable=not progress):
+                writer.write(copies[conn.id], timestamp, raw)
+                report.copied += 1
+                if conn.topic != image_topic:
+                    continue
+                msg = reader.deserialize(raw, conn.msgtype)
+                try:
+                    rgb = decode_colour(msg, conn.msgtype)
+                    if rgb.ndim != 3:
+                        raise UnusableMessage("a single-channel image; AgniNav needs colour")
+                    intrinsics.check_image(rgb.shape[:2], f"image on {image_topic}")
+                    attitude = None
+                    if imu_topic and robot.rectify_with_imu:
+                        if not imu_stamps:
+                            raise UnusableMessage(f"no Imu message on {imu_topic}")
+                        i = min(bisect.bisect_left(imu_stamps, _stamp_ns(msg)), len(imu_stamps) - 1)
+                        roll, pitch = attitudes[i][1]
+                        if not (math.isfinite(roll) and math.isfinite(pitch)):
+                            raise UnusableMessage("non-finite IMU orientation")
+                        attitude = (robot.camera.mount.pitch + pitch, robot.camera.mount.roll + roll)
+                    pred = predictor.predict(rgb, h_max, camera, attitude=attitude)
+                except (UnusableMessage, InputError) as exc:  # counted and skipped; the next image is processed
+                    report.skipped[str(exc)] += 1
+                    log.warning("%s: skipped the image at %d ns: %s", bag, timestamp, exc)
+                    continue
+                stamp = _stamp_ns(msg)
+                scan_msg = laser_scan_message(ts, pred.laser_scan, stamp)
+                writer.write(scan_conn, timestamp, ts.serialize_cdr(scan_msg, "sensor_msgs/msg/LaserScan"))
+                report.scans += 1
+                if debug_conn is not None:
+                    tilted = (
+                        camera
+                        if attitude is None
+                        else CalibratedCamera(intrinsics, replace(camera.mount, pitch=attitude[0], roll=attitude[1]))
+                    )
+                    net_image, _ = prepare_image(rgb, tilted, predictor.config)
+                    picture = image_message(ts, debug_image(net_image, pred), stamp, "camera_optical")
+                    writer.write(debug_conn, timestamp, ts.serialize_cdr(picture, "sensor_msgs/msg/Image"))
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    finally:
+        reader.close()
+    shutil.rmtree(out, ignore_errors=True)
+    partial.replace(out)
+    return report

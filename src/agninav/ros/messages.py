@@ -1,0 +1,77 @@
+"""AgniNav records as ROS 2 messages (the ``rosbags`` Humble typestore), and the debug image.
+
+One place for the conversions the bag processor and the node share: :func:`laser_scan_message` (REP-103
+angles, REP-117 values: +inf free, NaN unknown, -inf too close) and :func:`debug_image` (the predicted
+boundary drawn on the camera image).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from agninav.perception.predict import Prediction
+from agninav.scan import LaserScan
+
+
+def typestore():
+    """The ROS 2 Humble typestore of ``rosbags`` (the message layouts every ROS 2 distribution since shares)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+def header(ts, stamp_ns: int, frame_id: str):
+    """std_msgs/Header at ``stamp_ns`` nanoseconds."""
+    t = ts.types
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return t["std_msgs/msg/Header"](stamp=t["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id=frame_id)
+
+
+def laser_scan_message(ts, scan: LaserScan, stamp_ns: int, scan_time: float = 0.0):
+    """sensor_msgs/LaserScan of an AgniNav LaserScan (its frame, angle limits and range limits)."""
+    return ts.types["sensor_msgs/msg/LaserScan"](
+        header=header(ts, stamp_ns, scan.frame_id),
+        angle_min=float(scan.angle_min),
+        angle_max=float(scan.angle_max),
+        angle_increment=float(scan.angle_increment),
+        time_increment=float(scan.time_increment),
+        scan_time=float(scan_time or scan.scan_time),
+        range_min=float(scan.range_min),
+        range_max=float(scan.range_max),
+        ranges=np.asarray(scan.ranges, dtype=np.float32),
+        intensities=np.zeros(0, np.float32),
+    )
+
+
+def image_message(ts, rgb: np.ndarray, stamp_ns: int, frame_id: str):
+    """sensor_msgs/Image rgb8 of an (H, W, 3) uint8 image."""
+    h, w, _ = rgb.shape
+    return ts.types["sensor_msgs/msg/Image"](
+        header=header(ts, stamp_ns, frame_id),
+        height=h,
+        width=w,
+        encoding="rgb8",
+        is_bigendian=0,
+        step=w * 3,
+        data=np.ascontiguousarray(rgb, dtype=np.uint8).ravel(),
+    )
+
+
+def debug_image(net_image: np.ndarray, pred: Prediction) -> np.ndarray:
+    """The network's input image (levelled and resized, :func:`agninav.perception.data.prepare_image`) with, per
+    scan column, where the predicted obstacle meets the floor (red dot) or a green tick along the bottom
+    edge where the column is predicted free."""
+    k, z_cam = pred.camera.intrinsics, pred.camera.mount.z_cam
+    image = np.ascontiguousarray(net_image, dtype=np.uint8).copy()
+    columns = len(pred.z)
+    u = (np.arange(columns) + 0.5) * k.width / columns - 0.5
+    obstacle = (pred.validity >= 0.5) & np.isfinite(pred.z) & (pred.z > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.clip(k.cy + k.fy * z_cam / pred.z, 0, k.height - 1)
+    for ui, vi, hit in zip(u, v, obstacle, strict=True):
+        if hit:
+            cv2.circle(image, (round(ui), round(vi)), 1, (255, 40, 40), -1)
+        else:
+            cv2.line(image, (round(ui), k.height - 4), (round(ui), k.height - 1), (40, 220, 40), 1)
+    return image

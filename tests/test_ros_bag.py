@@ -1,0 +1,133 @@
+"""``agninav ros bag``: perception on bags the tests write, read back with an independent reader (mcap-ros2)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agninav.cli import main
+from agninav.config import CalibratedCamera, PinholeCamera, load_robot
+from agninav.data.sample import render_sample_frame
+from agninav.errors import DatasetError
+
+pytest.importorskip("rosbags")
+W, H = 168, 126
+
+
+def write_camera_bag(path, *, storage="mcap", bad=()):
+    """Five rgb8 frames of the sample room from DMR4's camera at 168x126, CameraInfo and Imu at 10 Hz.
+
+    ``bad`` holds frame indices to spoil: ``encoding`` (yuv422), ``size`` (a smaller image), ``imu`` (NaN).
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from agninav.ros.messages import header, image_message, typestore
+
+    ts = typestore()
+    t = ts.types
+    robot = load_robot("dmr4")
+    k = PinholeCamera.from_hfov(W, H, math.radians(80))
+    camera = CalibratedCamera(k, robot.camera.mount)
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=8, storage_plugin=plugin) as w:
+        rgb_c = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=ts)
+        info_c = w.add_connection("/camera/camera_info", "sensor_msgs/msg/CameraInfo", typestore=ts)
+        imu_c = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=ts)
+        roi = t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+        info = t["sensor_msgs/msg/CameraInfo"](
+            header=header(ts, 0, "camera_optical"),
+            height=H,
+            width=W,
+            distortion_model="plumb_bob",
+            d=np.zeros(5),
+            k=k.matrix.ravel(),
+            r=np.eye(3).ravel(),
+            p=np.hstack([k.matrix, np.zeros((3, 1))]).ravel(),
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+        )
+        w.write(info_c, 1, ts.serialize_cdr(info, "sensor_msgs/msg/CameraInfo"))
+        for i in range(5):
+            stamp = (10 + i) * 100_000_000
+            q = (math.nan,) * 4 if "imu" in bad and i == 2 else (0.0, 0.0, 0.0, 1.0)
+            vec = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+            imu = t["sensor_msgs/msg/Imu"](
+                header=header(ts, stamp, "imu"),
+                orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+                orientation_covariance=np.zeros(9),
+                angular_velocity=vec,
+                angular_velocity_covariance=np.zeros(9),
+                linear_acceleration=vec,
+                linear_acceleration_covariance=np.zeros(9),
+            )
+            w.write(imu_c, stamp, ts.serialize_cdr(imu, "sensor_msgs/msg/Imu"))
+            rgb = render_sample_frame(camera, frame_id=f"f{i}", seed=i).rgb
+            if "size" in bad and i == 1:
+                rgb = rgb[:100, :120]
+            msg = image_message(ts, rgb, stamp, "camera_optical")
+            if "encoding" in bad and i == 3:
+                msg = t["sensor_msgs/msg/Image"](**{**msg.__dict__, "encoding": "yuv422"})
+            w.write(rgb_c, stamp + 1000, ts.serialize_cdr(msg, "sensor_msgs/msg/Image"))
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_bag_gets_scans_and_debug_images_beside_its_inputs(tmp_path, storage, capsys):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    write_camera_bag(tmp_path / "in", storage=storage)
+    argv = ["ros", "bag", str(tmp_path / "in"), "--out", str(tmp_path / "out"), "--robot", "dmr4"]
+    argv += ["--image-topic", "/camera/image_raw", "--info-topic", "/camera/camera_info", "--imu-topic", "/imu"]
+    assert main(argv) == 0
+    assert "wrote 5 scans" in capsys.readouterr().out
+    mcap = next((tmp_path / "out").glob("*.mcap"))
+    messages = {}
+    with open(mcap, "rb") as f:  # an independent reader of the written file
+        for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            messages.setdefault(channel.topic, []).append(msg)
+    assert {k: len(v) for k, v in messages.items()} == {
+        "/camera/image_raw": 5,
+        "/camera/camera_info": 1,
+        "/imu": 5,
+        "/scan": 5,
+        "/agninav/debug_image": 5,
+    }
+    scan, image = messages["/scan"][0], messages["/camera/image_raw"][0]
+    assert scan.header.frame_id == "base_link" and scan.header.stamp.nanosec == image.header.stamp.nanosec
+    assert len(scan.ranges) == 168 and scan.angle_min < 0 < scan.angle_max
+    assert math.degrees(scan.angle_max - scan.angle_min) == pytest.approx(80, abs=3)
+    assert np.isfinite(np.asarray(scan.ranges)).any()  # the sample room's table and walls are in view
+    debug = messages["/agninav/debug_image"][0]
+    assert (debug.width, debug.height, debug.encoding) == (168, 126, "rgb8")
+
+
+def test_unusable_images_are_counted_and_the_rest_processed(tmp_path):
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.bag import process_bag
+
+    write_camera_bag(tmp_path / "in", bad=("encoding", "size", "imu"))
+    report = process_bag(
+        tmp_path / "in",
+        tmp_path / "out",
+        robot=load_robot("dmr4"),
+        predictor=I2SPredictor.load("default"),
+        image_topic="/camera/image_raw",
+        info_topic="/camera/camera_info",
+        imu_topic="/imu",
+        progress=False,
+    )
+    assert report.scans == 2 and sum(report.skipped.values()) == 3
+    reasons = " ".join(report.skipped)
+    assert "yuv422" in reasons and "shape (100, 120)" in reasons and "non-finite IMU" in reasons
+    with pytest.raises(DatasetError, match="no topic.*the bag has"):
+        process_bag(
+            tmp_path / "in",
+            tmp_path / "out2",
+            robot=load_robot("dmr4"),
+            predictor=I2SPredictor.load("default"),
+            image_topic="/camera/color",
+        )
+    assert not (tmp_path / "out2").exists() and not (tmp_path / "out2.partial").exists()
