@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -338,6 +339,30 @@ def _cmd_ros_bag(args: argparse.Namespace) -> int:
     )
     print(report.summary())
     print(f"bag: {args.out} (MCAP; open in Foxglove, or `ros2 bag play {args.out}`)")
+    return 0
+
+
+def _cmd_ros_node(args: argparse.Namespace) -> int:
+    from agninav.config import load_robot
+    from agninav.errors import ConfigError
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.node import DdsTransport, NodeParams, ScanNodeCore, load_params, rclpy_available, run_rclpy
+
+    params = load_params(args.params) if args.params else NodeParams()
+    core = ScanNodeCore(params, load_robot(args.robot), I2SPredictor.load(args.model))
+    transport = args.transport
+    if transport == "auto":
+        transport = "rclpy" if rclpy_available() else "dds"
+    if transport == "rclpy":
+        if not rclpy_available():
+            raise ConfigError("--transport rclpy: rclpy is not importable (source your ROS 2 installation)")
+        run_rclpy(core, args.duration)
+        return 0
+    logging.getLogger(__name__).info(
+        "scan node on CycloneDDS (domain %d): %s -> %s", args.domain_id, params.image_topic, params.scan_topic
+    )
+    DdsTransport(core, domain_id=args.domain_id).spin(args.duration)
+    print(f"published {core.published} scans; skipped {dict(core.skipped)}")
     return 0
 
 
@@ -699,6 +724,21 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--imu-topic", help="Imu topic (used when the profile rectifies with the IMU)")
     pb.add_argument("--no-debug", action="store_true", help="do not write /agninav/debug_image")
     pb.set_defaults(func=_cmd_ros_bag)
+    pn = ros_sub.add_parser(
+        "node",
+        help="the I2S scan node: camera in, sensor_msgs/LaserScan on /scan out",
+        description="Subscribe Image (or CompressedImage), CameraInfo and Imu; publish LaserScan on /scan in the "
+        "base frame (reliable, keep last 10), a drop-in for a planar LiDAR. An rclpy node where ROS 2 is "
+        "installed, else CycloneDDS with ROS 2's DDS types (a ROS 2 system with rmw_cyclonedds_cpp sees it). "
+        "A watchdog publishes NaN scans when images stop. docs/ros.md.",
+    )
+    pn.add_argument("--robot", default="dmr1", metavar="NAME|FILE", help="robot profile (default dmr1)")
+    pn.add_argument("--model", default="default", help="I2S model: run folder, .onnx or default (built-in)")
+    pn.add_argument("--params", metavar="YAML", help="ROS 2 parameter file (agninav_scan: ros__parameters: ...)")
+    pn.add_argument("--transport", default="auto", choices=("auto", "rclpy", "dds"), help="middleware (default auto)")
+    pn.add_argument("--domain-id", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", "0")), help="DDS domain")
+    pn.add_argument("--duration", type=float, default=math.inf, help="stop after this many seconds (default never)")
+    pn.set_defaults(func=_cmd_ros_node)
 
     p = sub.add_parser(
         "benchmark",

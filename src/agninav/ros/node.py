@@ -1,0 +1,354 @@
+"""``agninav ros node``: the I2S scan node, a drop-in for a planar LiDAR (paper: a ROS 2 node on /scan).
+
+:class:`ScanNodeCore` is the node's logic, independent of the middleware: it takes sensor_msgs-shaped
+Image / CompressedImage, CameraInfo and Imu messages (any object with ROS 2's field names) and returns the
+scans to publish. Two transports carry it:
+
+- :class:`DdsTransport` (no ROS installation): CycloneDDS with ROS 2's DDS types (:mod:`agninav.ros.dds`),
+  seen by a ROS 2 system that uses ``rmw_cyclonedds_cpp``;
+- :func:`run_rclpy` when ``rclpy`` is importable (a ROS 2 installation).
+
+Inputs use the sensor-data QoS (best effort, keep last 5); ``/scan`` is reliable, keep last 10. A watchdog
+publishes all-NaN scans (REP-117: unknown; a planner stops) and logs when images stop arriving for
+``watchdog_s`` or arrive older than ``max_age_s``. A message that cannot be used (no CameraInfo yet, a size
+that does not match it, an unsupported encoding, a non-finite IMU) is logged and counted, and the node
+goes on with the next one.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+from collections import Counter
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from agninav.config import CalibratedCamera, PinholeCamera, RobotProfile, from_dict
+from agninav.data.importers import UnusableMessage, decode_colour, quaternion_roll_pitch
+from agninav.errors import ConfigError, InputError
+from agninav.scan import LaserScan
+
+log = logging.getLogger(__name__)
+
+NODE_NAME = "agninav_scan"
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    """Parameters of the scan node (a ROS 2 parameter file: ``agninav_scan: {ros__parameters: {...}}``)."""
+
+    image_topic: str = "/camera/image_raw"
+    compressed: bool = False
+    """Subscribe sensor_msgs/CompressedImage on ``image_topic`` instead of Image."""
+    info_topic: str = "/camera/camera_info"
+    """CameraInfo topic; empty = use the robot profile's intrinsics."""
+    imu_topic: str = "/imu"
+    """Imu topic, used when the profile rectifies with the IMU; empty = none."""
+    scan_topic: str = "/scan"
+    planner_scan_topic: str = ""
+    """Also publish the 64-bin planner scan as a LaserScan here (empty = no)."""
+    frame_id: str = "base_link"
+    watchdog_s: float = 0.5
+    """No image for this long: publish all-NaN scans (at ``watchdog_rate_hz``) and log."""
+    watchdog_rate_hz: float = 10.0
+    max_age_s: float = 0.5
+    """An image stamped longer ago than this is stale: an all-NaN scan instead of a prediction."""
+
+    def __post_init__(self) -> None:
+        for name in ("watchdog_s", "max_age_s", "watchdog_rate_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} = {value}: must be a positive number")
+        if not self.scan_topic.startswith("/") or not self.image_topic.startswith("/"):
+            raise ConfigError(f"topics must be absolute (start with /): {self.image_topic!r}, {self.scan_topic!r}")
+
+
+def load_params(path: str | os.PathLike) -> NodeParams:
+    """NodeParams from a ROS 2 parameter file (``agninav_scan:`` or ``/**:`` then ``ros__parameters:``).
+
+    Raises:
+        ConfigError: an unreadable file, no ``ros__parameters`` for this node, or an unknown / ill-typed field.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read the parameter file ({exc})") from None
+    section = next((data[k] for k in (NODE_NAME, f"/{NODE_NAME}", "/**") if isinstance(data.get(k), dict)), None)
+    if section is None or not isinstance(section.get("ros__parameters"), dict):
+        raise ConfigError(f"{path}: expected `{NODE_NAME}: {{ros__parameters: {{...}}}}` (ROS 2 parameter layout)")
+    return from_dict(NodeParams, section["ros__parameters"], f"{path}:{NODE_NAME}.ros__parameters")
+
+
+def _stamp_ns(msg) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def nan_scan(template: LaserScan | None, robot: RobotProfile, frame_id: str, range_max: float) -> LaserScan:
+    """An all-NaN scan (nothing known) over the camera's field of view."""
+    if template is not None:
+        return replace(
+            template, ranges=np.full_like(template.ranges, np.nan), blind_ranges=template.blind_ranges * np.nan
+        )
+    half = robot.camera.intrinsics.hfov / 2
+    n = 64
+    return LaserScan(
+        angle_min=-half + half / n,
+        angle_max=half - half / n,
+        angle_increment=2 * half / n,
+        range_min=0.1,
+        range_max=range_max,
+        ranges=np.full(n, np.nan, np.float32),
+        blind_ranges=np.full(n, np.nan, np.float32),
+        frame_id=frame_id,
+    )
+
+
+class ScanNodeCore:
+    """The scan node without its middleware (see the module docstring).
+
+    Args:
+        params: node parameters.
+        robot: the robot profile (H_max, camera mounting, whether to rectify with the IMU).
+        predictor: an :class:`agninav.perception.predict.I2SPredictor`.
+        clock: seconds since the epoch (the ROS clock in a real node).
+    """
+
+    def __init__(self, params: NodeParams, robot: RobotProfile, predictor, clock=time.time) -> None:
+        self.params, self.robot, self.predictor, self.clock = params, robot, predictor, clock
+        self.intrinsics: PinholeCamera | None = None if params.info_topic else robot.camera.intrinsics
+        self.attitude: tuple[float, float] | None = None
+        self.skipped: Counter = Counter()
+        self.published = 0
+        self.last_image = clock()
+        self.last_scan: LaserScan | None = None
+        self._blind = False
+        self._last_watchdog = 0.0
+
+    def _skip(self, reason: str) -> None:
+        if not self.skipped[reason]:
+            log.warning("skipping a message: %s (logged once per reason; counted)", reason)
+        self.skipped[reason] += 1
+
+    def on_info(self, msg) -> None:
+        try:
+            k = PinholeCamera.from_matrix(
+                np.reshape(np.asarray(msg.k, dtype=np.float64), (3, 3)), int(msg.width), int(msg.height)
+            )
+        except (ConfigError, InputError, ValueError) as exc:
+            self._skip(f"unusable CameraInfo ({exc})")
+            return
+        self.intrinsics = k
+
+    def on_imu(self, msg) -> None:
+        roll, pitch = quaternion_roll_pitch(msg.orientation)
+        if not (math.isfinite(roll) and math.isfinite(pitch)):
+            self._skip("non-finite IMU orientation")
+            return
+        m = self.robot.camera.mount
+        self.attitude = (m.pitch + pitch, m.roll + roll)
+
+    def on_image(self, msg, compressed: bool = False) -> list[tuple[str, LaserScan, int]]:
+        """What to publish for one image: [(topic, scan, stamp_ns)], empty when the image is skipped."""
+        now = self.clock()
+        stamp = _stamp_ns(msg)
+        if self.intrinsics is None:
+            self._skip(f"no CameraInfo on {self.params.info_topic} yet")
+            return []
+        try:
+            rgb = decode_colour(msg, "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image")
+            if rgb.ndim != 3:
+                raise UnusableMessage("a single-channel image; AgniNav needs colour")
+            self.intrinsics.check_image(rgb.shape[:2], f"image on {self.params.image_topic}")
+        except (UnusableMessage, InputError) as exc:
+            self._skip(str(exc))
+            return []
+        self.last_image = now
+        if self._blind:
+            log.info("images are back on %s", self.params.image_topic)
+            self._blind = False
+        if now - stamp * 1e-9 > self.params.max_age_s:
+            self._skip(f"stale image (older than max_age_s = {self.params.max_age_s} s): NaN scan")
+            return [(self.params.scan_topic, self._nan(), stamp)]
+        camera = CalibratedCamera(self.intrinsics, self.robot.camera.mount)
+        use_imu = self.robot.rectify_with_imu and self.params.imu_topic
+        if use_imu and self.attitude is None:
+            self._skip(f"no Imu on {self.params.imu_topic} yet (the profile rectifies with the IMU)")
+            return []
+        pred = self.predictor.predict(
+            rgb, self.robot.embodiment.h_max, camera, attitude=self.attitude if use_imu else None
+        )
+        scan = replace(pred.laser_scan, frame_id=self.params.frame_id)
+        self.last_scan = scan
+        out = [(self.params.scan_topic, scan, stamp)]
+        if self.params.planner_scan_topic:
+            p = pred.planner_scan
+            planner = LaserScan(
+                angle_min=p.angle_min,
+                angle_max=p.angle_min + p.angle_increment * (len(p.ranges) - 1),
+                angle_increment=p.angle_increment,
+                range_min=p.range_min,
+                range_max=p.range_max,
+                ranges=p.ranges,
+                blind_ranges=np.full(len(p.ranges), np.nan, np.float32),
+                frame_id=self.params.frame_id,
+            )
+            out.append((self.params.planner_scan_topic, planner, stamp))
+        self.published += 1
+        return out
+
+    def _nan(self) -> LaserScan:
+        return nan_scan(self.last_scan, self.robot, self.params.frame_id, self.predictor.config.depth_max)
+
+    def tick(self) -> list[tuple[str, LaserScan, int]]:
+        """The watchdog, called often: all-NaN scans while no image has arrived for ``watchdog_s``."""
+        now = self.clock()
+        if now - self.last_image <= self.params.watchdog_s:
+            return []
+        if not self._blind:
+            log.warning(
+                "no image on %s for %.2f s: publishing NaN scans", self.params.image_topic, now - self.last_image
+            )
+            self._blind = True
+        if now - self._last_watchdog < 1.0 / self.params.watchdog_rate_hz:
+            return []
+        self._last_watchdog = now
+        return [(self.params.scan_topic, self._nan(), int(now * 1e9))]
+
+
+def _dds_scan(scan: LaserScan, stamp_ns: int):
+    from agninav.ros import dds
+
+    return dds.LaserScan(
+        dds.make_header(stamp_ns, scan.frame_id),
+        float(scan.angle_min),
+        float(scan.angle_max),
+        float(scan.angle_increment),
+        float(scan.time_increment),
+        float(scan.scan_time),
+        float(scan.range_min),
+        float(scan.range_max),
+        np.asarray(scan.ranges, dtype=np.float32).tolist(),
+        [],
+    )
+
+
+class DdsTransport:
+    """The node on CycloneDDS with ROS 2's DDS names (no ROS installation needed)."""
+
+    def __init__(self, core: ScanNodeCore, domain_id: int = 0) -> None:
+        from cyclonedds.core import Policy, Qos
+        from cyclonedds.domain import DomainParticipant
+        from cyclonedds.pub import DataWriter
+        from cyclonedds.sub import DataReader
+        from cyclonedds.topic import Topic
+        from cyclonedds.util import duration
+
+        from agninav.ros import dds
+
+        p = core.params
+        self.core = core
+        self.participant = DomainParticipant(domain_id)
+        sensor = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5), Policy.Durability.Volatile)
+        wait = duration(milliseconds=100)
+        reliable = Qos(
+            Policy.Reliability.Reliable(max_blocking_time=wait), Policy.History.KeepLast(10), Policy.Durability.Volatile
+        )
+        image_type = dds.CompressedImage if p.compressed else dds.Image
+        topic = lambda name, kind: Topic(self.participant, dds.topic_name(name), kind)  # noqa: E731
+        self.image_reader = DataReader(self.participant, topic(p.image_topic, image_type), qos=sensor)
+        self.info_reader = (
+            DataReader(self.participant, topic(p.info_topic, dds.CameraInfo), qos=sensor) if p.info_topic else None
+        )
+        self.imu_reader = DataReader(self.participant, topic(p.imu_topic, dds.Imu), qos=sensor) if p.imu_topic else None
+        self.writers = {
+            name: DataWriter(self.participant, topic(name, dds.LaserScan), qos=reliable)
+            for name in (p.scan_topic, p.planner_scan_topic)
+            if name
+        }
+
+    def spin_once(self) -> None:
+        """Handle what has arrived, then the watchdog."""
+        for reader, handler in ((self.info_reader, self.core.on_info), (self.imu_reader, self.core.on_imu)):
+            if reader is not None:
+                for msg in reader.take(N=20):
+                    handler(msg)
+        images = self.image_reader.take(N=5)
+        outputs = []
+        if images:  # the newest image only: a node that falls behind drops frames rather than lagging
+            outputs = self.core.on_image(images[-1], compressed=self.core.params.compressed)
+        outputs += self.core.tick()
+        for name, scan, stamp in outputs:
+            self.writers[name].write(_dds_scan(scan, stamp))
+
+    def spin(self, duration_s: float = math.inf, period_s: float = 0.005) -> None:
+        """Run for ``duration_s`` seconds (forever by default)."""
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            self.spin_once()
+            time.sleep(period_s)
+
+
+def rclpy_available() -> bool:
+    try:
+        import rclpy  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:  # pragma: no cover - needs ROS 2
+    """The node as an rclpy node (a ROS 2 installation): the same core, ROS 2's own QoS profiles."""
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image, Imu
+    from sensor_msgs.msg import LaserScan as RosLaserScan
+
+    rclpy.init()
+    node = rclpy.create_node(NODE_NAME)
+    core.clock = lambda: node.get_clock().now().nanoseconds * 1e-9
+    p = core.params
+    reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    publishers = {
+        name: node.create_publisher(RosLaserScan, name, reliable)
+        for name in (p.scan_topic, p.planner_scan_topic)
+        if name
+    }
+
+    def publish(outputs) -> None:
+        for name, scan, stamp in outputs:
+            msg = RosLaserScan()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            msg.header.frame_id = scan.frame_id
+            msg.angle_min, msg.angle_max, msg.angle_increment = scan.angle_min, scan.angle_max, scan.angle_increment
+            msg.time_increment, msg.scan_time = scan.time_increment, scan.scan_time
+            msg.range_min, msg.range_max = scan.range_min, scan.range_max
+            msg.ranges = np.asarray(scan.ranges, dtype=np.float32).tolist()
+            publishers[name].publish(msg)
+
+    kind = CompressedImage if p.compressed else Image
+    node.create_subscription(
+        kind, p.image_topic, lambda m: publish(core.on_image(m, p.compressed)), qos_profile_sensor_data
+    )
+    if p.info_topic:
+        node.create_subscription(CameraInfo, p.info_topic, core.on_info, qos_profile_sensor_data)
+    if p.imu_topic:
+        node.create_subscription(Imu, p.imu_topic, core.on_imu, qos_profile_sensor_data)
+    node.create_timer(1.0 / p.watchdog_rate_hz, lambda: publish(core.tick()))
+    end = time.monotonic() + duration_s
+    try:
+        while rclpy.ok() and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+
+
+def node_params_fields() -> list[str]:
+    """Names of the node's parameters (for the docs)."""
+    return [f.name for f in fields(NodeParams)]

@@ -1,0 +1,196 @@
+"""The scan node: ROS 2 wire format without ROS, the node's rules, and a two-process DDS run on loopback."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from agninav.config import CalibratedCamera, PinholeCamera, load_robot
+from agninav.data.sample import render_sample_frame
+from agninav.errors import ConfigError
+
+dds = pytest.importorskip("agninav.ros.dds", exc_type=ImportError)
+W, H = 168, 126
+K = PinholeCamera.from_hfov(W, H, math.radians(80))
+
+
+def _frame_rgb(seed: int = 0) -> np.ndarray:
+    return render_sample_frame(CalibratedCamera(K, load_robot("dmr1").camera.mount), frame_id="f", seed=seed).rgb
+
+
+def _info() -> dds.CameraInfo:
+    return dds.CameraInfo(
+        dds.make_header(0, "camera_optical"),
+        H,
+        W,
+        "plumb_bob",
+        [0.0] * 5,
+        K.matrix.ravel().tolist(),
+        np.eye(3).ravel().tolist(),
+        np.hstack([K.matrix, np.zeros((3, 1))]).ravel().tolist(),
+        0,
+        0,
+        dds.RegionOfInterest(0, 0, 0, 0, False),
+    )
+
+
+def _image(rgb: np.ndarray, stamp_ns: int) -> dds.Image:
+    h, w, _ = rgb.shape
+    return dds.Image(dds.make_header(stamp_ns, "camera_optical"), h, w, "rgb8", 0, w * 3, rgb.ravel().tolist())
+
+
+def _imu(q=(0.0, 0.0, 0.0, 1.0)) -> dds.Imu:
+    zero = dds.Vector3(0.0, 0.0, 0.0)
+    return dds.Imu(dds.make_header(0, "imu"), dds.Quaternion(*q), [0.0] * 9, zero, [0.0] * 9, zero, [0.0] * 9)
+
+
+def test_dds_types_put_the_same_bytes_on_the_wire_as_ros2_cdr():
+    from agninav.ros.messages import header, image_message, laser_scan_message, typestore
+    from agninav.ros.node import _dds_scan
+    from agninav.scan import LaserScan
+
+    ts = typestore()
+    t = ts.types
+    ranges = np.array([1.0, np.inf, np.nan, -np.inf, 2.5], np.float32)
+    scan = LaserScan(-0.7, 0.7, 0.35, 0.1, 5.0, ranges, np.full(5, np.nan, np.float32), frame_id="base_link")
+    rgb = _frame_rgb()[:4, :6]
+    roi = t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+    info = t["sensor_msgs/msg/CameraInfo"](
+        header=header(ts, 0, "camera_optical"),
+        height=H,
+        width=W,
+        distortion_model="plumb_bob",
+        d=np.zeros(5),
+        k=K.matrix.ravel(),
+        r=np.eye(3).ravel(),
+        p=np.hstack([K.matrix, np.zeros((3, 1))]).ravel(),
+        binning_x=0,
+        binning_y=0,
+        roi=roi,
+    )
+    zero = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+    imu = t["sensor_msgs/msg/Imu"](
+        header=header(ts, 0, "imu"),
+        orientation=t["geometry_msgs/msg/Quaternion"](x=0.1, y=0.2, z=0.3, w=0.9),
+        orientation_covariance=np.zeros(9),
+        angular_velocity=zero,
+        angular_velocity_covariance=np.zeros(9),
+        linear_acceleration=zero,
+        linear_acceleration_covariance=np.zeros(9),
+    )
+    cases = [
+        (_dds_scan(scan, 1_500_000_123), laser_scan_message(ts, scan, 1_500_000_123), "LaserScan"),
+        (_image(rgb, 42), image_message(ts, rgb, 42, "camera_optical"), "Image"),
+        (_info(), info, "CameraInfo"),
+        (_imu((0.1, 0.2, 0.3, 0.9)), imu, "Imu"),
+    ]
+    for ours, theirs, name in cases:
+        assert ours.serialize() == bytes(ts.serialize_cdr(theirs, f"sensor_msgs/msg/{name}")), name
+
+
+class _FakeClock:
+    def __init__(self) -> None:
+        self.t = 1_000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_node_core_skips_what_it_cannot_use_and_stops_with_nan_scans():
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.node import NodeParams, ScanNodeCore
+
+    clock = _FakeClock()
+    core = ScanNodeCore(NodeParams(), load_robot("dmr4"), I2SPredictor.load("default"), clock=clock)
+    rgb = _frame_rgb()
+    now_ns = int(clock.t * 1e9)
+    assert core.on_image(_image(rgb, now_ns)) == [] and "no CameraInfo" in " ".join(core.skipped)
+    core.on_info(_info())
+    assert core.on_image(_image(rgb, now_ns)) == [] and "no Imu" in " ".join(core.skipped)  # dmr4 rectifies
+    core.on_imu(_imu((math.nan,) * 4))
+    assert core.skipped["non-finite IMU orientation"] == 1
+    core.on_imu(_imu())
+    assert core.on_image(_image(rgb[:100], now_ns)) == [] and any("shape (100, 168" in r for r in core.skipped)
+    bad = _image(rgb, now_ns)
+    bad.encoding = "yuv422"
+    assert core.on_image(bad) == []
+    ((topic, scan, stamp),) = core.on_image(_image(rgb, now_ns))
+    assert topic == "/scan" and stamp == now_ns and len(scan.ranges) == 168 and np.isfinite(scan.ranges).any()
+    ((_, stale, _),) = core.on_image(_image(rgb, now_ns - 2_000_000_000))  # 2 s old
+    assert np.isnan(stale.ranges).all()
+    assert core.tick() == []
+    clock.t += 0.6  # no image for longer than watchdog_s
+    ((_, blind, _),) = core.tick()
+    assert np.isnan(blind.ranges).all() and len(blind.ranges) == 168
+
+
+def test_parameter_file_in_the_ros2_layout(tmp_path):
+    from agninav.ros.node import NodeParams, load_params
+
+    path = tmp_path / "params.yaml"
+    path.write_text("agninav_scan:\n  ros__parameters:\n    image_topic: /front/image\n    watchdog_s: 0.3\n")
+    assert load_params(path) == NodeParams(image_topic="/front/image", watchdog_s=0.3)
+    path.write_text("agninav_scan:\n  ros__parameters:\n    image_topc: /front/image\n")
+    with pytest.raises(ConfigError, match="image_topc"):
+        load_params(path)
+    path.write_text("other_node:\n  ros__parameters: {}\n")
+    with pytest.raises(ConfigError, match="ros__parameters"):
+        load_params(path)
+
+
+@pytest.mark.slow
+def test_two_processes_over_loopback_dds(tmp_path):
+    """The node in its own process; this process publishes camera data and reads /scan (loopback only)."""
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.sub import DataReader
+    from cyclonedds.topic import Topic
+    from cyclonedds.util import duration
+
+    domain = 100 + os.getpid() % 100  # apart from other runs on this machine
+    env = {**os.environ, "CYCLONEDDS_URI": dds.loopback_config(domain)}
+    params = tmp_path / "params.yaml"
+    params.write_text("agninav_scan:\n  ros__parameters:\n    imu_topic: ''\n    watchdog_s: 0.4\n")
+    argv = [sys.executable, "-m", "agninav.cli", "ros", "node", "--transport", "dds", "--domain-id", str(domain)]
+    node = subprocess.Popen(
+        [*argv, "--params", str(params), "--duration", "40"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    os.environ["CYCLONEDDS_URI"] = env["CYCLONEDDS_URI"]  # this process's participant: loopback too
+    try:
+        dp = DomainParticipant(domain)
+        qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5))
+        wait = duration(milliseconds=100)
+        reliable = Qos(Policy.Reliability.Reliable(max_blocking_time=wait), Policy.History.KeepLast(10))
+        images = DataWriter(dp, Topic(dp, "rt/camera/image_raw", dds.Image), qos=qos)
+        infos = DataWriter(dp, Topic(dp, "rt/camera/camera_info", dds.CameraInfo), qos=qos)
+        scans = DataReader(dp, Topic(dp, "rt/scan", dds.LaserScan), qos=reliable)
+        rgb, got = _frame_rgb(), []
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and len([s for s in got if np.isfinite(s.ranges).any()]) < 3:
+            infos.write(_info())
+            images.write(_image(rgb, time.time_ns()))
+            got += scans.take(N=10)
+            time.sleep(0.1)
+        real = [s for s in got if np.isfinite(np.asarray(s.ranges)).any()]
+        assert len(real) >= 3, node.stdout.read1().decode() if node.poll() is not None else "no scans"
+        assert len(real[0].ranges) == 168 and real[0].header.frame_id == "base_link"
+        blind = []
+        deadline = time.monotonic() + 5  # images stop: the watchdog must publish NaN scans
+        while time.monotonic() < deadline and not blind:
+            blind = [s for s in scans.take(N=10) if np.isnan(np.asarray(s.ranges)).all()]
+            time.sleep(0.05)
+        assert blind, "no NaN scan after the images stopped"
+    finally:
+        os.environ.pop("CYCLONEDDS_URI", None)
+        node.terminate()
+        node.wait(timeout=10)
