@@ -48,3 +48,14 @@ def test_benchmark_methods_table_lists_every_method():
 
     listed = re.findall(r"^\| `([a-z0-9-]+)` \|", (DOCS / "benchmark.md").read_text(), re.MULTILINE)
     assert listed == list(METHODS)
+
+
+def test_ros_parameter_example_is_the_node_defaults(tmp_path):
+    pytest.importorskip("cyclonedds")
+    from agninav.ros.node import NodeParams, load_params
+
+    block = re.search(r"```yaml\n(agninav_scan:.*?)```", (DOCS / "ros.md").read_text(), re.DOTALL)
+    assert block is not None
+    path = tmp_path / "params.yaml"
+    path.write_text(block.group(1))
+    assert load_params(path) == NodeParams()

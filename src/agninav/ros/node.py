@@ -22,7 +22,7 @@ import math
 import os
 import time
 from collections import Counter
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -347,8 +347,3 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:  # prag
     finally:
         node.destroy_node()
         rclpy.shutdown()
-
-
-def node_params_fields() -> list[str]:
-    """Names of the node's parameters (for the docs)."""
-    return [f.name for f in fields(NodeParams)]
