@@ -26,6 +26,8 @@ COMMANDS = (
     "evaluate",
     "export",
     "benchmark",
+    "robot",
+    "ros",
     "demo",
 )
 
