@@ -429,7 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_robots)
 
     p = sub.add_parser("robot", help="make a robot profile (from-urdf)", description="Robot profile tools.")
-    robot_sub = p.add_subparsers(dest="robot_command", required=True, metavar="ACTION")
+    robot_sub = p.add_subparsers(dest="robot_command", required=True, metavar="from-urdf", help="what to do")
     pu = robot_sub.add_parser(
         "from-urdf",
         help="compute c_e and the camera mounting from a URDF's collision geometry",
@@ -706,7 +706,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("ros", help="ROS 2: perception on recorded bags", description="ROS 2 tools (docs/ros.md).")
-    ros_sub = p.add_subparsers(dest="ros_command", required=True, metavar="ACTION")
+    ros_sub = p.add_subparsers(dest="ros_command", required=True, metavar="node|bag", help="what to do")
     pb = ros_sub.add_parser(
         "bag",
         help="run perception on a rosbag2 and write a new MCAP bag with /scan added",
