@@ -107,7 +107,8 @@ def test_node_core_skips_what_it_cannot_use_and_stops_with_nan_scans():
     from agninav.ros.node import NodeParams, ScanNodeCore
 
     clock = _FakeClock()
-    core = ScanNodeCore(NodeParams(), load_robot("dmr4"), I2SPredictor.load("default"), clock=clock)
+    params = NodeParams(planner_scan_topic="/agninav/planner_scan", debug_image_topic="/agninav/debug_image")
+    core = ScanNodeCore(params, load_robot("dmr4"), I2SPredictor.load("default"), clock=clock)
     rgb = _frame_rgb()
     now_ns = int(clock.t * 1e9)
     assert core.on_image(_image(rgb, now_ns)) == [] and "no CameraInfo" in " ".join(core.skipped)
@@ -120,8 +121,15 @@ def test_node_core_skips_what_it_cannot_use_and_stops_with_nan_scans():
     bad = _image(rgb, now_ns)
     bad.encoding = "yuv422"
     assert core.on_image(bad) == []
-    ((topic, scan, stamp),) = core.on_image(_image(rgb, now_ns))
+    (topic, scan, stamp), (_, bins, _), (_, picture, _) = core.on_image(_image(rgb, now_ns))
     assert topic == "/scan" and stamp == now_ns and len(scan.ranges) == 168 and np.isfinite(scan.ranges).any()
+    assert len(bins.ranges) == 64 and picture.shape == (126, 168, 3) and picture.dtype == np.uint8
+    import cv2
+
+    jpeg = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))[1].tobytes()
+    compressed = dds.CompressedImage(dds.make_header(now_ns, "camera_optical"), "jpeg", list(jpeg))
+    (_, from_jpeg, _), *_ = core.on_image(compressed, compressed=True)
+    assert np.isfinite(from_jpeg.ranges).any()
     ((_, stale, _),) = core.on_image(_image(rgb, now_ns - 2_000_000_000))  # 2 s old
     assert np.isnan(stale.ranges).all()
     assert core.tick() == []

@@ -31,6 +31,8 @@ import yaml
 from agninav.config import CalibratedCamera, PinholeCamera, RobotProfile, from_dict
 from agninav.data.importers import UnusableMessage, decode_colour, quaternion_roll_pitch
 from agninav.errors import ConfigError, InputError
+from agninav.perception.data import prepare_image
+from agninav.ros.messages import debug_image
 from agninav.scan import LaserScan
 
 log = logging.getLogger(__name__)
@@ -52,6 +54,8 @@ class NodeParams:
     scan_topic: str = "/scan"
     planner_scan_topic: str = ""
     """Also publish the 64-bin planner scan as a LaserScan here (empty = no)."""
+    debug_image_topic: str = ""
+    """Also publish the network input with the predicted boundary drawn on it (sensor_msgs/Image rgb8; empty = no)."""
     frame_id: str = "base_link"
     watchdog_s: float = 0.5
     """No image for this long: publish all-NaN scans (at ``watchdog_rate_hz``) and log."""
@@ -153,8 +157,8 @@ class ScanNodeCore:
         m = self.robot.camera.mount
         self.attitude = (m.pitch + pitch, m.roll + roll)
 
-    def on_image(self, msg, compressed: bool = False) -> list[tuple[str, LaserScan, int]]:
-        """What to publish for one image: [(topic, scan, stamp_ns)], empty when the image is skipped."""
+    def on_image(self, msg, compressed: bool = False) -> list[tuple[str, LaserScan | np.ndarray, int]]:
+        """What to publish for one image: [(topic, scan or debug image, stamp_ns)], empty when it is skipped."""
         now = self.clock()
         stamp = _stamp_ns(msg)
         if self.intrinsics is None:
@@ -199,6 +203,16 @@ class ScanNodeCore:
                 frame_id=self.params.frame_id,
             )
             out.append((self.params.planner_scan_topic, planner, stamp))
+        if self.params.debug_image_topic:
+            tilted = (
+                camera
+                if not use_imu
+                else CalibratedCamera(
+                    self.intrinsics, replace(camera.mount, pitch=self.attitude[0], roll=self.attitude[1])
+                )
+            )
+            net_image, _ = prepare_image(rgb, tilted, self.predictor.config)
+            out.append((self.params.debug_image_topic, debug_image(net_image, pred), stamp))
         self.published += 1
         return out
 
@@ -238,6 +252,13 @@ def _dds_scan(scan: LaserScan, stamp_ns: int):
     )
 
 
+def _dds_image(rgb: np.ndarray, stamp_ns: int):
+    from agninav.ros import dds
+
+    h, w, _ = rgb.shape
+    return dds.Image(dds.make_header(stamp_ns, "camera_optical"), h, w, "rgb8", 0, w * 3, rgb.ravel().tolist())
+
+
 class DdsTransport:
     """The node on CycloneDDS with ROS 2's DDS names (no ROS installation needed)."""
 
@@ -271,6 +292,10 @@ class DdsTransport:
             for name in (p.scan_topic, p.planner_scan_topic)
             if name
         }
+        if p.debug_image_topic:
+            self.writers[p.debug_image_topic] = DataWriter(
+                self.participant, topic(p.debug_image_topic, dds.Image), qos=sensor
+            )
 
     def spin_once(self) -> None:
         """Handle what has arrived, then the watchdog."""
@@ -283,8 +308,10 @@ class DdsTransport:
         if images:  # the newest image only: a node that falls behind drops frames rather than lagging
             outputs = self.core.on_image(images[-1], compressed=self.core.params.compressed)
         outputs += self.core.tick()
-        for name, scan, stamp in outputs:
-            self.writers[name].write(_dds_scan(scan, stamp))
+        for name, payload, stamp in outputs:
+            self.writers[name].write(
+                _dds_scan(payload, stamp) if isinstance(payload, LaserScan) else _dds_image(payload, stamp)
+            )
 
     def spin(self, duration_s: float = math.inf, period_s: float = 0.005) -> None:
         """Run for ``duration_s`` seconds (forever by default)."""
@@ -320,8 +347,19 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:  # prag
         if name
     }
 
+    if p.debug_image_topic:
+        publishers[p.debug_image_topic] = node.create_publisher(Image, p.debug_image_topic, qos_profile_sensor_data)
+
     def publish(outputs) -> None:
         for name, scan, stamp in outputs:
+            if not isinstance(scan, LaserScan):  # the debug image
+                image = Image()
+                image.header.stamp.sec, image.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+                image.header.frame_id = "camera_optical"
+                image.height, image.width = scan.shape[:2]
+                image.encoding, image.step, image.data = "rgb8", scan.shape[1] * 3, scan.tobytes()
+                publishers[name].publish(image)
+                continue
             msg = RosLaserScan()
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             msg.header.frame_id = scan.frame_id
