@@ -111,6 +111,8 @@ def write_bag(path, storage, frames, *, imu_pitch=0.05, encoding="rgb8", lag_las
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
+    from agninav.ros.messages import camera_info_message, imu_message
+
     ts = get_typestore(Stores.ROS2_HUMBLE)
     t = ts.types
     header = lambda sec, nsec: t["std_msgs/msg/Header"](  # noqa: E731
@@ -128,35 +130,13 @@ def write_bag(path, storage, frames, *, imu_pitch=0.05, encoding="rgb8", lag_las
                 ("imu", "/imu", "sensor_msgs/msg/Imu"),
             )
         }
-        roi = t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-        info = t["sensor_msgs/msg/CameraInfo"](
-            header=header(0, 0),
-            height=k.height,
-            width=k.width,
-            distortion_model="plumb_bob",
-            d=np.zeros(5),
-            k=k.matrix.ravel(),
-            r=np.eye(3).ravel(),
-            p=np.hstack([k.matrix, np.zeros((3, 1))]).ravel(),
-            binning_x=0,
-            binning_y=0,
-            roi=roi,
-        )
+        info = camera_info_message(ts, k, 0, "camera")
         w.write(conns["info"], 1, ts.serialize_cdr(info, "sensor_msgs/msg/CameraInfo"))
         for i, (rgb, depth, _) in enumerate(frames):
             sec, nsec = 10 + i, 0
             stamp_ns = sec * 10**9
             q = (0.0, math.sin(imu_pitch / 2), 0.0, math.cos(imu_pitch / 2))
-            vec = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-            imu = t["sensor_msgs/msg/Imu"](
-                header=header(sec, nsec),
-                orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
-                orientation_covariance=np.zeros(9),
-                angular_velocity=vec,
-                angular_velocity_covariance=np.zeros(9),
-                linear_acceleration=vec,
-                linear_acceleration_covariance=np.zeros(9),
-            )
+            imu = imu_message(ts, q, stamp_ns, "camera")
             w.write(conns["imu"], stamp_ns, ts.serialize_cdr(imu, "sensor_msgs/msg/Imu"))
             image = t["sensor_msgs/msg/Image"](
                 header=header(sec, nsec),

@@ -23,7 +23,7 @@ def write_camera_bag(path, *, storage="mcap", bad=()):
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    from agninav.ros.messages import header, image_message, typestore
+    from agninav.ros.messages import camera_info_message, image_message, imu_message, typestore
 
     ts = typestore()
     t = ts.types
@@ -35,34 +35,12 @@ def write_camera_bag(path, *, storage="mcap", bad=()):
         rgb_c = w.add_connection("/camera/image_raw", "sensor_msgs/msg/Image", typestore=ts)
         info_c = w.add_connection("/camera/camera_info", "sensor_msgs/msg/CameraInfo", typestore=ts)
         imu_c = w.add_connection("/imu", "sensor_msgs/msg/Imu", typestore=ts)
-        roi = t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-        info = t["sensor_msgs/msg/CameraInfo"](
-            header=header(ts, 0, "camera_optical"),
-            height=H,
-            width=W,
-            distortion_model="plumb_bob",
-            d=np.zeros(5),
-            k=k.matrix.ravel(),
-            r=np.eye(3).ravel(),
-            p=np.hstack([k.matrix, np.zeros((3, 1))]).ravel(),
-            binning_x=0,
-            binning_y=0,
-            roi=roi,
-        )
+        info = camera_info_message(ts, k, 0, "camera_optical")
         w.write(info_c, 1, ts.serialize_cdr(info, "sensor_msgs/msg/CameraInfo"))
         for i in range(5):
             stamp = (10 + i) * 100_000_000
             q = (math.nan,) * 4 if "imu" in bad and i == 2 else (0.0, 0.0, 0.0, 1.0)
-            vec = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-            imu = t["sensor_msgs/msg/Imu"](
-                header=header(ts, stamp, "imu"),
-                orientation=t["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
-                orientation_covariance=np.zeros(9),
-                angular_velocity=vec,
-                angular_velocity_covariance=np.zeros(9),
-                linear_acceleration=vec,
-                linear_acceleration_covariance=np.zeros(9),
-            )
+            imu = imu_message(ts, q, stamp)
             w.write(imu_c, stamp, ts.serialize_cdr(imu, "sensor_msgs/msg/Imu"))
             rgb = render_sample_frame(camera, frame_id=f"f{i}", seed=i).rgb
             if "size" in bad and i == 1:

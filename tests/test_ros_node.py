@@ -51,39 +51,16 @@ def _imu(q=(0.0, 0.0, 0.0, 1.0)) -> dds.Imu:
 
 
 def test_dds_types_put_the_same_bytes_on_the_wire_as_ros2_cdr():
-    from agninav.ros.messages import header, image_message, laser_scan_message, typestore
+    from agninav.ros.messages import camera_info_message, image_message, imu_message, laser_scan_message, typestore
     from agninav.ros.node import _dds_scan
     from agninav.scan import LaserScan
 
     ts = typestore()
-    t = ts.types
     ranges = np.array([1.0, np.inf, np.nan, -np.inf, 2.5], np.float32)
     scan = LaserScan(-0.7, 0.7, 0.35, 0.1, 5.0, ranges, np.full(5, np.nan, np.float32), frame_id="base_link")
     rgb = _frame_rgb()[:4, :6]
-    roi = t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-    info = t["sensor_msgs/msg/CameraInfo"](
-        header=header(ts, 0, "camera_optical"),
-        height=H,
-        width=W,
-        distortion_model="plumb_bob",
-        d=np.zeros(5),
-        k=K.matrix.ravel(),
-        r=np.eye(3).ravel(),
-        p=np.hstack([K.matrix, np.zeros((3, 1))]).ravel(),
-        binning_x=0,
-        binning_y=0,
-        roi=roi,
-    )
-    zero = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-    imu = t["sensor_msgs/msg/Imu"](
-        header=header(ts, 0, "imu"),
-        orientation=t["geometry_msgs/msg/Quaternion"](x=0.1, y=0.2, z=0.3, w=0.9),
-        orientation_covariance=np.zeros(9),
-        angular_velocity=zero,
-        angular_velocity_covariance=np.zeros(9),
-        linear_acceleration=zero,
-        linear_acceleration_covariance=np.zeros(9),
-    )
+    info = camera_info_message(ts, K, 0, "camera_optical")
+    imu = imu_message(ts, (0.1, 0.2, 0.3, 0.9), 0)
     cases = [
         (_dds_scan(scan, 1_500_000_123), laser_scan_message(ts, scan, 1_500_000_123), "LaserScan"),
         (_image(rgb, 42), image_message(ts, rgb, 42, "camera_optical"), "Image"),

@@ -141,4 +141,4 @@ def test_bad_urdfs_are_clear_errors(wheeled, tmp_path, capsys):
     with pytest.raises(InputError, match="to the side"):
         embodiment_from_urdf(sideways, "base_link", "camera_link")
     assert main(["robot", "from-urdf", str(wheeled), "--joint", "wheel_left_joint", "--out", "x.yaml"]) == 2
-    assert "NAME=VALUE" in capsys.readouterr().err
+    assert "KEY=VALUE" in capsys.readouterr().err

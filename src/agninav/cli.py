@@ -286,20 +286,27 @@ def _cmd_sample(args: argparse.Namespace) -> int:
     return 0
 
 
+def _key_values(specs: list[str] | None, option: str, example: str, convert=str) -> dict:
+    """``KEY=VALUE`` options -> {KEY: convert(VALUE)}; a malformed one is a ConfigError naming the option."""
+    from agninav.errors import ConfigError
+
+    out = {}
+    for spec in specs or []:
+        key, sep, value = spec.partition("=")
+        try:
+            out[key] = convert(value)
+        except ValueError:
+            sep = ""
+        if not (key and sep and value) or (convert is float and not math.isfinite(out[key])):
+            raise ConfigError(f"{option} {spec!r}: expected KEY=VALUE, e.g. {example}")
+    return out
+
+
 def _cmd_robot_from_urdf(args: argparse.Namespace) -> int:
     from agninav.config import save_yaml
-    from agninav.errors import ConfigError
     from agninav.urdf import embodiment_from_urdf, profile_from_urdf
 
-    joints = {}
-    for spec in args.joint or []:
-        name, _, value = spec.partition("=")
-        try:
-            joints[name] = float(value)
-        except ValueError:
-            joints[name] = math.nan
-        if not name or not math.isfinite(joints[name]):
-            raise ConfigError(f"--joint {spec!r}: expected NAME=VALUE (radians or metres)")
+    joints = _key_values(args.joint, "--joint", "hip_fl=0.3", float)
     result = embodiment_from_urdf(
         args.urdf, args.base_link, args.camera_link, margin_m=args.margin, joints=joints or None
     )
@@ -367,15 +374,9 @@ def _cmd_ros_node(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from agninav.errors import ConfigError
     from agninav.evaluate.benchmark import DEFAULT_METHODS, QUICK_METHODS, BenchmarkConfig, run_benchmark
 
-    models = {}
-    for spec in args.model or []:
-        method, sep, path = spec.partition("=")
-        if not sep or not path:
-            raise ConfigError(f"--model {spec!r}: expected METHOD=MODEL, e.g. i2s-single-height=runs/i2s-single")
-        models[method] = path
+    models = _key_values(args.model, "--model", "i2s-single-height=runs/i2s-single")
     methods = args.methods.split(",") if args.methods else QUICK_METHODS if args.quick else DEFAULT_METHODS
     config = BenchmarkConfig(
         out=args.out,

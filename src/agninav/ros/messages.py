@@ -10,6 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from agninav.config import PinholeCamera
 from agninav.perception.predict import Prediction
 from agninav.scan import LaserScan
 
@@ -55,6 +56,41 @@ def image_message(ts, rgb: np.ndarray, stamp_ns: int, frame_id: str):
         is_bigendian=0,
         step=w * 3,
         data=np.ascontiguousarray(rgb, dtype=np.uint8).ravel(),
+    )
+
+
+def camera_info_message(ts, intrinsics: PinholeCamera, stamp_ns: int, frame_id: str):
+    """sensor_msgs/CameraInfo of pinhole intrinsics (no distortion, identity rectification)."""
+    t = ts.types
+    k = intrinsics.matrix
+    return t["sensor_msgs/msg/CameraInfo"](
+        header=header(ts, stamp_ns, frame_id),
+        height=intrinsics.height,
+        width=intrinsics.width,
+        distortion_model="plumb_bob",
+        d=np.zeros(5),
+        k=k.ravel(),
+        r=np.eye(3).ravel(),
+        p=np.hstack([k, np.zeros((3, 1))]).ravel(),
+        binning_x=0,
+        binning_y=0,
+        roi=t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
+    )
+
+
+def imu_message(ts, orientation: tuple[float, float, float, float], stamp_ns: int, frame_id: str = "imu"):
+    """sensor_msgs/Imu with an orientation quaternion (x, y, z, w); rates and accelerations zero."""
+    t = ts.types
+    zero = t["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
+    x, y, z, w = orientation
+    return t["sensor_msgs/msg/Imu"](
+        header=header(ts, stamp_ns, frame_id),
+        orientation=t["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w),
+        orientation_covariance=np.zeros(9),
+        angular_velocity=zero,
+        angular_velocity_covariance=np.zeros(9),
+        linear_acceleration=zero,
+        linear_acceleration_covariance=np.zeros(9),
     )
 
 
