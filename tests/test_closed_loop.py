@@ -71,7 +71,7 @@ def _trial(robot: str, source_kind: str, renderer, **config):
 
 
 def test_perfect_depth_and_the_built_in_policy_reach_the_goal(renderer):
-    result = _trial("dmr5", "gt", renderer)
+    result = _trial("dmr1", "gt", renderer)
     assert result.outcome == "success", result.outcome
     end = result.path[-1]
     assert math.hypot(end[0] - result.goal[0], end[1] - result.goal[1]) <= 0.3

@@ -9,8 +9,9 @@ room for the robot, and connected by a path that keeps W/2 + 5 cm from every obs
 [0, H_max] (an occupancy grid of 5 cm cells, OpenCV distance transform and connected components), so no
 trial is unsolvable by construction. A tall and a short robot get different routes in the same scene: what
 blocks one may not block the other. Among candidate routes the one passing most overhanging and low-lying
-objects is kept, so the trials test what column-min labels are for. The start faces the goal within
-+-30 deg, with at least 1 m free straight ahead (the robot does not start with its camera against a chair).
+objects is kept, so the trials test what column-min labels are for. The start has 0.5 m of room beyond the
+footprint's reach, faces the goal within +-30 deg, and has at least 1 m free straight ahead (the robot does
+not start beside an obstacle its camera never saw, nor with its camera against a chair).
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ GRID_M = 0.05
 PASSAGE_MARGIN_M = 0.05
 ROUTE_LENGTH_M = (4.0, 10.0)
 START_VIEW_M = 1.0
+START_ROOM_M = 0.5
+"""Extra clearance around the start: a camera does not see the floor within ~1 m of the robot, so a robot
+started beside an obstacle it never saw would test the start, not perception."""
 _CANDIDATES = 24
 _HAZARD_NEAR_M = 0.5
 
@@ -95,6 +99,7 @@ def plan_route(scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng:
         return None
     points = np.stack([x0 + (cols + 0.5) * GRID_M, y0 + (rows + 0.5) * GRID_M], 1)
     component = labels[rows, cols]
+    roomy = clearance[rows, cols] >= reach + START_ROOM_M
     hazards = [
         polygon
         for polygon, p in zip(world.polygons, scene.primitives, strict=True)
@@ -105,7 +110,8 @@ def plan_route(scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng:
     for _ in range(_CANDIDATES * 20):
         i, j = rng.integers(len(points), size=2)
         start, goal = points[i], points[j]
-        if component[i] != component[j] or not ROUTE_LENGTH_M[0] <= np.linalg.norm(goal - start) <= ROUTE_LENGTH_M[1]:
+        length = np.linalg.norm(goal - start)
+        if not roomy[i] or component[i] != component[j] or not ROUTE_LENGTH_M[0] <= length <= ROUTE_LENGTH_M[1]:
             continue
         heading = math.atan2(goal[1] - start[1], goal[0] - start[0]) + rng.uniform(-math.pi / 6, math.pi / 6)
         pose = Pose2D(float(start[0]), float(start[1]), float(heading))

@@ -1,0 +1,16 @@
+data: runs/synth-8k-168
+out: runs/i2s-tiny-geo
+preset: tiny-geo
+config_file: ''
+epochs: 12
+batch_size: 32
+seed: 0
+curriculum: progressive
+backbone_lr: 0.0001
+head_lr: 0.0005
+weight_decay: 0.05
+heights: auto
+fixed_h_max: 0.6
+limit_frames: 0
+workers: 0
+resume: false
