@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from agninav.evaluate.closed_loop import StepRecord
+from agninav.ros.messages import header, image_message, laser_scan_message
+from agninav.scan import LaserScan
 
 TOPICS = (
     ("image", "/camera/image_raw", "sensor_msgs/msg/Image"),
@@ -34,13 +36,14 @@ class TrialRecorder:
 
     def __init__(self, path: str | os.PathLike, range_max: float = 5.0) -> None:
         from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
+
+        from agninav.ros.messages import typestore
 
         self.path = Path(path)
         self._tmp = self.path.with_name(self.path.name + ".partial")
         shutil.rmtree(self._tmp, ignore_errors=True)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.ts = get_typestore(Stores.ROS2_HUMBLE)
+        self.ts = typestore()
         self.range_max = range_max
         self._writer = Writer(self._tmp, version=8, storage_plugin=StoragePlugin.MCAP)
         self._conns: dict = {}
@@ -60,52 +63,33 @@ class TrialRecorder:
         shutil.rmtree(self.path, ignore_errors=True)
         self._tmp.replace(self.path)
 
-    def _header(self, t: float, frame_id: str):
-        types = self.ts.types
-        sec = int(t)
-        stamp = types["builtin_interfaces/msg/Time"](sec=sec, nanosec=round((t - sec) * 1e9))
-        return types["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
-
     def _write(self, name: str, t: float, msg, kind: str) -> None:
         self._writer.write(self._conns[name], round(t * 1e9), self.ts.serialize_cdr(msg, kind))
 
     def __call__(self, step: StepRecord) -> None:
-        types = self.ts.types
+        types, stamp = self.ts.types, round(step.t * 1e9)
         if step.rgb is not None:
-            h, w, _ = step.rgb.shape
-            image = types["sensor_msgs/msg/Image"](
-                header=self._header(step.t, "camera_optical"),
-                height=h,
-                width=w,
-                encoding="rgb8",
-                is_bigendian=0,
-                step=w * 3,
-                data=np.ascontiguousarray(step.rgb).ravel(),
-            )
-            self._write("image", step.t, image, "sensor_msgs/msg/Image")
+            self._write("image", step.t, image_message(self.ts, step.rgb, stamp, "camera_optical"), TOPICS[0][2])
         angles = np.asarray(step.scan_angles, dtype=np.float64)
-        inc = float(angles[1] - angles[0]) if len(angles) > 1 else 0.0
-        scan = types["sensor_msgs/msg/LaserScan"](
-            header=self._header(step.t, "base_link"),
+        scan = LaserScan(
             angle_min=float(angles[0]),
             angle_max=float(angles[-1]),
-            angle_increment=inc,
-            time_increment=0.0,
-            scan_time=0.1,
+            angle_increment=float(angles[1] - angles[0]) if len(angles) > 1 else 0.0,
             range_min=0.1,
             range_max=self.range_max,
             ranges=np.asarray(step.scan, dtype=np.float32),
-            intensities=np.zeros(0, np.float32),
+            blind_ranges=np.full(len(angles), np.nan, np.float32),
+            scan_time=0.1,
         )
-        self._write("scan", step.t, scan, "sensor_msgs/msg/LaserScan")
+        self._write("scan", step.t, laser_scan_message(self.ts, scan, stamp), TOPICS[1][2])
         vec = types["geometry_msgs/msg/Vector3"]
         twist = types["geometry_msgs/msg/Twist"](
             linear=vec(x=float(step.command[0]), y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=float(step.command[1]))
         )
-        self._write("cmd_vel", step.t, twist, "geometry_msgs/msg/Twist")
+        self._write("cmd_vel", step.t, twist, TOPICS[2][2])
         p = step.pose
         pose = types["geometry_msgs/msg/PoseStamped"](
-            header=self._header(step.t, "map"),
+            header=header(self.ts, stamp, "map"),
             pose=types["geometry_msgs/msg/Pose"](
                 position=types["geometry_msgs/msg/Point"](x=p.x, y=p.y, z=0.0),
                 orientation=types["geometry_msgs/msg/Quaternion"](
@@ -113,4 +97,4 @@ class TrialRecorder:
                 ),
             ),
         )
-        self._write("pose", step.t, pose, "geometry_msgs/msg/PoseStamped")
+        self._write("pose", step.t, pose, TOPICS[3][2])
