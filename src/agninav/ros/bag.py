@@ -18,7 +18,7 @@ import math
 import os
 import shutil
 from collections import Counter
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,6 @@ from tqdm import tqdm
 from agninav.config import CalibratedCamera, PinholeCamera, RobotProfile
 from agninav.data.importers import UnusableMessage, decode_colour, quaternion_roll_pitch
 from agninav.errors import DatasetError, InputError
-from agninav.perception.data import prepare_image
 from agninav.ros.messages import debug_image, image_message, laser_scan_message, typestore
 
 log = logging.getLogger(__name__)
@@ -146,13 +145,8 @@ def process_bag(
                 writer.write(scan_conn, timestamp, ts.serialize_cdr(scan_msg, "sensor_msgs/msg/LaserScan"))
                 report.scans += 1
                 if debug_conn is not None:
-                    tilted = (
-                        camera
-                        if attitude is None
-                        else CalibratedCamera(intrinsics, replace(camera.mount, pitch=attitude[0], roll=attitude[1]))
-                    )
-                    net_image, _ = prepare_image(rgb, tilted, predictor.config)
-                    picture = image_message(ts, debug_image(net_image, pred), stamp, "camera_optical")
+                    drawn = debug_image(rgb, camera, pred, predictor.config, attitude)
+                    picture = image_message(ts, drawn, stamp, "camera_optical")
                     writer.write(debug_conn, timestamp, ts.serialize_cdr(picture, "sensor_msgs/msg/Image"))
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)

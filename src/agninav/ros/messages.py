@@ -7,10 +7,12 @@ boundary drawn on the camera image).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
-from agninav.config import PinholeCamera
+from agninav.config import CalibratedCamera, PinholeCamera
 from agninav.perception.predict import Prediction
 from agninav.scan import LaserScan
 
@@ -94,12 +96,18 @@ def imu_message(ts, orientation: tuple[float, float, float, float], stamp_ns: in
     )
 
 
-def debug_image(net_image: np.ndarray, pred: Prediction) -> np.ndarray:
-    """The network's input image (levelled and resized, :func:`agninav.perception.data.prepare_image`) with, per
-    scan column, where the predicted obstacle meets the floor (red dot) or a green tick along the bottom
-    edge where the column is predicted free."""
+def debug_image(
+    rgb: np.ndarray, camera: CalibratedCamera, pred: Prediction, config, attitude: tuple[float, float] | None = None
+) -> np.ndarray:
+    """The network's input (``rgb`` levelled with ``attitude`` and resized as the predictor does, ``config`` its
+    I2SConfig) with, per scan column, where the predicted obstacle meets the floor (red dot) or a green tick
+    along the bottom edge where the column is predicted free."""
+    from agninav.perception.data import prepare_image
+
+    if attitude is not None:
+        camera = CalibratedCamera(camera.intrinsics, replace(camera.mount, pitch=attitude[0], roll=attitude[1]))
     k, z_cam = pred.camera.intrinsics, pred.camera.mount.z_cam
-    image = np.ascontiguousarray(net_image, dtype=np.uint8).copy()
+    image = np.ascontiguousarray(prepare_image(rgb, camera, config)[0], dtype=np.uint8).copy()
     columns = len(pred.z)
     u = (np.arange(columns) + 0.5) * k.width / columns - 0.5
     obstacle = (pred.validity >= 0.5) & np.isfinite(pred.z) & (pred.z > 0)

@@ -31,7 +31,6 @@ import yaml
 from agninav.config import CalibratedCamera, PinholeCamera, RobotProfile, from_dict
 from agninav.data.importers import UnusableMessage, decode_colour, quaternion_roll_pitch
 from agninav.errors import ConfigError, InputError
-from agninav.perception.data import prepare_image
 from agninav.ros.messages import debug_image
 from agninav.scan import LaserScan
 
@@ -204,15 +203,8 @@ class ScanNodeCore:
             )
             out.append((self.params.planner_scan_topic, planner, stamp))
         if self.params.debug_image_topic:
-            tilted = (
-                camera
-                if not use_imu
-                else CalibratedCamera(
-                    self.intrinsics, replace(camera.mount, pitch=self.attitude[0], roll=self.attitude[1])
-                )
-            )
-            net_image, _ = prepare_image(rgb, tilted, self.predictor.config)
-            out.append((self.params.debug_image_topic, debug_image(net_image, pred), stamp))
+            drawn = debug_image(rgb, camera, pred, self.predictor.config, self.attitude if use_imu else None)
+            out.append((self.params.debug_image_topic, drawn, stamp))
         self.published += 1
         return out
 
