@@ -25,7 +25,7 @@ from agninav.planner.sampling import (
     sample_limits,
     size_group,
 )
-from agninav.planner.world import WorldBatch, footprint_collides, ray_cast
+from agninav.planner.world import WorldBatch, footprint_collides, random_world, ray_cast
 
 
 def _rect_polygon(cx, cy, hx, hy, yaw):
@@ -72,6 +72,28 @@ def test_ray_cast_distances():
     ranges = ray_cast(world, np.zeros((2, 2), np.float32), angles, 6.0)
     np.testing.assert_allclose(ranges[0], [2.5, 6.0, 6.0], atol=1e-5)
     np.testing.assert_allclose(ranges[1], [5.0 - math.sqrt(2), 1.5, 6.0], atol=1e-5)
+
+
+def test_low_lying_obstacles_vanish_from_the_scan_inside_the_blind_range_but_still_collide():
+    world = WorldBatch.empty(2)
+    for i in range(2):  # a cable 1 m ahead, a wall 3 m ahead
+        world.set_world(i, [(1.0, 0.0, 0.015, 1.0, 0.0), (3.0, 0.0, 0.1, 2.0, 0.0)], [], low=[True, False])
+    angles = np.zeros((2, 1), np.float32)
+    ranges = ray_cast(world, np.zeros((2, 2), np.float32), angles, 5.0, blind=np.array([0.5, 1.2]))
+    np.testing.assert_allclose(ranges[:, 0], [0.985, 2.9], atol=1e-5)  # seen from afar; passed over when near
+    np.testing.assert_allclose(ray_cast(world, np.zeros((2, 2)), angles, 5.0)[:, 0], 0.985, atol=1e-5)
+    on_cable = np.array([[1.0, 0.0, 0.0]] * 2, np.float32)
+    assert footprint_collides(world, on_cable, np.full((2, 3), 0.2, np.float32)).all()
+    with pytest.raises(ValueError, match="low-lying flags"):
+        world.set_world(0, [(1.0, 0.0, 0.1, 0.1, 0.0)], [], low=[True, False])
+
+
+@pytest.mark.parametrize("difficulty", range(4))
+def test_low_lying_obstacles_are_added_after_the_ordinary_world_of_a_seed(difficulty):
+    rects, circles, half, low = random_world(np.random.default_rng(7), difficulty)
+    with_low = random_world(np.random.default_rng(7), difficulty, low_lying=True)
+    assert not any(low) and with_low[1:3] == (circles, half)
+    assert with_low[0][: len(rects)] == rects and with_low[3][len(rects) :] and all(with_low[3][len(rects) :])
 
 
 def test_sampled_footprints_and_limits_respect_the_paper_ranges():

@@ -183,6 +183,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 seed=args.seed,
                 n_envs=args.n_envs,
                 fov_deg=args.fov_deg,
+                low_lying=args.low_lying,
                 eval_every=args.eval_every,
                 resume=args.resume,
                 init_from=args.init_from or "",
@@ -193,7 +194,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     from agninav.planner.env import EnvConfig
     from agninav.planner.evaluate import dwa_actions, fixed_episodes, plot_trajectories, run, sac_actions
 
-    config = EnvConfig(fov_deg=args.fov_deg)
+    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying)
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     planners = {}
     if args.policy:
@@ -211,7 +212,8 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     for name, planner in planners.items():
         result = run(planner, episodes, config)
         table = result.table(name)
-        print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg, seed {args.seed})\n\n{table}\n")
+        world = ", low-lying obstacles" if args.low_lying else ""
+        print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg{world}, seed {args.seed})\n\n{table}\n")
         (out / f"{name.lower()}.md").write_text(table + "\n")
         plot_trajectories(out / f"{name.lower()}_trajectories.png", result, episodes, config, title=name)
     print(f"tables and trajectory pictures in {out}/")
@@ -611,6 +613,12 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     pt.add_argument("--n-envs", type=int, default=8, help="parallel environments (default 8)")
     pt.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view, degrees: 80 or 360 (default 80)")
+    pt.add_argument(
+        "--low-lying",
+        action="store_true",
+        help="worlds also hold cables and low boxes that the scan loses nearer than a blind range drawn "
+        "per episode (0.3-1.5 m; a forward camera does not see the floor just ahead)",
+    )
     pt.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations (default 20000)")
     pt.add_argument("--resume", action="store_true", help="continue the run in --out")
     pt.add_argument(
@@ -627,6 +635,12 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--policy", metavar="RUN|ZIP", help="run folder or policy.zip (default: DWA only)")
     pe.add_argument("--dwa", action="store_true", help="also evaluate the DWA baseline")
     pe.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view the policy was trained with")
+    pe.add_argument(
+        "--low-lying",
+        action="store_true",
+        help="worlds also hold cables and low boxes that the scan loses nearer than a blind range drawn "
+        "per episode (0.3-1.5 m; a forward camera does not see the floor just ahead)",
+    )
     pe.add_argument("--per-cell", type=int, default=10, help="episodes per (size group, difficulty) (default 10)")
     pe.add_argument("--seed", type=int, default=12345, help="test-set seed (default 12345)")
     pe.add_argument("--out", default="runs/planner-eval", metavar="DIR", help="where tables and pictures go")

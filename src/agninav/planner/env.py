@@ -5,6 +5,9 @@ Per episode a robot gets a random footprint (L1, L2, W/2) and limits (v_max, w_m
 with unicycle kinematics; commanded speeds are limited by the accelerations as a real base would. The
 robot sees K = 64 range bins over the camera's horizontal field of view (default 80 deg, the built-in
 profiles' cameras; 360 deg optional) from its base origin, with range noise, clipped to [r_min, r_max].
+With ``low_lying`` the worlds also hold cables and low boxes that the scan loses nearer than a blind range
+drawn per episode (a forward camera does not see the floor right in front of it; see
+:mod:`agninav.planner.world`): the policy learns to trust its scan memory for them.
 
 Outcomes (DESIGN.md section 5): success when the footprint centre is within 0.3 m of the goal; collision
 when an obstacle meets the footprint rectangle; timeout after 500 steps. Reward: 2 x progress toward the
@@ -65,6 +68,11 @@ class EnvConfig:
     """Standard deviation of Gaussian range noise."""
     memory_steps: int = 20
     """Scans kept in the egocentric scan memory (20 = 2 s at 10 Hz; 0 = none)."""
+    low_lying: bool = False
+    """Worlds also hold low-lying obstacles, unseen nearer than the episode's blind range."""
+    blind_range_m: tuple[float, float] = (0.3, 1.5)
+    """Range of the per-episode blind range with ``low_lying``, metres (the built-in cameras: 0.67 m for
+    DMR1-DMR3, 0.95 m for DMR4, 1.43 m for DMR5)."""
     dt: float = 0.1
     max_steps: int = 500
     success_radius: float = 0.3
@@ -79,6 +87,9 @@ class EnvConfig:
             raise ValueError(f"memory_steps = {self.memory_steps}: must be in [0, 100]")
         if self.bins != PLANNER_BINS:
             raise ValueError(f"bins = {self.bins}: the planner scan has {PLANNER_BINS} bins")
+        lo, hi = self.blind_range_m
+        if not 0.0 <= lo <= hi <= self.range_max:
+            raise ValueError(f"blind_range_m = {self.blind_range_m}: must satisfy 0 <= low <= high <= range_max")
 
     def bin_angles(self) -> np.ndarray:
         """(64,) bin-centre angles relative to the heading, radians (REP-103, increasing)."""
@@ -139,6 +150,7 @@ class BatchedNavEnv:
         self.goal = np.zeros((n, 2), np.float32)
         self.footprint = np.zeros((n, 3), np.float32)
         self.limits = np.zeros((n, 4), np.float32)
+        self.blind = np.zeros(n, np.float32)
         self.steps = np.zeros(n, np.int64)
         self.group = np.zeros(n, np.int64)
         self.difficulty = np.zeros(n, np.int64)
@@ -153,7 +165,7 @@ class BatchedNavEnv:
         limits = sample_limits(rng)
         radius = float(math.hypot(max(footprint[0], footprint[1]), footprint[2]))
         for _ in range(_WORLD_TRIES):
-            rects, circles, half = random_world(rng, difficulty)
+            rects, circles, half, low = random_world(rng, difficulty, self.config.low_lying)
             try:
                 start, goal = start_and_goal(rng, rects, circles, half, radius, difficulty, footprint[2] + 0.05)
                 break
@@ -161,7 +173,8 @@ class BatchedNavEnv:
                 continue
         else:
             raise RuntimeError(f"no solvable episode in {_WORLD_TRIES} worlds (group {group}, difficulty {difficulty})")
-        self.world.set_world(i, rects, circles)
+        self.world.set_world(i, rects, circles, low)
+        self.blind[i] = rng.uniform(*self.config.blind_range_m) if self.config.low_lying else 0.0
         heading = math.atan2(goal[1] - start[1], goal[0] - start[0]) + rng.uniform(-math.pi / 2, math.pi / 2)
         self.pose[i] = (start[0], start[1], heading)
         self.goal[i] = goal
@@ -185,7 +198,7 @@ class BatchedNavEnv:
         """(N, 64) ranges in metres, noisy, clipped to [range_min, range_max]."""
         c = self.config
         world_angles = self.pose[:, 2:3] + self.angles[None, :]
-        ranges = ray_cast(self.world, self.pose[:, :2], world_angles, c.range_max)
+        ranges = ray_cast(self.world, self.pose[:, :2], world_angles, c.range_max, self.blind)
         if c.range_noise_m > 0:
             ranges = ranges + self.rng.normal(0.0, c.range_noise_m, ranges.shape).astype(np.float32)
         return np.clip(ranges, c.range_min, c.range_max)

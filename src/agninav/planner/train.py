@@ -45,6 +45,9 @@ class TrainArgs:
     n_envs: int = 8
     fov_deg: float = 80.0
     """Scan field of view: 80 (the built-in cameras) or 360."""
+    low_lying: bool = False
+    """Train in worlds with low-lying obstacles that the scan loses nearer than a blind range
+    (:class:`agninav.planner.env.EnvConfig`)."""
     eval_every: int = 20_000
     eval_per_cell: int = 4
     """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
@@ -127,7 +130,7 @@ def train(args: TrainArgs) -> Path:
     """Train (or resume) a DRL-DCLP policy; returns the run folder."""
     run_dir = Path(args.out)
     run_dir.mkdir(parents=True, exist_ok=True)
-    config = EnvConfig(fov_deg=args.fov_deg)
+    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying)
     curriculum = Curriculum()
     if args.resume:
         state = json.loads((run_dir / "curriculum.json").read_text())

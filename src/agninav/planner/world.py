@@ -3,9 +3,12 @@
 A batch holds N worlds, each with up to M oriented rectangles (cx, cy, half_x, half_y, yaw) and C circles
 (cx, cy, r) in metres and radians; unused slots are marked invalid. Worlds come in four difficulty levels:
 0 open arena with a few boxes, 1 more boxes and circles, 2 clutter and wall segments, 3 corridors with
-openings plus clutter. The two geometric queries, both vectorised over the whole batch, are a ray cast
-(the simulated range scan) and the footprint-rectangle collision test (separating axes; circles by the
-closest point).
+openings plus clutter. Optionally a world also holds low-lying rectangles (cables, low boxes): a robot
+collides with them like with any obstacle, but a forward camera loses them from view once they are nearer
+than its blind range (the floor closer than z_cam / tan(vertical half-FOV) is outside the image; DMR1's
+camera at 0.42 m and 32 deg loses a cable 0.67 m ahead), so only the scan memory still knows them. The two
+geometric queries, both vectorised over the whole batch, are a ray cast (the simulated range scan) and the
+footprint-rectangle collision test (separating axes; circles by the closest point).
 """
 
 from __future__ import annotations
@@ -36,6 +39,8 @@ class WorldBatch:
     """(N, C, 3) float32 cx, cy, r."""
     circle_valid: np.ndarray
     """(N, C) bool."""
+    rect_low: np.ndarray
+    """(N, M) bool: low-lying (unseen nearer than the blind range, see :func:`ray_cast`)."""
 
     @classmethod
     def empty(cls, n: int) -> WorldBatch:
@@ -44,30 +49,44 @@ class WorldBatch:
             np.zeros((n, MAX_RECTS), bool),
             np.zeros((n, MAX_CIRCLES, 3), np.float32),
             np.zeros((n, MAX_CIRCLES), bool),
+            np.zeros((n, MAX_RECTS), bool),
         )
 
-    def set_world(self, i: int, rects: list[tuple], circles: list[tuple]) -> None:
-        """Replace world i's obstacles (raises ValueError if they exceed the slots)."""
+    def set_world(self, i: int, rects: list[tuple], circles: list[tuple], low: list[bool] | None = None) -> None:
+        """Replace world i's obstacles; ``low`` flags the low-lying rectangles (default: none).
+
+        Raises:
+            ValueError: if they exceed the slots or ``low`` does not match ``rects``.
+        """
         if len(rects) > MAX_RECTS or len(circles) > MAX_CIRCLES:
             raise ValueError(f"{len(rects)} rects / {len(circles)} circles exceed {MAX_RECTS} / {MAX_CIRCLES} slots")
+        if low is not None and len(low) != len(rects):
+            raise ValueError(f"{len(low)} low-lying flags for {len(rects)} rects")
         self.rects[i] = 0.0
         self.rect_valid[i] = False
+        self.rect_low[i] = False
         self.circles[i] = 0.0
         self.circle_valid[i] = False
         if rects:
             self.rects[i, : len(rects)] = rects
             self.rect_valid[i, : len(rects)] = True
+            if low is not None:
+                self.rect_low[i, : len(rects)] = low
         if circles:
             self.circles[i, : len(circles)] = circles
             self.circle_valid[i, : len(circles)] = True
 
 
-def ray_cast(world: WorldBatch, origins: np.ndarray, angles: np.ndarray, max_range: float) -> np.ndarray:
+def ray_cast(
+    world: WorldBatch, origins: np.ndarray, angles: np.ndarray, max_range: float, blind: np.ndarray | None = None
+) -> np.ndarray:
     """Distance along each ray to the first obstacle, capped at ``max_range``.
 
     Args:
         origins: (N, 2) ray origins, metres.
         angles: (N, R) world-frame ray directions, radians.
+        blind: (N,) blind range per world, metres: a low-lying rectangle entered nearer than this is not
+            seen (the ray passes over it); default none.
 
     Returns:
         (N, R) float32 ranges in [0, max_range] (an origin inside an obstacle gives 0).
@@ -89,6 +108,8 @@ def ray_cast(world: WorldBatch, origins: np.ndarray, angles: np.ndarray, max_ran
     near = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
     far = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
     hit = (near <= far) & (far >= 0) & world.rect_valid[:, None, :]
+    if blind is not None:
+        hit &= ~(world.rect_low[:, None, :] & (near < np.asarray(blind, np.float32)[:, None, None]))
     t_rect = np.where(hit, np.maximum(near, 0.0), _FAR).min(-1)
     cc = world.circles
     rel_c = o[:, :, None, :] - cc[:, None, :, :2]  # (N, 1, C, 2)
@@ -168,8 +189,22 @@ def _corridors(rng: np.random.Generator, half: float) -> list[tuple]:
     return walls
 
 
-def random_world(rng: np.random.Generator, difficulty: int) -> tuple[list[tuple], list[tuple], float]:
-    """Obstacles of one random world: (rects, circles, half size of the square arena in metres)."""
+def _low_lying(rng: np.random.Generator, half: float) -> list[tuple]:
+    """One to four cables (2-3 cm wide, 0.8-3 m long) and low boxes (0.2-0.8 m sides)."""
+    rects = []
+    for _ in range(int(rng.integers(1, 5))):
+        cable = rng.random() < 0.5
+        hx = rng.uniform(0.4, 1.5) if cable else rng.uniform(0.1, 0.4)
+        hy = rng.uniform(0.01, 0.015) if cable else rng.uniform(0.1, 0.4)
+        rects.append((rng.uniform(-half, half), rng.uniform(-half, half), hx, hy, rng.uniform(-math.pi, math.pi)))
+    return rects
+
+
+def random_world(
+    rng: np.random.Generator, difficulty: int, low_lying: bool = False
+) -> tuple[list[tuple], list[tuple], float, list[bool]]:
+    """Obstacles of one random world: (rects, circles, half size of the square arena in metres, low-lying
+    flag per rect). With ``low_lying`` the world also holds one to four low-lying rectangles."""
     half = float(rng.uniform(3.5, 5.0) + difficulty * 0.5)
     rects, circles = _walls(half), []
     if difficulty >= 3:
@@ -183,7 +218,11 @@ def random_world(rng: np.random.Generator, difficulty: int) -> tuple[list[tuple]
         rects.append((rng.uniform(-half, half), rng.uniform(-half, half), hx, hy, rng.uniform(-math.pi, math.pi)))
     for _ in range(n_circles):
         circles.append((rng.uniform(-half, half), rng.uniform(-half, half), rng.uniform(0.1, 0.5)))
-    return rects[:MAX_RECTS], circles[:MAX_CIRCLES], half
+    rects, low = rects[:MAX_RECTS], [False] * min(len(rects), MAX_RECTS)
+    if low_lying:  # drawn last, so that worlds without them stay the same for a seed
+        extra = _low_lying(rng, half)[: MAX_RECTS - len(rects)]
+        rects, low = rects + extra, low + [True] * len(extra)
+    return rects, circles[:MAX_CIRCLES], half, low
 
 
 def clearance(rects: list[tuple], circles: list[tuple], point: np.ndarray) -> float:
