@@ -1,6 +1,6 @@
 """Planner speed: environment steps per second, policy and DWA latency, and optionally DRL-DCLP vs DWA.
 
-    .venv/bin/python benchmarks/bench_planner.py [--policy RUN/policy.zip --fov-deg 80] [--repeats 3]
+    .venv/bin/python benchmarks/bench_planner.py [--policy RUN/policy.zip --fov-deg 80 [--low-lying]] [--repeats 3]
 
 Prints markdown tables (mean +- std over repeats). The baseline of the batched environment is the same
 world stepped one environment at a time through the Gymnasium interface. Latency is measured on one core.
@@ -57,12 +57,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--policy", help="a trained policy.zip to evaluate against DWA")
     parser.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view of the policy")
+    parser.add_argument("--low-lying", action="store_true", help="evaluate in worlds with low-lying obstacles")
     parser.add_argument("--per-cell", type=int, default=10, help="evaluation episodes per (group, difficulty)")
     parser.add_argument("--repeats", type=int, default=3, help="repeats (default 3)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    config = EnvConfig(fov_deg=args.fov_deg)
+    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying)
     model = make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0)
     if args.policy:
         from stable_baselines3 import SAC

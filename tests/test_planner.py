@@ -86,6 +86,8 @@ def test_low_lying_obstacles_vanish_from_the_scan_inside_the_blind_range_but_sti
     assert footprint_collides(world, on_cable, np.full((2, 3), 0.2, np.float32)).all()
     with pytest.raises(ValueError, match="low-lying flags"):
         world.set_world(0, [(1.0, 0.0, 0.1, 0.1, 0.0)], [], low=[True, False])
+    with pytest.raises(ValueError, match="blind_range_m"):
+        EnvConfig(low_lying=True, blind_range_m=(1.0, 0.5))
 
 
 @pytest.mark.parametrize("difficulty", range(4))

@@ -2,7 +2,7 @@
 
 Each scan bin becomes a point (sin a, cos a, 1/(d - beta), L1, L2, W/2) with a trainable beta in (0, r_min),
 and so does each bin of the 360 deg scan memory (:mod:`agninav.planner.memory`: what left the camera's
-view in the last 2 s; a point set, so PointNet takes the extra points as they are); shared point-wise
+view in the last 5 s; a point set, so PointNet takes the extra points as they are); shared point-wise
 layers (6-16-32-64, applied to every bin; the paper's public code uses 32-64-128, 4x
 the compute of what trains in hours on two CPU cores) and max pooling give a footprint-aware obstacle
 feature, joined with the goal (distance, sin and cos of its bearing), the current (v, w) relative to the

@@ -66,8 +66,9 @@ class EnvConfig:
     range_max: float = 5.0
     range_noise_m: float = 0.02
     """Standard deviation of Gaussian range noise."""
-    memory_steps: int = 20
-    """Scans kept in the egocentric scan memory (20 = 2 s at 10 Hz; 0 = none)."""
+    memory_steps: int = 50
+    """Scans kept in the egocentric scan memory (50 = 5 s at 10 Hz; 0 = none). 5 s rather than 2 s: a robot
+    that slows down near a cable it lost from view (or a table leg beside a wide robot) must still know it."""
     low_lying: bool = False
     """Worlds also hold low-lying obstacles, unseen nearer than the episode's blind range."""
     blind_range_m: tuple[float, float] = (0.3, 1.5)
@@ -198,7 +199,7 @@ class BatchedNavEnv:
         """(N, 64) ranges in metres, noisy, clipped to [range_min, range_max]."""
         c = self.config
         world_angles = self.pose[:, 2:3] + self.angles[None, :]
-        ranges = ray_cast(self.world, self.pose[:, :2], world_angles, c.range_max, self.blind)
+        ranges = ray_cast(self.world, self.pose[:, :2], world_angles, c.range_max, self.blind if c.low_lying else None)
         if c.range_noise_m > 0:
             ranges = ranges + self.rng.normal(0.0, c.range_noise_m, ranges.shape).astype(np.float32)
         return np.clip(ranges, c.range_min, c.range_max)

@@ -22,23 +22,54 @@ MEMORY_ANGLES = (np.arange(PLANNER_BINS, dtype=np.float32) + 0.5) * (2 * math.pi
 
 
 @numba.njit(cache=True)
+def _atan2(y: float, x: float) -> float:
+    # Polynomial atan2, max error 2e-4 rad (a bin is 0.098 rad wide): the ring is the training world's
+    # hottest loop (N x 50 scans x 64 points per step) and libm's atan2 was half its time.
+    ax, ay = abs(x), abs(y)
+    lo, hi = min(ax, ay), max(ax, ay)
+    if hi == 0.0:
+        return 0.0
+    a = lo / hi
+    q = a * a
+    r = ((-0.0464964749 * q + 0.15931422) * q - 0.327622764) * q * a + a
+    if ay > ax:
+        r = math.pi / 2 - r
+    if x < 0:
+        r = math.pi - r
+    return -r if y < 0 else r
+
+
+@numba.njit(cache=True)
 def _bin_min(x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, out: np.ndarray) -> None:
     n, p = x.shape
     bins = out.shape[1]
-    width = 2 * math.pi / bins
+    scale = bins / (2 * math.pi)
+    r2_max = range_max * range_max
     for i in range(n):
         for b in range(bins):
-            out[i, b] = range_max
+            out[i, b] = r2_max
         for j in range(p):
             if not valid[i, j]:
                 continue
-            r = math.hypot(x[i, j], y[i, j])
-            if r >= range_max:
+            r2 = x[i, j] * x[i, j] + y[i, j] * y[i, j]
+            if r2 >= r2_max:
                 continue
-            b = int((math.atan2(y[i, j], x[i, j]) + math.pi) / width)
-            b = min(b, bins - 1)
-            if r < out[i, b]:
-                out[i, b] = r
+            b = min(int((_atan2(y[i, j], x[i, j]) + math.pi) * scale), bins - 1)
+            if r2 < out[i, b]:
+                out[i, b] = r2
+        for b in range(bins):
+            out[i, b] = math.sqrt(out[i, b])
+
+
+@numba.njit(cache=True)
+def _move(x: np.ndarray, y: np.ndarray, forward, left, dyaw) -> None:
+    # In place: the memory holds N x steps x 64 points and moves every control step.
+    for i in range(x.shape[0]):
+        c, s = math.cos(dyaw[i]), math.sin(dyaw[i])
+        for j in range(x.shape[1]):
+            dx, dy = x[i, j] - forward[i], y[i, j] - left[i]
+            x[i, j] = c * dx + s * dy
+            y[i, j] = -s * dx + c * dy
 
 
 class ScanMemory:
@@ -46,7 +77,7 @@ class ScanMemory:
 
     Args:
         n: number of robots.
-        steps: scans kept (20 = 2 s at 10 Hz; 0 keeps nothing and the ring is all ``range_max``).
+        steps: scans kept (50 = 5 s at 10 Hz; 0 keeps nothing and the ring is all ``range_max``).
         beams: points per scan (the scan's bins).
         range_max: ranges at or beyond it are no obstacle, metres.
     """
@@ -69,9 +100,8 @@ class ScanMemory:
             forward, left: (N,) translation of the base origin, metres.
             dyaw: (N,) change of heading, radians (counter-clockwise).
         """
-        c, s = np.cos(dyaw)[:, None], np.sin(dyaw)[:, None]
-        dx, dy = self.x - forward[:, None], self.y - left[:, None]
-        self.x, self.y = (c * dx + s * dy).astype(np.float32), (-s * dx + c * dy).astype(np.float32)
+        as_row = lambda a: np.broadcast_to(np.asarray(a, np.float64), (len(self.x),))  # noqa: E731
+        _move(self.x, self.y, as_row(forward), as_row(left), as_row(dyaw))
 
     def move_by_velocity(self, v: np.ndarray, w: np.ndarray, dt: float) -> None:
         """:meth:`move` for a step of (v, w) held for ``dt`` seconds (midpoint unicycle, as the world)."""
