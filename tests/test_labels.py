@@ -234,12 +234,13 @@ def test_store_answers_like_column_min(scene, z_cam, h_max):
     store = LabelStore.from_frame(depth, ground, cam, params, free_resolution=0.002)
     direct = column_min(depth, ground, cam, h_max)
     answer = store.query(h_max)
-    for name in ("z", "x", "range", "blind_depth"):
-        np.testing.assert_allclose(getattr(answer, name), getattr(direct, name), rtol=1e-6, atol=1e-6)
     same = answer.state == direct.state
-    # The store may be more cautious (unknown) just above a column's free threshold, never less.
+    # The store may be more cautious (unknown) just above a column's free threshold, never less; there
+    # its z reads NaN (unknown) where column_min's reads +inf (free).
     assert ((answer.state == UNKNOWN) & (direct.state == FREE) | same).all()
     assert (same | (store.free_from_h - h_max > -0.002)).all()
+    for name in ("z", "x", "range", "blind_depth"):
+        np.testing.assert_allclose(getattr(answer, name)[same], getattr(direct, name)[same], rtol=1e-6, atol=1e-6)
 
 
 def test_store_on_a_real_frame(sample_frames):
