@@ -100,8 +100,7 @@ class ScanMemory:
             forward, left: (N,) translation of the base origin, metres.
             dyaw: (N,) change of heading, radians (counter-clockwise).
         """
-        as_row = lambda a: np.broadcast_to(np.asarray(a, np.float64), (len(self.x),))  # noqa: E731
-        _move(self.x, self.y, as_row(forward), as_row(left), as_row(dyaw))
+        _move(self.x, self.y, *(np.asarray(a, np.float64) for a in (forward, left, dyaw)))
 
     def move_by_velocity(self, v: np.ndarray, w: np.ndarray, dt: float) -> None:
         """:meth:`move` for a step of (v, w) held for ``dt`` seconds (midpoint unicycle, as the world)."""
