@@ -1,4 +1,4 @@
-"""Planner speed: environment steps per second, policy and DWA latency, and optionally DRL-DCLP vs DWA.
+"""Planner speed: environment steps per second, policy, shield and DWA latency, optionally DRL-DCLP vs DWA.
 
     .venv/bin/python benchmarks/bench_planner.py [--policy RUN/policy.zip --fov-deg 80 [--low-lying]] [--repeats 3]
 
@@ -12,6 +12,7 @@ import argparse
 import statistics
 import subprocess
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -20,6 +21,8 @@ from agninav.planner.dclp import DclpPlanner, SB3BatchedEnv, make_sac
 from agninav.planner.dwa import DWAPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
 from agninav.planner.evaluate import dwa_actions, fixed_episodes, run, sac_actions
+from agninav.planner.memory import MEMORY_ANGLES
+from agninav.planner.shield import SafetyShield
 
 
 def env_rate(n: int, seconds: float) -> float:
@@ -70,6 +73,10 @@ def main() -> None:
 
         model = SAC.load(args.policy, device="cpu")
     planner = DclpPlanner(model, config)
+    unshielded = DclpPlanner(model, config, shield=None)
+    shield = SafetyShield(np.concatenate([config.bin_angles(), MEMORY_ANGLES]), config.range_max)
+    wall = np.concatenate([np.full(64, 0.6), np.full(64, np.inf)])  # 0.6 m ahead: 1 m/s must be replaced
+    fast = (np.array([1.0, 0.0]), np.array([0.3, 0.3, 0.3]), np.array([1.0, 2.0, 1.0, 4.0]))
     dwa = DWAPlanner(config.bin_angles(), config.range_max)
     obs = BatchedNavEnv(1, config, seed=1).reset()[0]
     goal = np.array([obs[OBS["goal"]][0] * obs[OBS["goal"]][2], obs[OBS["goal"]][0] * obs[OBS["goal"]][1]])
@@ -86,7 +93,13 @@ def main() -> None:
         "env steps/s, batched N=8": lambda: env_rate(8, 2.0),
         "env steps/s, Gymnasium N=1 (baseline)": lambda: gym_rate(2.0),
         "DRL-DCLP actor forward, ms": lambda: latency_ms(actor_forward),
-        "DclpPlanner.act (checks + forward), ms": lambda: latency_ms(lambda: planner.act(*call)),
+        "DclpPlanner.act without the shield (checks + memory + forward), ms": lambda: latency_ms(
+            lambda: unshielded.act(*call)
+        ),
+        "DclpPlanner.act with the shield (command kept), ms": lambda: latency_ms(lambda: planner.act(*call)),
+        "shield replacing a command (7 x 15 window), ms": lambda: latency_ms(
+            lambda: shield.filter((1.0, 0.0), wall, *fast), 100
+        ),
         "DWA act, ms": lambda: latency_ms(lambda: dwa.act(*call), 100),
     }
     print(f"commit {commit or 'unknown'}, {args.repeats} repeats, one torch thread\n")
@@ -96,8 +109,13 @@ def main() -> None:
         print(f"| {name} | {statistics.mean(values):,.2f} +- {statistics.pstdev(values):,.2f} |")
     if args.policy:
         episodes = fixed_episodes(args.per_cell)
-        for name, actions in (("DRL-DCLP", sac_actions(model)), ("DWA", dwa_actions(config))):
-            print(f"\n{run(actions, episodes, config).table(name)}")
+        shielded = replace(config, shield=True)
+        for name, actions, world in (
+            ("DRL-DCLP", sac_actions(model), config),
+            ("DRL-DCLP+shield", sac_actions(model), shielded),
+            ("DWA", dwa_actions(config), config),
+        ):
+            print(f"\n{run(actions, episodes, world).table(name)}")
 
 
 if __name__ == "__main__":

@@ -88,6 +88,8 @@ def test_low_lying_obstacles_vanish_from_the_scan_inside_the_blind_range_but_sti
         world.set_world(0, [(1.0, 0.0, 0.1, 0.1, 0.0)], [], low=[True, False])
     with pytest.raises(ValueError, match="blind_range_m"):
         EnvConfig(low_lying=True, blind_range_m=(1.0, 0.5))
+    with pytest.raises(ValueError, match="memory_keyframe_m"):
+        EnvConfig(memory_keyframe_m=-0.1)
 
 
 @pytest.mark.parametrize("difficulty", range(4))
@@ -124,8 +126,8 @@ def test_curriculum_advances_only_past_the_threshold():
     assert all(c.sample(rng)[0] <= 4 for _ in range(20))
 
 
-def _open_env(fov=360.0):
-    env = BatchedNavEnv(1, EnvConfig(fov_deg=fov, range_noise_m=0.0), seed=0)
+def _open_env(fov=360.0, shield=False):
+    env = BatchedNavEnv(1, EnvConfig(fov_deg=fov, range_noise_m=0.0, shield=shield), seed=0)
     env.reset([(1, 0, 0)])
     env.world.set_world(0, [(0.0, 20.0, 20.0, 0.1, 0.0)], [])  # one far wall
     env.pose[0] = (0.0, 0.0, 0.0)
@@ -165,8 +167,9 @@ def test_reward_kinematics_and_outcomes():
         max_size=5,
     )
 )
-def test_commands_never_exceed_the_limits(actions):
-    env = _open_env()
+@pytest.mark.parametrize("shield", [False, True])
+def test_commands_never_exceed_the_limits(shield, actions):
+    env = _open_env(shield=shield)
     for a in actions:
         before = env.velocity[0].copy()
         env.advance(np.array([a], np.float32))
@@ -207,18 +210,39 @@ def test_scan_memory_keeps_what_left_the_view_where_it_is():
     assert (env.observe()[0, OBS["memory"]] == env.config.range_max).all()
 
 
-def test_scan_memory_forgets_after_its_steps():
+def test_scan_memory_forgets_after_its_steps_keyframes():
     memory = ScanMemory(1, steps=3, beams=2)
     angles = np.array([0.0, 0.5], np.float32)
+    turn = np.array([0.0]), np.array([0.0]), np.array([0.1])  # 0.1 rad: enough for a new keyframe
     memory.add(np.array([[1.0, 9.0]]), angles)
     for _ in range(2):
+        memory.move(*turn)
         memory.add(np.array([[9.0, 9.0]]), angles)
     assert memory.ring().min() == pytest.approx(1.0)
-    memory.add(np.array([[9.0, 9.0]]), angles)  # the fourth scan overwrites the first
+    memory.move(*turn)
+    memory.add(np.array([[9.0, 9.0]]), angles)  # the fourth keyframe overwrites the first
     assert memory.ring().min() == memory.range_max
+    memory.move(*turn)
     memory.add(np.array([[2.0, np.nan]]), angles)
     memory.move_by_velocity(np.array([1.0]), np.array([0.0]), 0.5)  # drive 0.5 m toward the point
     assert memory.ring().min() == pytest.approx(1.5, abs=1e-5)
+
+
+def test_scan_memory_of_a_robot_that_barely_moves_keeps_its_keyframes():
+    memory = ScanMemory(1, steps=3, beams=2)
+    angles = np.array([0.0, 0.5], np.float32)
+    memory.add(np.array([[1.0, 9.0]]), angles)
+    memory.move(np.array([0.1]), np.array([0.0]), np.array([0.0]))
+    memory.add(np.array([[9.0, 2.0]]), angles)
+    for _ in range(20):  # 20 scans while creeping 1 mm each: they replace the last keyframe, not the first
+        memory.move(np.array([0.001]), np.array([0.0]), np.array([0.0]))
+        memory.add(np.array([[9.0, 9.0]]), angles)
+    ring = memory.ring()[0]
+    assert ring.min() == pytest.approx(1.0 - 0.1 - 0.02, abs=1e-5)  # the first scan's point, carried along
+    assert (ring < memory.range_max).sum() == 1  # the second keyframe's point was replaced
+    memory.clear()
+    memory.add(np.array([[3.0, 9.0]]), angles)  # after clear() the first scan is a keyframe
+    assert memory.ring().min() == pytest.approx(3.0)
 
 
 def test_gymnasium_and_sb3_env_checkers_pass():
@@ -250,6 +274,7 @@ def test_deployment_planners_follow_the_safety_rules(kind):
         from agninav.planner.dclp import DclpPlanner, SB3BatchedEnv, make_sac
 
         planner = DclpPlanner(make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0), config)
+        assert planner.shield is not None  # deployed behind the safety shield unless told otherwise
     else:
         planner = DWALocalPlanner(config)
     scan = np.full(64, 3.0)

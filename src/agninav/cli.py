@@ -184,6 +184,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 n_envs=args.n_envs,
                 fov_deg=args.fov_deg,
                 low_lying=args.low_lying,
+                shield=args.shield,
                 eval_every=args.eval_every,
                 resume=args.resume,
                 init_from=args.init_from or "",
@@ -194,7 +195,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     from agninav.planner.env import EnvConfig
     from agninav.planner.evaluate import dwa_actions, fixed_episodes, plot_trajectories, run, sac_actions
 
-    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying)
+    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying, shield=args.shield)
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     planners = {}
     if args.policy:
@@ -212,7 +213,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     for name, planner in planners.items():
         result = run(planner, episodes, config)
         table = result.table(name)
-        world = ", low-lying obstacles" if args.low_lying else ""
+        world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
         print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg{world}, seed {args.seed})\n\n{table}\n")
         (out / f"{name.lower()}.md").write_text(table + "\n")
         plot_trajectories(out / f"{name.lower()}_trajectories.png", result, episodes, config, title=name)
@@ -613,12 +614,6 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     pt.add_argument("--n-envs", type=int, default=8, help="parallel environments (default 8)")
     pt.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view, degrees: 80 or 360 (default 80)")
-    pt.add_argument(
-        "--low-lying",
-        action="store_true",
-        help="worlds also hold cables and low boxes that the scan loses nearer than a blind range drawn "
-        "per episode (0.3-1.5 m; a forward camera does not see the floor just ahead)",
-    )
     pt.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations (default 20000)")
     pt.add_argument("--resume", action="store_true", help="continue the run in --out")
     pt.add_argument(
@@ -635,15 +630,22 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--policy", metavar="RUN|ZIP", help="run folder or policy.zip (default: DWA only)")
     pe.add_argument("--dwa", action="store_true", help="also evaluate the DWA baseline")
     pe.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view the policy was trained with")
-    pe.add_argument(
-        "--low-lying",
-        action="store_true",
-        help="worlds also hold cables and low boxes that the scan loses nearer than a blind range drawn "
-        "per episode (0.3-1.5 m; a forward camera does not see the floor just ahead)",
-    )
     pe.add_argument("--per-cell", type=int, default=10, help="episodes per (size group, difficulty) (default 10)")
     pe.add_argument("--seed", type=int, default=12345, help="test-set seed (default 12345)")
     pe.add_argument("--out", default="runs/planner-eval", metavar="DIR", help="where tables and pictures go")
+    for world_options in (pt, pe):
+        world_options.add_argument(
+            "--low-lying",
+            action="store_true",
+            help="worlds also hold cables and low boxes that the scan loses nearer than a blind range drawn "
+            "per episode (0.3-1.5 m; a forward camera does not see the floor just ahead)",
+        )
+        world_options.add_argument(
+            "--shield",
+            action="store_true",
+            help="commands pass the safety shield, as deployed: one that could not stop short of the scan or "
+            "the scan memory is replaced by the nearest one that can (docs/planner.md)",
+        )
     p.set_defaults(func=_cmd_planner)
 
     p = sub.add_parser(

@@ -46,7 +46,7 @@ class MethodSpec:
     scan: str
     """``network`` (a perception network), ``gt`` (perfect depth + column-min) or ``lidar`` (2D LiDAR)."""
     planner: str = "dclp"
-    """``dclp`` (DRL-DCLP) or ``dwa`` (the DWA baseline)."""
+    """``dclp`` (DRL-DCLP behind the safety shield), ``dclp-unshielded`` or ``dwa`` (the DWA baseline)."""
     model: str = "default"
     """Perception model: a built-in name, or "" when the user must give one (``models``)."""
     rule: str = "colmin"
@@ -65,6 +65,9 @@ METHODS = {
     "gt-depth-colmin": MethodSpec("gt", about="perfect depth camera + column-min + DRL-DCLP (upper bound)"),
     "lidar-2d": MethodSpec("lidar", about="planar LiDAR at 0.30 m + DRL-DCLP"),
     "agninav-dwa": MethodSpec("network", planner="dwa", about="I2S + DWA"),
+    "agninav-unshielded": MethodSpec(
+        "network", planner="dclp-unshielded", about="ablation: I2S + DRL-DCLP without the safety shield"
+    ),
     "i2s-centerrow-labels": MethodSpec("network", model="", about="ablation: I2S trained on centre-row labels"),
     "i2s-single-height": MethodSpec("network", model="", about="ablation: I2S trained at one H_max"),
     "i2s-scan-only": MethodSpec("network", model="", about="ablation: I2S trained without the depth stage"),
@@ -165,11 +168,11 @@ def _planner(kind: str, policy: str, fov_deg: float):
 
             _CACHE[key] = DWALocalPlanner(EnvConfig(fov_deg=fov_deg))
         else:
-            from agninav.planner.dclp import DclpPlanner
+            from agninav.planner.dclp import DEFAULT_SHIELD, DclpPlanner
 
-            _CACHE[key] = (
-                DclpPlanner.load(policy, EnvConfig(fov_deg=fov_deg)) if policy else DclpPlanner.default(fov_deg)
-            )
+            shield = None if kind == "dclp-unshielded" else DEFAULT_SHIELD
+            config = EnvConfig(fov_deg=fov_deg)
+            _CACHE[key] = DclpPlanner.load(policy, config, shield) if policy else DclpPlanner.default(fov_deg, shield)
     return _CACHE[key]
 
 

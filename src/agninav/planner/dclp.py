@@ -11,7 +11,7 @@ serves every footprint and limit set.
 
 :class:`DclpPlanner` deploys a trained policy behind the interface it shares with the DWA baseline
 (:class:`agninav.planner.local.LocalPlanner`): ``act(scan, goal, velocity, footprint, limits) -> (v, w)``,
-with the safety rules of ``docs/planner.md``.
+with the safety rules of ``docs/planner.md`` and, by default, the safety shield.
 """
 
 from __future__ import annotations
@@ -32,6 +32,9 @@ from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, observation_bound
 from agninav.planner.local import LocalPlanner
 from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, V_RANGE, W_RANGE
+from agninav.planner.shield import ShieldConfig
+
+DEFAULT_SHIELD = ShieldConfig()
 
 POLICY_DIR = Path(__file__).parent / "policies"
 """Built-in trained policies (``dclp-fov<deg>.zip``), each with a card (``.md``) saying how it was made."""
@@ -172,24 +175,29 @@ def make_sac(env: VecEnv, config: EnvConfig, *, seed: int, tensorboard_log: str 
 
 
 class DclpPlanner(LocalPlanner):
-    """A trained DRL-DCLP policy for deployment: one robot, one command per call (rules: :class:`LocalPlanner`)."""
+    """A trained DRL-DCLP policy for deployment: one robot, one command per call (rules: :class:`LocalPlanner`).
 
-    def __init__(self, model: SAC, config: EnvConfig) -> None:
-        super().__init__(config)
+    The safety shield (:mod:`agninav.planner.shield`) is on unless ``shield=None``.
+    """
+
+    def __init__(self, model: SAC, config: EnvConfig, shield: ShieldConfig | None = DEFAULT_SHIELD) -> None:
+        super().__init__(config, shield)
         self.model = model
 
     @classmethod
-    def default(cls, fov_deg: float = 80.0) -> DclpPlanner:
+    def default(cls, fov_deg: float = 80.0, shield: ShieldConfig | None = DEFAULT_SHIELD) -> DclpPlanner:
         """The built-in policy for a ``fov_deg`` scan (see :func:`default_policy_path`)."""
-        return cls.load(default_policy_path(fov_deg), EnvConfig(fov_deg=fov_deg))
+        return cls.load(default_policy_path(fov_deg), EnvConfig(fov_deg=fov_deg), shield)
 
     @classmethod
-    def load(cls, path: str | os.PathLike, config: EnvConfig) -> DclpPlanner:
+    def load(
+        cls, path: str | os.PathLike, config: EnvConfig, shield: ShieldConfig | None = DEFAULT_SHIELD
+    ) -> DclpPlanner:
         """Load a policy saved by ``agninav planner train`` (SB3 zip)."""
         path = Path(path)
         if not path.is_file():
             raise InputError(f"{path}: no such policy file")
-        return cls(SAC.load(path, device="cpu"), config)
+        return cls(SAC.load(path, device="cpu"), config, shield)
 
     def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
         action, _ = self.model.predict(obs[None], deterministic=True)

@@ -17,6 +17,7 @@ import numpy as np
 from agninav.planner.env import OBS, EnvConfig
 from agninav.planner.local import LocalPlanner
 from agninav.planner.memory import MEMORY_ANGLES
+from agninav.planner.rollout import constant_command_rollout, footprint_clearance, scan_points
 
 
 @dataclass(frozen=True)
@@ -69,30 +70,12 @@ class DWAPlanner:
         ws = np.linspace(max(-w_max, w0 - alpha_max * c.dt), min(w_max, w0 + alpha_max * c.dt), c.w_samples)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))  # (S,)
         t = np.arange(1, round(c.horizon_s / c.dt) + 1) * c.dt  # (T,)
-        # Exact unicycle rollout from the base origin (x forward, y left).
-        yaw = w[:, None] * t[None, :]
-        straight = np.abs(w) < 1e-6
-        safe_w = np.where(straight, 1.0, w)[:, None]
-        x = np.where(straight[:, None], v[:, None] * t, v[:, None] / safe_w * np.sin(yaw))
-        y = np.where(straight[:, None], 0.0, v[:, None] / safe_w * (1 - np.cos(yaw)))
-        scan = np.asarray(scan, dtype=np.float64)
-        hit = np.isfinite(scan) & (scan < self.range_max)
-        points = np.stack([scan[hit] * np.cos(self.angles[hit]), scan[hit] * np.sin(self.angles[hit])], -1)  # (P, 2)
-        l1, l2, half_w = (float(f) + c.margin_m for f in footprint)
-        if len(points):
-            # Points in each rollout pose's frame; inside the rectangle -> reject; distance -> clearance.
-            dx = points[None, None, :, 0] - x[..., None]
-            dy = points[None, None, :, 1] - y[..., None]
-            cy, sy = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
-            px, py = cy * dx + sy * dy, -sy * dx + cy * dy
-            outside_x = np.maximum(np.maximum(px - l1, -l2 - px), 0.0)
-            outside_y = np.maximum(np.abs(py) - half_w, 0.0)
-            distance = np.hypot(outside_x, outside_y)  # (S, T, P), 0 inside
-            collides = (distance <= 0.0).any(axis=(1, 2))
-            clearance = np.minimum(distance.min(axis=(1, 2)), c.clearance_cap_m)
-        else:
-            collides = np.zeros(len(v), bool)
-            clearance = np.full(len(v), c.clearance_cap_m)
+        x, y, yaw = constant_command_rollout(v, w, t)
+        points = scan_points(scan, self.angles, self.range_max)
+        inflated = tuple(float(f) + c.margin_m for f in footprint)
+        distance = footprint_clearance(points, x, y, yaw, inflated).min(axis=1)  # (S,), 0 = a point inside
+        collides = distance <= 0.0
+        clearance = np.minimum(distance, c.clearance_cap_m)
         if collides.all():
             return 0.0, 0.0
         end = np.stack([x[:, -1], y[:, -1]], -1)

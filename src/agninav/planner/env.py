@@ -7,7 +7,8 @@ robot sees K = 64 range bins over the camera's horizontal field of view (default
 profiles' cameras; 360 deg optional) from its base origin, with range noise, clipped to [r_min, r_max].
 With ``low_lying`` the worlds also hold cables and low boxes that the scan loses nearer than a blind range
 drawn per episode (a forward camera does not see the floor right in front of it; see
-:mod:`agninav.planner.world`): the policy learns to trust its scan memory for them.
+:mod:`agninav.planner.world`): the policy learns to trust its scan memory for them. With ``shield`` every
+command passes the safety shield first (:mod:`agninav.planner.shield`), as in deployment.
 
 Outcomes (DESIGN.md section 5): success when the footprint centre is within 0.3 m of the goal; collision
 when an obstacle meets the footprint rectangle; timeout after 500 steps. Reward: 2 x progress toward the
@@ -28,7 +29,7 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 
-from agninav.planner.memory import ScanMemory
+from agninav.planner.memory import MEMORY_ANGLES, ScanMemory
 from agninav.planner.sampling import (
     A_RANGE,
     ALPHA_RANGE,
@@ -39,6 +40,7 @@ from agninav.planner.sampling import (
     sample_footprint,
     sample_limits,
 )
+from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
 from agninav.planner.world import WorldBatch, footprint_collides, random_world, ray_cast, start_and_goal
 from agninav.scan import PLANNER_BINS
 
@@ -69,11 +71,18 @@ class EnvConfig:
     memory_steps: int = 50
     """Scans kept in the egocentric scan memory (50 = 5 s at 10 Hz; 0 = none). 5 s rather than 2 s: a robot
     that slows down near a cable it lost from view (or a table leg beside a wide robot) must still know it."""
+    memory_keyframe_m: float = 0.05
+    memory_keyframe_deg: float = 5.0
+    """Motion since the memory's last keyframe that makes a scan a new keyframe (0 and 0: every scan is one,
+    a pure 5 s memory); below it a scan replaces the last keyframe, so a creeping robot forgets nothing."""
     low_lying: bool = False
     """Worlds also hold low-lying obstacles, unseen nearer than the episode's blind range."""
     blind_range_m: tuple[float, float] = (0.3, 1.5)
     """Range of the per-episode blind range with ``low_lying``, metres (the built-in cameras: 0.67 m for
     DMR1-DMR3, 0.95 m for DMR4, 1.43 m for DMR5)."""
+    shield: bool = False
+    """Pass every command through the safety shield (:mod:`agninav.planner.shield`) over the scan and the
+    memory, as the deployed planner does; training with it teaches the policy to work with it."""
     dt: float = 0.1
     max_steps: int = 500
     success_radius: float = 0.3
@@ -88,9 +97,24 @@ class EnvConfig:
             raise ValueError(f"memory_steps = {self.memory_steps}: must be in [0, 100]")
         if self.bins != PLANNER_BINS:
             raise ValueError(f"bins = {self.bins}: the planner scan has {PLANNER_BINS} bins")
+        if self.memory_keyframe_m < 0 or self.memory_keyframe_deg < 0:
+            raise ValueError(
+                f"memory_keyframe_m = {self.memory_keyframe_m}, memory_keyframe_deg = {self.memory_keyframe_deg}: "
+                "must be >= 0"
+            )
         lo, hi = self.blind_range_m
         if not 0.0 <= lo <= hi <= self.range_max:
             raise ValueError(f"blind_range_m = {self.blind_range_m}: must satisfy 0 <= low <= high <= range_max")
+
+    def scan_memory(self, n: int) -> ScanMemory:
+        """An empty scan memory of N robots with these options."""
+        return ScanMemory(
+            n,
+            self.memory_steps,
+            range_max=self.range_max,
+            keyframe_m=self.memory_keyframe_m,
+            keyframe_rad=math.radians(self.memory_keyframe_deg),
+        )
 
     def bin_angles(self) -> np.ndarray:
         """(64,) bin-centre angles relative to the heading, radians (REP-103, increasing)."""
@@ -144,7 +168,7 @@ class BatchedNavEnv:
         self.rng = np.random.default_rng(seed)
         self.world = WorldBatch.empty(n)
         self.angles = self.config.bin_angles()
-        self.memory = ScanMemory(n, self.config.memory_steps, range_max=self.config.range_max)
+        self.memory = self.config.scan_memory(n)
         self.ranges = np.zeros((n, self.config.bins), np.float32)
         self.pose = np.zeros((n, 3), np.float32)
         self.velocity = np.zeros((n, 2), np.float32)
@@ -156,6 +180,11 @@ class BatchedNavEnv:
         self.group = np.zeros(n, np.int64)
         self.difficulty = np.zeros(n, np.int64)
         self.fixed_episodes: list[tuple] | None = None
+        self.shield = (
+            SafetyShield(np.concatenate([self.angles, MEMORY_ANGLES]), self.config.range_max, ShieldConfig())
+            if self.config.shield
+            else None
+        )
 
     # --- episodes ---------------------------------------------------------------------------------------
 
@@ -229,9 +258,18 @@ class BatchedNavEnv:
     # --- dynamics ---------------------------------------------------------------------------------------
 
     def command(self, actions: np.ndarray) -> np.ndarray:
-        """(N, 2) commanded (v, w) from actions in [-1, 1]^2; non-finite actions command a stop."""
+        """(N, 2) commanded (v, w) from actions in [-1, 1]^2 (through the shield when ``config.shield``);
+        non-finite actions command a stop."""
         a = np.where(np.isfinite(actions), np.clip(actions, -1.0, 1.0), np.array([-1.0, 0.0], np.float32))
-        return np.stack([(a[:, 0] + 1) / 2 * self.limits[:, 0], a[:, 1] * self.limits[:, 1]], -1).astype(np.float32)
+        command = np.stack([(a[:, 0] + 1) / 2 * self.limits[:, 0], a[:, 1] * self.limits[:, 1]], -1)
+        if self.shield is not None:
+            ring = self.memory.ring()
+            for i in range(self.n):
+                limits, velocity = self.limits[i].astype(np.float64), self.velocity[i].astype(np.float64)
+                proposed = within_window(tuple(command[i]), velocity, limits, self.config.dt)
+                scan = np.concatenate([self.ranges[i], ring[i]])
+                command[i] = self.shield.filter(proposed, scan, velocity, self.footprint[i], limits)
+        return command.astype(np.float32)
 
     def apply(self, command: np.ndarray) -> None:
         """Accelerate toward ``command`` (N, 2) within the limits and integrate one step."""

@@ -10,6 +10,8 @@ Safety rules (``docs/planner.md``): the scan must have 64 bins; +inf (free) and 
 range_max and -inf (too close) as range_min; an all-NaN scan (no perception) stops the robot and forgets
 the memory; a non-finite goal is an error; a footprint or limits outside the trained range are clamped for
 the network with a warning; the command always respects the robot's own limits and acceleration window.
+With a :class:`agninav.planner.shield.SafetyShield` (``shield=``), a command that could not stop short of the
+scan or the scan memory is replaced by the nearest one that can.
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ import math
 import numpy as np
 
 from agninav.errors import InputError
-from agninav.planner.env import EnvConfig
-from agninav.planner.memory import ScanMemory
+from agninav.planner.env import OBS, EnvConfig
+from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
+from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
 from agninav.scan import PLANNER_BINS
 
 log = logging.getLogger(__name__)
@@ -32,13 +35,19 @@ class LocalPlanner:
     """Base of the deployable planners; stateful (the scan memory).
 
     The memory integrates the ``velocity`` passed to each call over the control period ``config.dt``; call
-    :meth:`reset` when the robot is moved by hand or after a pause.
+    :meth:`reset` when the robot is moved by hand or after a pause. ``shield`` (a :class:`ShieldConfig`) turns
+    on the safety shield over the scan and the memory.
     """
 
-    def __init__(self, config: EnvConfig) -> None:
+    def __init__(self, config: EnvConfig, shield: ShieldConfig | None = None) -> None:
         self.config = config
-        self.memory = ScanMemory(1, config.memory_steps, range_max=config.range_max)
+        self.memory = config.scan_memory(1)
         self.angles = config.bin_angles()
+        self.shield = (
+            None
+            if shield is None
+            else SafetyShield(np.concatenate([self.angles, MEMORY_ANGLES]), config.range_max, shield)
+        )
         self._warned: set[str] = set()
         self._started = False
 
@@ -106,10 +115,11 @@ class LocalPlanner:
             self.reset()  # the memory cannot follow motion it does not hear about
             return 0.0, 0.0
         obs = self.observation(scan, goal, velocity, footprint, limits)
-        v, w = self.command(obs, np.asarray(footprint, dtype=np.float64), np.asarray(limits, dtype=np.float64))
-        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
-        v0, w0 = (float(x) for x in np.nan_to_num(np.asarray(velocity, dtype=np.float64)))
-        dt = self.config.dt
-        v = min(max(v, v0 - a_max * dt, 0.0), v0 + a_max * dt, v_max)
-        w = min(max(w, w0 - alpha_max * dt, -w_max), w0 + alpha_max * dt, w_max)
+        footprint = np.asarray(footprint, dtype=np.float64)
+        limits = np.asarray(limits, dtype=np.float64)
+        v, w = within_window(self.command(obs, footprint, limits), velocity, limits, self.config.dt)
+        if self.shield is not None:
+            scan_and_memory = np.concatenate([obs[OBS["scan"]], obs[OBS["memory"]]])
+            velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
+            v, w = self.shield.filter((v, w), scan_and_memory, velocity, footprint, limits)
         return v, w

@@ -1,10 +1,14 @@
 """A short egocentric scan memory: recent scan points carried along by odometry, binned all around.
 
 A forward camera sees ~80 deg; an obstacle that leaves the view while the robot turns is still there.
-The memory keeps the obstacle points of the last ``steps`` scans in the current base frame (x forward,
-y left, metres), moves them by the inverse of each control step's motion (integrated from (v, w), so a
+The memory keeps the obstacle points of the last ``steps`` keyframe scans in the current base frame (x
+forward, y left, metres), moves them by the inverse of each control step's motion (integrated from (v, w), so a
 deployed robot needs no odometry topic), and summarises them as 64 range bins over 360 deg: the nearest
-remembered point per bin, ``range_max`` where none. The same class serves the batched training world
+remembered point per bin, ``range_max`` where none. A scan becomes a new keyframe only after the robot has
+moved ``keyframe_m`` or turned ``keyframe_rad`` since the last one; otherwise it replaces the last one. At
+cruising speed every scan is a keyframe; a robot that creeps or waits keeps what it saw on the way in
+rather than forgetting it after ``steps`` control periods (a wide robot turning slowly beside a table leg
+it passed 30 s ago must still know the leg). The same class serves the batched training world
 and the deployed planner (N = 1), so both see the same input.
 """
 
@@ -77,21 +81,37 @@ class ScanMemory:
 
     Args:
         n: number of robots.
-        steps: scans kept (50 = 5 s at 10 Hz; 0 keeps nothing and the ring is all ``range_max``).
+        steps: keyframe scans kept (50 = 5 s at 10 Hz when moving; 0 keeps nothing and the ring is all
+            ``range_max``).
         beams: points per scan (the scan's bins).
         range_max: ranges at or beyond it are no obstacle, metres.
+        keyframe_m, keyframe_rad: motion since the last keyframe that makes a scan a new one, metres and
+            radians (0.05 m is one step at 0.5 m/s; 0.09 rad, 5 deg, about one memory bin).
     """
 
-    def __init__(self, n: int, steps: int, beams: int = PLANNER_BINS, range_max: float = 5.0) -> None:
+    def __init__(
+        self,
+        n: int,
+        steps: int,
+        beams: int = PLANNER_BINS,
+        range_max: float = 5.0,
+        keyframe_m: float = 0.05,
+        keyframe_rad: float = 0.09,
+    ) -> None:
         self.steps, self.beams, self.range_max = steps, beams, range_max
+        self.keyframe_m, self.keyframe_rad = keyframe_m, keyframe_rad
         self.x = np.zeros((n, steps * beams), np.float32)
         self.y = np.zeros((n, steps * beams), np.float32)
         self.valid = np.zeros((n, steps * beams), bool)
         self.slot = np.zeros(n, np.int64)
+        self.moved = np.full(n, np.inf)
+        """Distance (m) and turn (rad) since each robot's last keyframe."""
+        self.turned = np.full(n, np.inf)
 
     def clear(self, i: int | slice = slice(None)) -> None:
         """Forget everything robot ``i`` (default: every robot) remembers."""
         self.valid[i] = False
+        self.moved[i] = np.inf
 
     def move(self, forward: np.ndarray, left: np.ndarray, dyaw: np.ndarray) -> None:
         """Carry the points along a motion of each robot expressed in its previous base frame.
@@ -100,7 +120,10 @@ class ScanMemory:
             forward, left: (N,) translation of the base origin, metres.
             dyaw: (N,) change of heading, radians (counter-clockwise).
         """
-        _move(self.x, self.y, *(np.asarray(a, np.float64) for a in (forward, left, dyaw)))
+        forward, left, dyaw = (np.asarray(a, np.float64) for a in (forward, left, dyaw))
+        _move(self.x, self.y, forward, left, dyaw)
+        self.moved += np.hypot(forward, left)
+        self.turned += np.abs(dyaw)
 
     def move_by_velocity(self, v: np.ndarray, w: np.ndarray, dt: float) -> None:
         """:meth:`move` for a step of (v, w) held for ``dt`` seconds (midpoint unicycle, as the world)."""
@@ -108,7 +131,8 @@ class ScanMemory:
         self.move(v * dt * np.cos(half), v * dt * np.sin(half), w * dt)
 
     def add(self, ranges: np.ndarray, angles: np.ndarray, rows: np.ndarray | None = None) -> None:
-        """Remember the obstacle points of a new scan, overwriting each robot's oldest scan.
+        """Remember the obstacle points of a new scan: a new keyframe in place of the oldest, or, when the
+        robot has barely moved since its last keyframe, in place of that keyframe.
 
         Args:
             ranges: (N, beams) metres; non-finite or >= range_max is no obstacle.
@@ -119,6 +143,10 @@ class ScanMemory:
             return
         rows = np.arange(len(self.x)) if rows is None else np.asarray(rows)
         ranges = np.asarray(ranges)[rows]
+        keyframe = (self.moved[rows] >= self.keyframe_m) | (self.turned[rows] >= self.keyframe_rad)
+        self.slot[rows] = np.where(keyframe, self.slot[rows], (self.slot[rows] - 1) % self.steps)
+        self.moved[rows[keyframe]] = 0.0
+        self.turned[rows[keyframe]] = 0.0
         idx = self.slot[rows, None] * self.beams + np.arange(self.beams)[None, :]
         hit = np.isfinite(ranges) & (ranges < self.range_max)
         r = np.where(hit, ranges, 0.0)

@@ -48,6 +48,8 @@ class TrainArgs:
     low_lying: bool = False
     """Train in worlds with low-lying obstacles that the scan loses nearer than a blind range
     (:class:`agninav.planner.env.EnvConfig`)."""
+    shield: bool = False
+    """Train with the safety shield between the policy and the world, as it is deployed."""
     eval_every: int = 20_000
     eval_per_cell: int = 4
     """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
@@ -130,7 +132,7 @@ def train(args: TrainArgs) -> Path:
     """Train (or resume) a DRL-DCLP policy; returns the run folder."""
     run_dir = Path(args.out)
     run_dir.mkdir(parents=True, exist_ok=True)
-    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying)
+    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying, shield=args.shield)
     curriculum = Curriculum()
     if args.resume:
         state = json.loads((run_dir / "curriculum.json").read_text())

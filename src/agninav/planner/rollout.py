@@ -1,0 +1,75 @@
+"""Footprint-against-scan geometry shared by the DWA baseline and the safety shield.
+
+Everything here is in the robot's base frame at the moment of the scan (x forward, y left, REP-103):
+scan points are (x, y) in metres, a rollout is a set of future poses (x, y, yaw) of the base origin, and the
+footprint is the rectangle [-L2, L1] x [-W/2, W/2] around it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def scan_points(scan: np.ndarray, angles: np.ndarray, range_max: float) -> np.ndarray:
+    """(P, 2) obstacle points of a scan: the bins with a finite range below ``range_max``.
+
+    Args:
+        scan: (B,) ranges, metres (non-finite or >= range_max = no obstacle).
+        angles: (B,) bin-centre angles, radians.
+    """
+    scan = np.asarray(scan, dtype=np.float64)
+    angles = np.asarray(angles, dtype=np.float64)
+    hit = np.isfinite(scan) & (scan < range_max)
+    return np.stack([scan[hit] * np.cos(angles[hit]), scan[hit] * np.sin(angles[hit])], -1)
+
+
+def footprint_clearance(
+    points: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, footprint: tuple[float, float, float]
+) -> np.ndarray:
+    """Distance from the nearest point to the footprint rectangle at every pose, metres (0 = inside).
+
+    Args:
+        points: (P, 2) obstacle points.
+        x, y, yaw: poses of the base origin, any shape ``S`` (metres, radians).
+        footprint: (L1, L2, W/2) of the rectangle, metres (inflate it for a margin).
+
+    Returns:
+        Array of shape ``S``; +inf where there are no points.
+    """
+    if len(points) == 0:
+        return np.full(np.shape(x), np.inf)
+    l1, l2, half_w = footprint
+    dx = points[:, 0] - x[..., None]
+    dy = points[:, 1] - y[..., None]
+    c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
+    px, py = c * dx + s * dy, -s * dx + c * dy
+    outside_x = np.maximum(np.maximum(px - l1, -l2 - px), 0.0)
+    outside_y = np.maximum(np.abs(py) - half_w, 0.0)
+    return np.hypot(outside_x, outside_y).min(axis=-1)
+
+
+def constant_command_rollout(v: np.ndarray, w: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Exact unicycle poses (x, y, yaw), each (S, T), for commands (v, w) of shape (S,) held over times (T,) s."""
+    yaw = w[:, None] * t[None, :]
+    straight = np.abs(w) < 1e-6
+    safe_w = np.where(straight, 1.0, w)[:, None]
+    x = np.where(straight[:, None], v[:, None] * t, v[:, None] / safe_w * np.sin(yaw))
+    y = np.where(straight[:, None], 0.0, v[:, None] / safe_w * (1 - np.cos(yaw)))
+    return x, y, yaw
+
+
+def hold_then_brake_rollout(
+    v: np.ndarray, w: np.ndarray, a_max: float, alpha_max: float, hold_s: float, step_s: float, horizon_s: float
+) -> tuple[np.ndarray, ...]:
+    """Poses (x, y, yaw), each (S, T), when (v, w) of shape (S,) is held for ``hold_s`` and then braked to a
+    stop at the robot's accelerations ``a_max`` (m/s^2) and ``alpha_max`` (rad/s^2), sampled every ``step_s``
+    up to ``horizon_s`` (midpoint integration)."""
+    t = np.arange(1, max(1, round(horizon_s / step_s)) + 1) * step_s  # (T,)
+    braking = np.maximum(t - step_s - hold_s, 0.0)[None, :]  # at each interval's start: the faster speed
+    speed = np.maximum(v[:, None] - a_max * braking, 0.0)
+    turn = np.sign(w)[:, None] * np.maximum(np.abs(w)[:, None] - alpha_max * braking, 0.0)
+    yaw = np.cumsum(turn, axis=1) * step_s
+    mid_yaw = yaw - turn * step_s / 2
+    x = np.cumsum(speed * np.cos(mid_yaw), axis=1) * step_s
+    y = np.cumsum(speed * np.sin(mid_yaw), axis=1) * step_s
+    return x, y, yaw

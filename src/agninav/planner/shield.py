@@ -1,0 +1,118 @@
+"""A safety shield for a learned local planner: keep every command one that can still stop short of the scan.
+
+A command (v, w) is *safe* when holding it for the reaction time (two control periods) and then braking at
+the robot's own accelerations (a_max, alpha_max) keeps every obstacle point of the scan and the scan memory
+outside the footprint rectangle inflated by ``margin_m`` (:func:`agninav.planner.rollout.hold_then_brake_rollout`). The
+shield passes a safe command through unchanged; otherwise it returns the safe command of the acceleration
+window nearest to it (speeds normalised by the limits), and when none is safe, the hardest braking the
+window allows. DRL-DCLP alone learns to avoid collisions only as well as its reward taught it; the shield
+makes "never drive into what the scan shows" a rule, which is what a safety reviewer asks of a learned
+controller. It cannot see what perception missed.
+
+The margin shrinks to the current clearance (less 5 mm) when a point is already nearer than the margin, so
+a robot that is close to an obstacle may still turn or drive away from it instead of freezing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agninav.planner.rollout import footprint_clearance, hold_then_brake_rollout, scan_points
+
+
+def within_window(command: tuple[float, float], velocity, limits, dt: float) -> tuple[float, float]:
+    """``command`` (v, w) clipped to the limits and to what the accelerations reach from ``velocity`` in ``dt``
+    (forward speeds only: the camera sees ahead)."""
+    v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
+    v0, w0 = (float(x) for x in np.nan_to_num(np.asarray(velocity, dtype=np.float64)))
+    v, w = command
+    v = min(max(v, v0 - a_max * dt, 0.0), v0 + a_max * dt, v_max)
+    w = min(max(w, w0 - alpha_max * dt, -w_max), w0 + alpha_max * dt, w_max)
+    return v, w
+
+
+@dataclass(frozen=True)
+class ShieldConfig:
+    """Parameters of the check."""
+
+    margin_m: float = 0.03
+    """Inflation of the footprint rectangle on every side, metres."""
+    reaction_s: float = 0.2
+    """How long a command is held before the braking starts, s: the control period in which it is applied,
+    plus one more, since the next command comes from a scan up to a period old (two periods at 10 Hz)."""
+    dt: float = 0.1
+    """Control period (the acceleration window spans one), s."""
+    step_s: float = 0.05
+    """Time step of the braking rollout, s."""
+    horizon_s: float = 3.0
+    """Longest rollout, s; a robot that needs longer to stop is checked over this span only (beyond the scan's
+    5 m range a longer check would see nothing anyway)."""
+    v_samples: int = 7
+    w_samples: int = 15
+    """Grid of the acceleration window searched for a replacement command."""
+
+
+class SafetyShield:
+    """Command filter over a scan (see the module docstring).
+
+    Args:
+        bin_angles: (B,) bin-centre angles of the scan it is given, base frame, radians.
+        range_max: ranges at or beyond it are no obstacle, metres.
+    """
+
+    def __init__(self, bin_angles: np.ndarray, range_max: float = 5.0, config: ShieldConfig | None = None) -> None:
+        self.angles = np.asarray(bin_angles, dtype=np.float64)
+        self.range_max = range_max
+        self.config = config or ShieldConfig()
+        self.interventions = 0
+        """Commands replaced since construction (a diagnostic)."""
+
+    def _safe(self, v, w, points, footprint, limits, margin) -> np.ndarray:
+        c = self.config
+        a_max, alpha_max = float(limits[2]), float(limits[3])
+        stop_s = c.reaction_s + max(float(np.max(v)) / a_max, float(np.max(np.abs(w))) / alpha_max)
+        x, y, yaw = hold_then_brake_rollout(v, w, a_max, alpha_max, c.reaction_s, c.step_s, min(stop_s, c.horizon_s))
+        inflated = tuple(float(f) + margin for f in footprint)
+        return footprint_clearance(points, x, y, yaw, inflated).min(axis=1) > 0.0
+
+    def filter(
+        self,
+        command: tuple[float, float],
+        scan: np.ndarray,
+        velocity: np.ndarray,
+        footprint: np.ndarray,
+        limits: np.ndarray,
+    ) -> tuple[float, float]:
+        """The command to send instead of ``command``.
+
+        Args:
+            command: (v, w) proposed, inside the acceleration window of ``velocity``, m/s and rad/s.
+            scan: (B,) ranges at ``bin_angles``, metres (non-finite or >= range_max = no obstacle).
+            velocity: (2,) current (v, w).
+            footprint: (L1, L2, W/2), metres.
+            limits: (v_max, w_max, a_max, alpha_max).
+        """
+        c = self.config
+        points = scan_points(scan, self.angles, self.range_max)
+        if len(points) == 0:
+            return command
+        zero = np.zeros(1)
+        now = float(footprint_clearance(points, zero, zero, zero, tuple(float(f) for f in footprint))[0])
+        margin = min(c.margin_m, max(now - 0.005, 0.0))
+        v_c, w_c = command
+        if self._safe(np.array([v_c]), np.array([w_c]), points, footprint, limits, margin)[0]:
+            return command
+        self.interventions += 1
+        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
+        v0, w0 = float(velocity[0]), float(velocity[1])
+        vs = np.linspace(max(0.0, v0 - a_max * c.dt), min(v_max, max(v0 + a_max * c.dt, 0.0)), c.v_samples)
+        ws = np.linspace(max(-w_max, w0 - alpha_max * c.dt), min(w_max, w0 + alpha_max * c.dt), c.w_samples)
+        v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
+        safe = self._safe(v, w, points, footprint, limits, margin)
+        if not safe.any():
+            return float(vs[0]), float(np.clip(0.0, ws[0], ws[-1]))
+        gap = ((v - v_c) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
+        best = int(np.argmin(np.where(safe, gap, np.inf)))
+        return float(v[best]), float(w[best])

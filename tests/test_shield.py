@@ -1,0 +1,79 @@
+"""The safety shield and the footprint rollouts it shares with the DWA baseline."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agninav.planner.env import EnvConfig
+from agninav.planner.evaluate import fixed_episodes, run
+from agninav.planner.rollout import footprint_clearance, hold_then_brake_rollout
+from agninav.planner.shield import SafetyShield
+
+LIMITS = np.array([1.0, 2.0, 1.0, 4.0])  # v_max, w_max, a_max, alpha_max
+FOOTPRINT = np.array([0.2, 0.2, 0.15])  # L1, L2, W/2
+
+
+def _wall_ahead(angles: np.ndarray, distance: float) -> np.ndarray:
+    return np.where(np.abs(angles) < 0.6, distance / np.cos(angles), np.inf)
+
+
+def test_hold_then_brake_stops_at_the_kinematic_stopping_distance():
+    x, y, yaw = hold_then_brake_rollout(np.array([1.0, 0.0]), np.array([0.0, 2.0]), 1.0, 4.0, 0.1, 0.01, 2.0)
+    # 0.1 s at 1 m/s, then v^2 / (2 a) = 0.5 m of braking; the sampled form errs on the long side by one step.
+    assert 0.6 <= x[0, -1] <= 0.6 + 0.011 and np.allclose(y[0], 0.0) and np.allclose(yaw[0], 0.0)
+    # Turning on the spot: 0.1 s at 2 rad/s, then w^2 / (2 alpha) = 0.5 rad.
+    assert np.allclose(x[1], 0.0) and 0.7 <= yaw[1, -1] <= 0.7 + 0.021
+
+
+def test_footprint_clearance_is_the_distance_to_the_rectangle():
+    points = np.array([[0.5, 0.0], [0.0, -0.4]])
+    zero = np.zeros(1)
+    assert footprint_clearance(points, zero, zero, zero, (0.2, 0.2, 0.15))[0] == pytest.approx(0.25)
+    turned = footprint_clearance(points, zero, zero, np.full(1, np.pi / 2), (0.2, 0.2, 0.15))[0]
+    assert turned == pytest.approx(0.2)  # the long side now faces the point at y = -0.4
+    assert footprint_clearance(np.zeros((0, 2)), zero, zero, zero, (0.2, 0.2, 0.15))[0] == np.inf
+
+
+def test_the_shield_passes_safe_commands_and_brakes_before_a_wall():
+    config = EnvConfig(fov_deg=360.0)
+    angles = config.bin_angles()
+    shield = SafetyShield(angles, config.range_max)
+    open_space = np.full(64, np.inf)
+    assert shield.filter((0.8, 0.3), open_space, np.array([0.7, 0.2]), FOOTPRINT, LIMITS) == (0.8, 0.3)
+    far = _wall_ahead(angles, 3.0)
+    assert shield.filter((1.0, 0.0), far, np.array([1.0, 0.0]), FOOTPRINT, LIMITS) == (1.0, 0.0)
+    # 0.8 m ahead: holding 1 m/s and braking at 1 m/s^2 needs 0.6 m plus L1 = 0.2 m plus the margin.
+    near = _wall_ahead(angles, 0.8)
+    v, w = shield.filter((1.0, 0.0), near, np.array([1.0, 0.0]), FOOTPRINT, LIMITS)
+    assert v < 1.0 and shield.interventions == 1
+    x, y, yaw = hold_then_brake_rollout(np.array([v]), np.array([w]), 1.0, 4.0, 0.1, 0.05, 3.0)
+    points = np.stack([near * np.cos(angles), near * np.sin(angles)], -1)[np.isfinite(near)]
+    assert footprint_clearance(points, x, y, yaw, tuple(FOOTPRINT + 0.03)).min() > 0.0  # the replacement is safe
+
+
+def test_the_shield_brakes_hardest_when_nothing_is_safe_and_lets_a_close_robot_drive_away():
+    config = EnvConfig(fov_deg=360.0)
+    angles = config.bin_angles()
+    shield = SafetyShield(angles, config.range_max)
+    boxed_in = np.full(64, 0.25)  # a ring 5 cm outside the footprint's front: no command can stop in time
+    assert shield.filter((1.0, 0.0), boxed_in, np.array([1.0, 0.5]), FOOTPRINT, LIMITS) == pytest.approx((0.9, 0.1))
+    # A point 1 cm beside the robot, nearer than the margin: driving straight past it stays allowed.
+    side = np.full(64, np.inf)
+    side[np.argmin(np.abs(angles - np.pi / 2))] = 0.16 / np.sin(angles[np.argmin(np.abs(angles - np.pi / 2))])
+    assert shield.filter((0.5, 0.0), side, np.array([0.5, 0.0]), FOOTPRINT, LIMITS) == (0.5, 0.0)
+
+
+def test_the_shield_cuts_the_collisions_of_a_reckless_planner():
+    """Random commands in seeded worlds with a 360 deg scan: the shield must remove most of their collisions."""
+    config = EnvConfig(fov_deg=360.0)
+    episodes = fixed_episodes(3, seed=11, max_group=2, max_difficulty=1)
+
+    def reckless(seed: int):
+        rng = np.random.default_rng(seed)
+        return lambda obs: np.stack([rng.uniform(0.0, 1.0, len(obs)), rng.uniform(-0.5, 0.5, len(obs))], -1)
+
+    bare = run(reckless(0), episodes, config)
+    safe = run(reckless(0), episodes, EnvConfig(fov_deg=360.0, shield=True))
+    assert bare.rate("collision") >= 0.3, bare.table()
+    assert safe.rate("collision") <= bare.rate("collision") / 4, safe.table()
