@@ -49,7 +49,7 @@ def test_the_shield_passes_safe_commands_and_brakes_before_a_wall():
     assert v < 1.0 and shield.interventions == 1
     x, y, yaw = hold_then_brake_rollout(np.array([v]), np.array([w]), 1.0, 4.0, 0.1, 0.05, 3.0)
     points = np.stack([near * np.cos(angles), near * np.sin(angles)], -1)[np.isfinite(near)]
-    assert footprint_clearance(points, x, y, yaw, tuple(FOOTPRINT + 0.03)).min() > 0.0  # the replacement is safe
+    assert footprint_clearance(points, x, y, yaw, tuple(FOOTPRINT)).min() > 0.03  # the replacement is safe
 
 
 def test_the_shield_brakes_hardest_when_nothing_is_safe_and_lets_a_close_robot_drive_away():
@@ -62,6 +62,10 @@ def test_the_shield_brakes_hardest_when_nothing_is_safe_and_lets_a_close_robot_d
     side = np.full(64, np.inf)
     side[np.argmin(np.abs(angles - np.pi / 2))] = 0.16 / np.sin(angles[np.argmin(np.abs(angles - np.pi / 2))])
     assert shield.filter((0.5, 0.0), side, np.array([0.5, 0.0]), FOOTPRINT, LIMITS) == (0.5, 0.0)
+    # A remembered point inside the footprint (an artefact: the robot would have collided) does not freeze it.
+    inside = np.full(64, np.inf)
+    inside[np.argmin(np.abs(angles - 2.5))] = 0.1
+    assert shield.filter((0.5, 0.3), inside, np.array([0.5, 0.2]), FOOTPRINT, LIMITS) == (0.5, 0.3)
 
 
 def test_the_shield_cuts_the_collisions_of_a_reckless_planner():

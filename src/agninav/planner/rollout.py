@@ -23,29 +23,39 @@ def scan_points(scan: np.ndarray, angles: np.ndarray, range_max: float) -> np.nd
     return np.stack([scan[hit] * np.cos(angles[hit]), scan[hit] * np.sin(angles[hit])], -1)
 
 
-def footprint_clearance(
+def footprint_distances(
     points: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, footprint: tuple[float, float, float]
 ) -> np.ndarray:
-    """Distance from the nearest point to the footprint rectangle at every pose, metres (0 = inside).
+    """Signed distance from every point to the footprint rectangle at every pose, metres: the distance
+    outside, minus the depth (the distance to the nearest side) inside.
 
     Args:
         points: (P, 2) obstacle points.
         x, y, yaw: poses of the base origin, any shape ``S`` (metres, radians).
-        footprint: (L1, L2, W/2) of the rectangle, metres (inflate it for a margin).
+        footprint: (L1, L2, W/2) of the rectangle, metres.
 
     Returns:
-        Array of shape ``S``; +inf where there are no points.
+        Array of shape ``S + (P,)``.
     """
-    if len(points) == 0:
-        return np.full(np.shape(x), np.inf)
     l1, l2, half_w = footprint
-    dx = points[:, 0] - x[..., None]
-    dy = points[:, 1] - y[..., None]
+    dx = points[:, 0] - np.asarray(x)[..., None]
+    dy = points[:, 1] - np.asarray(y)[..., None]
     c, s = np.cos(yaw)[..., None], np.sin(yaw)[..., None]
     px, py = c * dx + s * dy, -s * dx + c * dy
-    outside_x = np.maximum(np.maximum(px - l1, -l2 - px), 0.0)
-    outside_y = np.maximum(np.abs(py) - half_w, 0.0)
-    return np.hypot(outside_x, outside_y).min(axis=-1)
+    beyond_x = np.maximum(px - l1, -l2 - px)  # > 0 in front of or behind the rectangle
+    beyond_y = np.abs(py) - half_w  # > 0 beside it
+    outside = np.hypot(np.maximum(beyond_x, 0.0), np.maximum(beyond_y, 0.0))
+    return np.where((beyond_x <= 0.0) & (beyond_y <= 0.0), np.maximum(beyond_x, beyond_y), outside)
+
+
+def footprint_clearance(
+    points: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, footprint: tuple[float, float, float]
+) -> np.ndarray:
+    """Signed distance of the nearest point to the footprint rectangle at every pose (shape of ``x``),
+    metres, <= 0 when a point is inside; +inf where there are no points (see :func:`footprint_distances`)."""
+    if len(points) == 0:
+        return np.full(np.shape(x), np.inf)
+    return footprint_distances(points, x, y, yaw, footprint).min(axis=-1)
 
 
 def constant_command_rollout(v: np.ndarray, w: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:

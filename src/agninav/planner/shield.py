@@ -2,15 +2,19 @@
 
 A command (v, w) is *safe* when holding it for the reaction time (two control periods) and then braking at
 the robot's own accelerations (a_max, alpha_max) keeps every obstacle point of the scan and the scan memory
-outside the footprint rectangle inflated by ``margin_m`` (:func:`agninav.planner.rollout.hold_then_brake_rollout`). The
-shield passes a safe command through unchanged; otherwise it returns the safe command of the acceleration
+farther than ``margin_m`` from the footprint rectangle (:func:`agninav.planner.rollout.hold_then_brake_rollout`).
+The shield passes a safe command through unchanged; otherwise it returns the safe command of the acceleration
 window nearest to it (speeds normalised by the limits), and when none is safe, the hardest braking the
 window allows. DRL-DCLP alone learns to avoid collisions only as well as its reward taught it; the shield
 makes "never drive into what the scan shows" a rule, which is what a safety reviewer asks of a learned
 controller. It cannot see what perception missed.
 
-The margin shrinks to the current clearance (less 5 mm) when a point is already nearer than the margin, so
-a robot that is close to an obstacle may still turn or drive away from it instead of freezing.
+A point already nearer than the margin gets half its current distance as its margin, so a robot close to
+an obstacle may still turn or drive away from it instead of freezing. A point inside the footprint now
+cannot be an obstacle where it reads (the robot would have collided): range noise, or a remembered point
+placed at its bin's centre angle (up to 2.8 deg off). Honouring it would freeze the robot and ignoring it
+would let noise hide a real obstacle just outside, so a command may not take the footprint deeper over it
+than ``inside_tolerance_m``; one that is more than ``artefact_depth_m`` inside is ignored.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agninav.planner.rollout import footprint_clearance, hold_then_brake_rollout, scan_points
+from agninav.planner.rollout import footprint_distances, hold_then_brake_rollout, scan_points
 
 
 def within_window(command: tuple[float, float], velocity, limits, dt: float) -> tuple[float, float]:
@@ -38,7 +42,11 @@ class ShieldConfig:
     """Parameters of the check."""
 
     margin_m: float = 0.03
-    """Inflation of the footprint rectangle on every side, metres."""
+    """Distance every point must keep from the footprint rectangle, metres."""
+    inside_tolerance_m: float = 0.002
+    """How much deeper over a point that is inside the footprint now a command may go, metres."""
+    artefact_depth_m: float = 0.05
+    """A point deeper inside than this is ignored, metres (no sensor noise explains it)."""
     reaction_s: float = 0.2
     """How long a command is held before the braking starts, s: the control period in which it is applied,
     plus one more, since the next command comes from a scan up to a period old (two periods at 10 Hz)."""
@@ -69,13 +77,12 @@ class SafetyShield:
         self.interventions = 0
         """Commands replaced since construction (a diagnostic)."""
 
-    def _safe(self, v, w, points, footprint, limits, margin) -> np.ndarray:
+    def _safe(self, v, w, points, footprint, limits, margins) -> np.ndarray:
         c = self.config
         a_max, alpha_max = float(limits[2]), float(limits[3])
         stop_s = c.reaction_s + max(float(np.max(v)) / a_max, float(np.max(np.abs(w))) / alpha_max)
         x, y, yaw = hold_then_brake_rollout(v, w, a_max, alpha_max, c.reaction_s, c.step_s, min(stop_s, c.horizon_s))
-        inflated = tuple(float(f) + margin for f in footprint)
-        return footprint_clearance(points, x, y, yaw, inflated).min(axis=1) > 0.0
+        return (footprint_distances(points, x, y, yaw, footprint) > margins).all(axis=(1, 2))
 
     def filter(
         self,
@@ -98,11 +105,15 @@ class SafetyShield:
         points = scan_points(scan, self.angles, self.range_max)
         if len(points) == 0:
             return command
-        zero = np.zeros(1)
-        now = float(footprint_clearance(points, zero, zero, zero, tuple(float(f) for f in footprint))[0])
-        margin = min(c.margin_m, max(now - 0.005, 0.0))
+        footprint = tuple(float(f) for f in footprint)
+        now = footprint_distances(points, 0.0, 0.0, 0.0, footprint)  # (P,)
+        margins = np.where(
+            now > 0.0,
+            np.minimum(c.margin_m, now / 2),
+            np.where(now >= -c.artefact_depth_m, now - c.inside_tolerance_m, -np.inf),
+        )
         v_c, w_c = command
-        if self._safe(np.array([v_c]), np.array([w_c]), points, footprint, limits, margin)[0]:
+        if self._safe(np.array([v_c]), np.array([w_c]), points, footprint, limits, margins)[0]:
             return command
         self.interventions += 1
         v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
@@ -110,7 +121,7 @@ class SafetyShield:
         vs = np.linspace(max(0.0, v0 - a_max * c.dt), min(v_max, max(v0 + a_max * c.dt, 0.0)), c.v_samples)
         ws = np.linspace(max(-w_max, w0 - alpha_max * c.dt), min(w_max, w0 + alpha_max * c.dt), c.w_samples)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
-        safe = self._safe(v, w, points, footprint, limits, margin)
+        safe = self._safe(v, w, points, footprint, limits, margins)
         if not safe.any():
             return float(vs[0]), float(np.clip(0.0, ws[0], ws[-1]))
         gap = ((v - v_c) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
