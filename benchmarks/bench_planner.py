@@ -74,8 +74,9 @@ def main() -> None:
         model = SAC.load(args.policy, device="cpu")
     planner = DclpPlanner(model, config)
     unshielded = DclpPlanner(model, config, shield=None)
-    shield = SafetyShield(np.concatenate([config.bin_angles(), MEMORY_ANGLES]), config.range_max)
-    wall = np.concatenate([np.full(64, 0.6), np.full(64, np.inf)])  # 0.6 m ahead: 1 m/s must be replaced
+    shield = SafetyShield(config.bin_angles(), config.range_max)
+    wall = np.full(64, 0.6)  # 0.6 m ahead: 1 m/s must be replaced
+    remembered = 3.0 * np.stack([np.cos(MEMORY_ANGLES), np.sin(MEMORY_ANGLES)], -1)  # a full memory ring at 3 m
     fast = (np.array([1.0, 0.0]), np.array([0.3, 0.3, 0.3]), np.array([1.0, 2.0, 1.0, 4.0]))
     dwa = DWAPlanner(config.bin_angles(), config.range_max)
     obs = BatchedNavEnv(1, config, seed=1).reset()[0]
@@ -98,7 +99,7 @@ def main() -> None:
         ),
         "DclpPlanner.act with the shield (command kept), ms": lambda: latency_ms(lambda: planner.act(*call)),
         "shield replacing a command (7 x 15 window), ms": lambda: latency_ms(
-            lambda: shield.filter((1.0, 0.0), wall, *fast), 100
+            lambda: shield.filter((1.0, 0.0), wall, *fast, remembered), 100
         ),
         "DWA act, ms": lambda: latency_ms(lambda: dwa.act(*call), 100),
     }

@@ -68,6 +68,19 @@ def test_the_shield_brakes_hardest_when_nothing_is_safe_and_lets_a_close_robot_d
     assert shield.filter((0.5, 0.3), inside, np.array([0.5, 0.2]), FOOTPRINT, LIMITS) == (0.5, 0.3)
 
 
+def test_the_shield_honours_remembered_points_where_they_are():
+    config = EnvConfig(fov_deg=80.0)
+    shield = SafetyShield(config.bin_angles(), config.range_max)
+    nothing_seen = np.full(64, np.inf)
+    wall_behind_the_view = np.array([[0.7, y] for y in np.linspace(-0.3, 0.3, 7)])
+    v, _ = shield.filter((1.0, 0.0), nothing_seen, np.array([1.0, 0.0]), FOOTPRINT, LIMITS, wall_behind_the_view)
+    assert v < 1.0
+    # 1 cm ahead of the front edge: turning away from it stays allowed, driving on does not.
+    ahead = np.array([[0.21, 0.145]])
+    assert shield.filter((0.0, 0.4), nothing_seen, np.zeros(2), FOOTPRINT, LIMITS, ahead) == (0.0, 0.4)
+    assert shield.filter((0.1, 0.0), nothing_seen, np.zeros(2), FOOTPRINT, LIMITS, ahead) != (0.1, 0.0)
+
+
 def test_the_shield_cuts_the_collisions_of_a_reckless_planner():
     """Random commands in seeded worlds with a 360 deg scan: the shield must remove most of their collisions."""
     config = EnvConfig(fov_deg=360.0)

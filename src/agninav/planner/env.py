@@ -29,7 +29,7 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 
-from agninav.planner.memory import MEMORY_ANGLES, ScanMemory
+from agninav.planner.memory import ScanMemory
 from agninav.planner.sampling import (
     A_RANGE,
     ALPHA_RANGE,
@@ -180,11 +180,7 @@ class BatchedNavEnv:
         self.group = np.zeros(n, np.int64)
         self.difficulty = np.zeros(n, np.int64)
         self.fixed_episodes: list[tuple] | None = None
-        self.shield = (
-            SafetyShield(np.concatenate([self.angles, MEMORY_ANGLES]), self.config.range_max, ShieldConfig())
-            if self.config.shield
-            else None
-        )
+        self.shield = SafetyShield(self.angles, self.config.range_max, ShieldConfig()) if self.config.shield else None
 
     # --- episodes ---------------------------------------------------------------------------------------
 
@@ -241,6 +237,7 @@ class BatchedNavEnv:
         else:
             self.ranges[rows] = ranges[rows]
         self.memory.add(ranges, self.angles, rows)
+        self.memory.clear_footprint(self.footprint)
 
     def goal_in_robot_frame(self) -> np.ndarray:
         """(N, 3) distance (m), sin and cos of the goal bearing relative to the heading."""
@@ -263,12 +260,13 @@ class BatchedNavEnv:
         a = np.where(np.isfinite(actions), np.clip(actions, -1.0, 1.0), np.array([-1.0, 0.0], np.float32))
         command = np.stack([(a[:, 0] + 1) / 2 * self.limits[:, 0], a[:, 1] * self.limits[:, 1]], -1)
         if self.shield is not None:
-            ring = self.memory.ring()
+            remembered = self.memory.nearest_points()
             for i in range(self.n):
                 limits, velocity = self.limits[i].astype(np.float64), self.velocity[i].astype(np.float64)
                 proposed = within_window(tuple(command[i]), velocity, limits, self.config.dt)
-                scan = np.concatenate([self.ranges[i], ring[i]])
-                command[i] = self.shield.filter(proposed, scan, velocity, self.footprint[i], limits)
+                command[i] = self.shield.filter(
+                    proposed, self.ranges[i], velocity, self.footprint[i], limits, remembered[i]
+                )
         return command.astype(np.float32)
 
     def apply(self, command: np.ndarray) -> None:

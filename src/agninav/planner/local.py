@@ -23,7 +23,6 @@ import numpy as np
 
 from agninav.errors import InputError
 from agninav.planner.env import OBS, EnvConfig
-from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
 from agninav.scan import PLANNER_BINS
@@ -43,11 +42,7 @@ class LocalPlanner:
         self.config = config
         self.memory = config.scan_memory(1)
         self.angles = config.bin_angles()
-        self.shield = (
-            None
-            if shield is None
-            else SafetyShield(np.concatenate([self.angles, MEMORY_ANGLES]), config.range_max, shield)
-        )
+        self.shield = None if shield is None else SafetyShield(self.angles, config.range_max, shield)
         self._warned: set[str] = set()
         self._started = False
 
@@ -91,6 +86,7 @@ class LocalPlanner:
             self.memory.move_by_velocity(measured[:1], measured[1:], c.dt)
         self._started = True
         self.memory.add(scan[None], self.angles)
+        self.memory.clear_footprint(fp[None])
         ring = self.memory.ring()[0]
         return np.concatenate(
             [scan, ring, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]
@@ -119,7 +115,7 @@ class LocalPlanner:
         limits = np.asarray(limits, dtype=np.float64)
         v, w = within_window(self.command(obs, footprint, limits), velocity, limits, self.config.dt)
         if self.shield is not None:
-            scan_and_memory = np.concatenate([obs[OBS["scan"]], obs[OBS["memory"]]])
             velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
-            v, w = self.shield.filter((v, w), scan_and_memory, velocity, footprint, limits)
+            remembered = self.memory.nearest_points()[0]
+            v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered)
         return v, w

@@ -4,7 +4,8 @@ A forward camera sees ~80 deg; an obstacle that leaves the view while the robot 
 The memory keeps the obstacle points of the last ``steps`` keyframe scans in the current base frame (x
 forward, y left, metres), moves them by the inverse of each control step's motion (integrated from (v, w), so a
 deployed robot needs no odometry topic), and summarises them as 64 range bins over 360 deg: the nearest
-remembered point per bin, ``range_max`` where none. A scan becomes a new keyframe only after the robot has
+remembered point per bin, ``range_max`` where none. A point the robot's footprint comes to cover is
+forgotten (:meth:`ScanMemory.clear_footprint`). A scan becomes a new keyframe only after the robot has
 moved ``keyframe_m`` or turned ``keyframe_rad`` since the last one; otherwise it replaces the last one. At
 cruising speed every scan is a keyframe; a robot that creeps or waits keeps what it saw on the way in
 rather than forgetting it after ``steps`` control periods (a wide robot turning slowly beside a table leg
@@ -44,7 +45,10 @@ def _atan2(y: float, x: float) -> float:
 
 
 @numba.njit(cache=True)
-def _bin_min(x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, out: np.ndarray) -> None:
+def _bin_min(
+    x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, out: np.ndarray, nearest: np.ndarray
+) -> None:
+    # out: (N, bins) nearest range per bin; nearest: (N, bins) index of that point, -1 where none.
     n, p = x.shape
     bins = out.shape[1]
     scale = bins / (2 * math.pi)
@@ -52,6 +56,7 @@ def _bin_min(x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, 
     for i in range(n):
         for b in range(bins):
             out[i, b] = r2_max
+            nearest[i, b] = -1
         for j in range(p):
             if not valid[i, j]:
                 continue
@@ -61,6 +66,7 @@ def _bin_min(x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, 
             b = min(int((_atan2(y[i, j], x[i, j]) + math.pi) * scale), bins - 1)
             if r2 < out[i, b]:
                 out[i, b] = r2
+                nearest[i, b] = j
         for b in range(bins):
             out[i, b] = math.sqrt(out[i, b])
 
@@ -155,8 +161,40 @@ class ScanMemory:
         self.valid[rows[:, None], idx] = hit
         self.slot[rows] = (self.slot[rows] + 1) % self.steps
 
+    def clear_footprint(self, footprint: np.ndarray) -> None:
+        """Forget the points inside each robot's footprint rectangle.
+
+        The robot stands there without touching anything, so such a point is a perception error carried
+        along (a range under-estimated when it was seen, met as the robot drove on). Kept, it would read as an
+        obstacle inside the robot, which the policy never met in training and the safety shield can only
+        honour by freezing the robot.
+
+        Args:
+            footprint: (N, 3) L1, L2, W/2 of each robot, metres (base frame: x forward, y left).
+        """
+        fp = np.asarray(footprint, np.float32).reshape(-1, 3)
+        inside = (self.x < fp[:, 0:1]) & (self.x > -fp[:, 1:2]) & (np.abs(self.y) < fp[:, 2:3])
+        self.valid &= ~inside
+
+    def _binned(self) -> tuple[np.ndarray, np.ndarray]:
+        ranges = np.empty((len(self.x), PLANNER_BINS), np.float32)
+        nearest = np.empty((len(self.x), PLANNER_BINS), np.int64)
+        _bin_min(self.x, self.y, self.valid, float(self.range_max), ranges, nearest)
+        return ranges, nearest
+
     def ring(self) -> np.ndarray:
         """(N, 64) nearest remembered obstacle per 360 deg bin (:data:`MEMORY_ANGLES`), metres."""
-        out = np.empty((len(self.x), PLANNER_BINS), np.float32)
-        _bin_min(self.x, self.y, self.valid, float(self.range_max), out)
-        return out
+        return self._binned()[0]
+
+    def nearest_points(self) -> list[np.ndarray]:
+        """Per robot, (P, 2) the points behind its ring, where they are (x forward, y left, metres).
+
+        The ring places each bin's nearest point at the bin's centre angle, up to half a bin (2.8 deg) from
+        where it was seen: beside a wide robot that is centimetres, enough to put a point outside the
+        footprint inside it. A check of the footprint against the memory (the safety shield) takes these.
+        """
+        points = []
+        for i, nearest in enumerate(self._binned()[1]):
+            nearest = nearest[nearest >= 0]
+            points.append(np.stack([self.x[i, nearest], self.y[i, nearest]], -1).astype(np.float64))
+        return points

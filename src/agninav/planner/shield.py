@@ -9,12 +9,13 @@ window allows. DRL-DCLP alone learns to avoid collisions only as well as its rew
 makes "never drive into what the scan shows" a rule, which is what a safety reviewer asks of a learned
 controller. It cannot see what perception missed.
 
+The memory's points are checked where they are (``remembered``), not at the centre angles of its ring.
 A point already nearer than the margin gets half its current distance as its margin, so a robot close to
 an obstacle may still turn or drive away from it instead of freezing. A point inside the footprint now
-cannot be an obstacle where it reads (the robot would have collided): range noise, or a remembered point
-placed at its bin's centre angle (up to 2.8 deg off). Honouring it would freeze the robot and ignoring it
-would let noise hide a real obstacle just outside, so a command may not take the footprint deeper over it
-than ``inside_tolerance_m``; one that is more than ``artefact_depth_m`` inside is ignored.
+cannot be an obstacle where it reads (the robot would have collided): range noise (the memory forgets such
+points itself). Honouring it would freeze the robot and ignoring it would let noise hide a real obstacle
+just outside, so a command may not take the footprint deeper over it than ``inside_tolerance_m``; one that
+is more than ``artefact_depth_m`` inside is ignored.
 """
 
 from __future__ import annotations
@@ -91,6 +92,7 @@ class SafetyShield:
         velocity: np.ndarray,
         footprint: np.ndarray,
         limits: np.ndarray,
+        remembered: np.ndarray | None = None,
     ) -> tuple[float, float]:
         """The command to send instead of ``command``.
 
@@ -100,9 +102,13 @@ class SafetyShield:
             velocity: (2,) current (v, w).
             footprint: (L1, L2, W/2), metres.
             limits: (v_max, w_max, a_max, alpha_max).
+            remembered: (P, 2) further obstacle points where they are, base frame, metres (the scan
+                memory's :meth:`~agninav.planner.memory.ScanMemory.nearest_points`).
         """
         c = self.config
         points = scan_points(scan, self.angles, self.range_max)
+        if remembered is not None:
+            points = np.concatenate([points, np.asarray(remembered, dtype=np.float64).reshape(-1, 2)])
         if len(points) == 0:
             return command
         footprint = tuple(float(f) for f in footprint)
