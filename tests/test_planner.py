@@ -14,6 +14,7 @@ from agninav.errors import InputError
 from agninav.planner.dwa import DWAPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
 from agninav.planner.evaluate import dwa_actions, fixed_episodes, run
+from agninav.planner.local import LocalPlanner
 from agninav.planner.memory import MEMORY_ANGLES, ScanMemory
 from agninav.planner.sampling import (
     A_RANGE,
@@ -258,6 +259,50 @@ def test_scan_memory_forgets_points_the_footprint_covers_and_gives_the_ring_poin
     expected = np.array([[r * math.cos(a), r * math.sin(a)] for r, a in zip([1.0, 2.0], [0.0, 0.3], strict=True)])
     np.testing.assert_allclose(points[0][np.argsort(np.hypot(*points[0].T))], expected, atol=1e-6)
     assert len(points[1]) == 3 and np.hypot(*points[1].T).min() == pytest.approx(0.5)
+
+
+def test_scan_memory_sees_through_what_a_new_scan_reads_farther_but_not_inside_the_blind_range():
+    memory = ScanMemory(1, steps=4, beams=4)
+    angles = np.array([-0.3, -0.1, 0.1, 0.3], np.float32)  # 0.2 rad bins over +-0.4 rad
+    memory.add(np.array([[1.0, 1.0, 0.4, 1.0]]), angles)  # an under-estimate at 1 m, a cable at 0.4 m
+    memory.move(np.array([0.1]), np.array([0.0]), np.array([0.0]))
+    far = np.array([[2.0, 1.0, 2.0, np.nan]])  # bin 1 reads 1 m again; bin 3 sees nothing (unknown)
+    memory.add(far, angles)
+    memory.clear_seen_through(far, angles, blind=0.5, margin=0.1)
+    points = np.hypot(memory.x, memory.y)[memory.valid]
+    # Bin 0's 0.9 m point is seen through; bin 1's 0.9 m point lies within the margin of its 1 m reading;
+    # the cable (0.3 m, inside the blind range) and bin 3's point (unknown now) stay.
+    assert sorted(np.round(points, 2)) == pytest.approx([0.3, 0.9, 0.9, 1.0, 2.0, 2.0])
+    memory.move(*(np.array([v]) for v in (0.0, 0.0, 0.6)))  # turn left 0.6 rad: only bin 3's point stays in view
+    memory.clear_seen_through(np.full((1, 4), -np.inf), angles, blind=0.0, margin=0.1)  # too close: sees nothing
+    assert memory.valid.sum() == 6
+    memory.clear_seen_through(np.full((1, 4), np.inf), angles, blind=0.0, margin=0.1)  # free: sees through it
+    points = np.hypot(memory.x, memory.y)[memory.valid]
+    assert sorted(np.round(points, 2)) == pytest.approx([0.3, 0.9, 1.0, 2.0, 2.0])
+
+
+def test_scan_memory_forgets_only_after_scans_in_a_row_see_through_a_point():
+    memory = ScanMemory(1, steps=4, beams=1)
+    angle, far, at = np.array([0.0], np.float32), np.array([[3.0]]), np.array([[1.05]])
+    memory.add(np.array([[1.0]]), angle)
+    for reading in (far, at, far, far):  # a reading at the point (within the margin) starts the count again
+        memory.clear_seen_through(reading, angle, blind=0.0, margin=0.1, scans=3)
+    assert memory.valid.sum() == 1
+    memory.clear_seen_through(far, angle, blind=0.0, margin=0.1, scans=3)
+    assert memory.valid.sum() == 0
+
+
+def test_deployed_memory_forgets_a_phantom_the_camera_sees_through_unless_told_not_to():
+    rings = {}
+    for see_through in (0.1, None):
+        planner = LocalPlanner(EnvConfig(view_blind_m=0.5, memory_see_through_m=see_through))
+        args = np.array([5.0, 0.0]), np.array([1.0, 0.0]), (0.2, 0.2, 0.2), (1.0, 1.0, 1.0, 1.0)
+        planner.observation(np.full(64, 1.0), *args)  # an under-estimate of the obstacle 3 m ahead
+        for step in range(1, planner.config.memory_see_through_scans + 1):  # 0.1 m on per scan: new keyframes
+            rings[see_through] = planner.observation(np.full(64, 3.0 - 0.1 * step), *args)[OBS["memory"]]
+    in_view = np.abs(MEMORY_ANGLES) < math.radians(30)
+    assert rings[0.1][in_view] == pytest.approx(2.7, abs=0.03)
+    assert rings[None][in_view] == pytest.approx(0.7, abs=0.03)
 
 
 def test_gymnasium_and_sb3_env_checkers_pass():

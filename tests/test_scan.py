@@ -19,6 +19,7 @@ from agninav.scan import (
     column_edges,
     columns_from_prediction,
     columns_to_laser_scan,
+    floor_blind_range,
     labels_to_laser_scan,
     planner_scan,
 )
@@ -117,6 +118,16 @@ def test_blind_depth_is_exposed_in_the_scan():
     blind = (0.9 - 0.3) * k.fy / (k.height - 1 - k.cy)
     assert np.nanmin(scan.blind_ranges) >= blind - 1e-6
     assert np.nanmax(scan.blind_ranges) <= blind / math.cos(cam.intrinsics.hfov / 2) + 1e-3
+
+
+def test_floor_blind_range_is_where_the_bottom_ray_meets_the_floor():
+    cam = small_camera(0.5, width=80, height=60, x_cam=0.1)
+    k = cam.intrinsics
+    below = math.atan((k.height - 0.5 - k.cy) / k.fy)  # the bottom edge of the lowest pixel row
+    assert floor_blind_range(cam) == pytest.approx(0.1 + 0.5 / math.tan(below))
+    tilted = small_camera(0.5, width=80, height=60, x_cam=0.1, pitch=0.1)
+    assert floor_blind_range(tilted) == pytest.approx(0.1 + 0.5 / math.tan(below + 0.1))
+    assert floor_blind_range(small_camera(0.5, pitch=-1.2)) == math.inf  # looking up: never meets the floor
 
 
 @given(ranges=st.lists(st.one_of(st.floats(0.2, 8.0), st.just(np.inf), st.just(np.nan)), min_size=64, max_size=700))

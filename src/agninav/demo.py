@@ -99,13 +99,13 @@ def closed_loop_demo(out: Path, seed: int = 0, max_steps: int = 500) -> list[str
     """One route per built-in robot through one held-out scene, driven by the built-in models."""
     from dataclasses import asdict
 
-    from agninav.evaluate.benchmark import GalleryPanel, camera_fov_deg, plot_gallery
+    from agninav.evaluate.benchmark import GalleryPanel, planner_config, plot_gallery
     from agninav.evaluate.closed_loop import TrialConfig, run_trial
     from agninav.evaluate.record import TrialRecorder
     from agninav.evaluate.routes import held_out_scene, plan_route
     from agninav.evaluate.sensing import NetworkScan
     from agninav.perception.predict import I2SPredictor
-    from agninav.planner.dclp import DclpPlanner
+    from agninav.planner.dclp import DclpPlanner, default_policy_path
     from agninav.sim.collision import CollisionWorld
     from agninav.sim.render import SceneRenderer
 
@@ -130,7 +130,8 @@ def closed_loop_demo(out: Path, seed: int = 0, max_steps: int = 500) -> list[str
     panels = []
     with SceneRenderer(*config.image_size, shadow_size=1024) as renderer:
         for profile, route in zip(profiles, routes, strict=True):
-            planner = DclpPlanner.default(camera_fov_deg(profile))
+            planner_cfg = planner_config(profile, config)
+            planner = DclpPlanner.load(default_policy_path(planner_cfg.fov_deg), planner_cfg)
             source = NetworkScan(predictor, rectify=profile.rectify_with_imu)
             bag = out / "bags" / profile.name
             with TrialRecorder(bag) as recorder:

@@ -96,6 +96,20 @@ def camera_fov(camera: CalibratedCamera) -> tuple[float, float]:
     return -math.atan((k.width - 0.5 - k.cx) / k.fx), math.atan((k.cx + 0.5) / k.fx)
 
 
+def floor_blind_range(camera: CalibratedCamera) -> float:
+    """Distance ahead of the base origin at which the camera's lowest image row meets the floor, metres.
+
+    Nearer than this a forward camera sees nothing lower than its bottom ray (a cable, a low box), so a
+    planner must not take the scan's silence there as free floor (the scan memory keeps what it saw). The
+    nominal mount's pitch counts (tilting down shortens it); +inf when the bottom ray never meets the floor.
+    """
+    k, mount = camera.intrinsics, camera.mount
+    below_horizon = math.atan((k.height - 0.5 - k.cy) / k.fy) + mount.pitch
+    if below_horizon <= 0.0:
+        return math.inf
+    return max(0.0, mount.x_cam + mount.z_cam / math.tan(below_horizon))
+
+
 def column_edges(camera: CalibratedCamera, n_columns: int) -> np.ndarray:
     """(n_columns + 1,) pixel-u edges of scan columns that split the image width evenly.
 

@@ -23,6 +23,7 @@ from collections import defaultdict
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from tqdm import tqdm
@@ -30,11 +31,14 @@ from tqdm import tqdm
 from agninav.atomic import atomic_output, atomic_write_bytes
 from agninav.config import BUILTIN_ROBOTS, Embodiment, RobotProfile, load_robot
 from agninav.errors import ConfigError
-from agninav.evaluate.closed_loop import ERROR_BIN_M, FaultConfig, TrialConfig, TrialResult, run_trial
+from agninav.evaluate.closed_loop import ERROR_BIN_M, FaultConfig, TrialConfig, TrialResult, run_trial, trial_camera
 from agninav.evaluate.motion import gait_of
 from agninav.evaluate.routes import Route, held_out_scene, trial_routes
 from agninav.evaluate.stats import bootstrap_interval
 from agninav.perception.evaluate import HAZARDS
+
+if TYPE_CHECKING:
+    from agninav.planner.env import EnvConfig
 
 log = logging.getLogger(__name__)
 
@@ -158,21 +162,18 @@ def _predictor(path: str, rule: str):
     return _CACHE[key]
 
 
-def _planner(kind: str, policy: str, fov_deg: float):
-    from agninav.planner.env import EnvConfig
-
-    key = ("planner", kind, policy, fov_deg)
+def _planner(kind: str, policy: str, config: EnvConfig):
+    key = ("planner", kind, policy, config)
     if key not in _CACHE:
         if kind == "dwa":
             from agninav.planner.dwa import DWALocalPlanner
 
-            _CACHE[key] = DWALocalPlanner(EnvConfig(fov_deg=fov_deg))
+            _CACHE[key] = DWALocalPlanner(config)
         else:
-            from agninav.planner.dclp import DEFAULT_SHIELD, DclpPlanner
+            from agninav.planner.dclp import DEFAULT_SHIELD, DclpPlanner, default_policy_path
 
             shield = None if kind == "dclp-unshielded" else DEFAULT_SHIELD
-            config = EnvConfig(fov_deg=fov_deg)
-            _CACHE[key] = DclpPlanner.load(policy, config, shield) if policy else DclpPlanner.default(fov_deg, shield)
+            _CACHE[key] = DclpPlanner.load(policy or default_policy_path(config.fov_deg), config, shield)
     return _CACHE[key]
 
 
@@ -195,6 +196,16 @@ def _scene(index: int, seed: int):
 def camera_fov_deg(profile: RobotProfile) -> float:
     """The camera's horizontal field of view, whole degrees (the planner's scan span)."""
     return float(round(math.degrees(profile.camera.intrinsics.hfov)))
+
+
+def planner_config(profile: RobotProfile, trial: TrialConfig, lidar: bool = False) -> EnvConfig:
+    """The planner's :class:`~agninav.planner.env.EnvConfig` for a robot: its camera's field of view and floor
+    blind range (none for the planar LiDAR, which sees everything at its height)."""
+    from agninav.planner.env import EnvConfig
+    from agninav.scan import floor_blind_range
+
+    blind = 0.0 if lidar else min(floor_blind_range(trial_camera(profile, trial)), EnvConfig.range_max)
+    return EnvConfig(fov_deg=camera_fov_deg(profile), view_blind_m=blind)
 
 
 def mismatched(profile: RobotProfile, kind: str) -> Embodiment:
@@ -236,7 +247,7 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
         _scene(item.route.scene_index, config.seed),
         _renderer(trial.image_size),
         source,
-        _planner(spec.planner, config.policy, fov),
+        _planner(spec.planner, config.policy, planner_config(profile, trial, lidar=spec.scan == "lidar")),
         method=item.method,
         config=trial,
         given=given,

@@ -75,6 +75,18 @@ class EnvConfig:
     memory_keyframe_deg: float = 5.0
     """Motion since the memory's last keyframe that makes a scan a new keyframe (0 and 0: every scan is one,
     a pure 5 s memory); below it a scan replaces the last keyframe, so a creeping robot forgets nothing."""
+    memory_see_through_m: float | None = 0.1
+    """A remembered point inside the scan's view, beyond the blind range, that a new scan reads more than this
+    farther than is forgotten (:meth:`ScanMemory.clear_seen_through`), metres; None keeps every point for
+    ``memory_steps`` keyframes. Without it the ring in view is the nearest of up to 50 scans, so a perception
+    network's under-estimates pile up into phantom obstacles in front of the robot."""
+    memory_see_through_scans: int = 3
+    """Scans in a row that must see through a remembered point before it is forgotten; a reading at the point
+    starts the count again, so an obstacle that perception misses now and then stays."""
+    view_blind_m: float = 0.0
+    """Range from the base origin inside which the scan may miss low obstacles (a forward camera does not see
+    the floor there: :func:`agninav.scan.floor_blind_range`), metres; the memory never sees through a point
+    nearer. With ``low_lying`` the training world uses each episode's blind range instead."""
     low_lying: bool = False
     """Worlds also hold low-lying obstacles, unseen nearer than the episode's blind range."""
     blind_range_m: tuple[float, float] = (0.3, 1.5)
@@ -102,6 +114,12 @@ class EnvConfig:
                 f"memory_keyframe_m = {self.memory_keyframe_m}, memory_keyframe_deg = {self.memory_keyframe_deg}: "
                 "must be >= 0"
             )
+        if self.memory_see_through_m is not None and not self.memory_see_through_m >= 0:
+            raise ValueError(f"memory_see_through_m = {self.memory_see_through_m}: must be >= 0 or None")
+        if self.memory_see_through_scans < 1:
+            raise ValueError(f"memory_see_through_scans = {self.memory_see_through_scans}: must be >= 1")
+        if not 0.0 <= self.view_blind_m <= self.range_max:
+            raise ValueError(f"view_blind_m = {self.view_blind_m}: must be in [0, range_max]")
         lo, hi = self.blind_range_m
         if not 0.0 <= lo <= hi <= self.range_max:
             raise ValueError(f"blind_range_m = {self.blind_range_m}: must satisfy 0 <= low <= high <= range_max")
@@ -238,6 +256,12 @@ class BatchedNavEnv:
             self.ranges[rows] = ranges[rows]
         self.memory.add(ranges, self.angles, rows)
         self.memory.clear_footprint(self.footprint)
+        if self.config.memory_see_through_m is not None:
+            blind = self.blind if self.config.low_lying else self.config.view_blind_m
+            c = self.config
+            self.memory.clear_seen_through(
+                self.ranges, self.angles, blind, c.memory_see_through_m, c.memory_see_through_scans
+            )
 
     def goal_in_robot_frame(self) -> np.ndarray:
         """(N, 3) distance (m), sin and cos of the goal bearing relative to the heading."""

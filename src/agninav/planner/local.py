@@ -66,7 +66,8 @@ class LocalPlanner:
         goal = np.asarray(goal, dtype=np.float64)
         if goal.shape != (2,) or not np.isfinite(goal).all():
             raise InputError(f"goal = {goal.tolist()}: must be a finite (x, y) in the base frame, metres")
-        scan = np.where(np.isnan(scan) | (scan == np.inf), c.range_max, np.where(scan == -np.inf, c.range_min, scan))
+        seen = ~np.isnan(scan)
+        scan = np.where(~seen | (scan == np.inf), c.range_max, np.where(scan == -np.inf, c.range_min, scan))
         scan = np.clip(scan, c.range_min, c.range_max)
         fp = np.asarray(footprint, dtype=np.float64)
         fp_net = np.clip(fp, MIN_SIDE_M / 4, MAX_SIDE_M)
@@ -87,6 +88,10 @@ class LocalPlanner:
         self._started = True
         self.memory.add(scan[None], self.angles)
         self.memory.clear_footprint(fp[None])
+        if c.memory_see_through_m is not None:
+            self.memory.clear_seen_through(
+                scan[None], self.angles, c.view_blind_m, c.memory_see_through_m, c.memory_see_through_scans, seen[None]
+            )
         ring = self.memory.ring()[0]
         return np.concatenate(
             [scan, ring, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]

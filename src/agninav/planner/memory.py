@@ -5,7 +5,9 @@ The memory keeps the obstacle points of the last ``steps`` keyframe scans in the
 forward, y left, metres), moves them by the inverse of each control step's motion (integrated from (v, w), so a
 deployed robot needs no odometry topic), and summarises them as 64 range bins over 360 deg: the nearest
 remembered point per bin, ``range_max`` where none. A point the robot's footprint comes to cover is
-forgotten (:meth:`ScanMemory.clear_footprint`). A scan becomes a new keyframe only after the robot has
+forgotten (:meth:`ScanMemory.clear_footprint`), and so is one that a new scan sees through
+(:meth:`ScanMemory.clear_seen_through`: inside the scan's view, beyond its blind range, nearer than the new
+reading). A scan becomes a new keyframe only after the robot has
 moved ``keyframe_m`` or turned ``keyframe_rad`` since the last one; otherwise it replaces the last one. At
 cruising speed every scan is a keyframe; a robot that creeps or waits keeps what it saw on the way in
 rather than forgetting it after ``steps`` control periods (a wide robot turning slowly beside a table leg
@@ -72,6 +74,44 @@ def _bin_min(
 
 
 @numba.njit(cache=True)
+def _see_through(
+    x: np.ndarray,
+    y: np.ndarray,
+    valid: np.ndarray,
+    misses: np.ndarray,
+    ranges: np.ndarray,
+    seen: np.ndarray,
+    angle_min: float,
+    increment: float,
+    blind: np.ndarray,
+    margin: float,
+    scans: int,
+) -> None:
+    # Per robot i and point j beyond blind[i] in scan bin b's sector: a reading within ``margin`` of the point
+    # confirms it (misses = 0), one more than ``margin`` farther is a miss; ``scans`` misses in a row forget it.
+    n, p = x.shape
+    bins = ranges.shape[1]
+    for i in range(n):
+        b2 = blind[i] * blind[i]
+        for j in range(p):
+            if not valid[i, j]:
+                continue
+            r2 = x[i, j] * x[i, j] + y[i, j] * y[i, j]
+            if r2 <= b2:
+                continue
+            b = math.floor((_atan2(y[i, j], x[i, j]) - angle_min) / increment)
+            if b < 0 or b >= bins or not seen[i, b]:
+                continue
+            r = math.sqrt(r2)
+            if r < ranges[i, b] - margin:
+                misses[i, j] += 1
+                if misses[i, j] >= scans:
+                    valid[i, j] = False
+            elif r <= ranges[i, b] + margin:
+                misses[i, j] = 0
+
+
+@numba.njit(cache=True)
 def _move(x: np.ndarray, y: np.ndarray, forward, left, dyaw) -> None:
     # In place: the memory holds N x steps x 64 points and moves every control step.
     for i in range(x.shape[0]):
@@ -109,6 +149,8 @@ class ScanMemory:
         self.x = np.zeros((n, steps * beams), np.float32)
         self.y = np.zeros((n, steps * beams), np.float32)
         self.valid = np.zeros((n, steps * beams), bool)
+        self.misses = np.zeros((n, steps * beams), np.int16)
+        """Scans in a row that saw through each point (:meth:`clear_seen_through`)."""
         self.slot = np.zeros(n, np.int64)
         self.moved = np.full(n, np.inf)
         """Distance (m) and turn (rad) since each robot's last keyframe."""
@@ -159,6 +201,7 @@ class ScanMemory:
         self.x[rows[:, None], idx] = r * np.cos(angles)[None, :]
         self.y[rows[:, None], idx] = r * np.sin(angles)[None, :]
         self.valid[rows[:, None], idx] = hit
+        self.misses[rows[:, None], idx] = 0
         self.slot[rows] = (self.slot[rows] + 1) % self.steps
 
     def clear_footprint(self, footprint: np.ndarray) -> None:
@@ -175,6 +218,58 @@ class ScanMemory:
         fp = np.asarray(footprint, np.float32).reshape(-1, 3)
         inside = (self.x < fp[:, 0:1]) & (self.x > -fp[:, 1:2]) & (np.abs(self.y) < fp[:, 2:3])
         self.valid &= ~inside
+
+    def clear_seen_through(
+        self,
+        ranges: np.ndarray,
+        angles: np.ndarray,
+        blind: np.ndarray,
+        margin: float,
+        scans: int = 1,
+        seen: np.ndarray | None = None,
+    ) -> None:
+        """Forget the points that ``scans`` new scans in a row see through.
+
+        A point inside the sector of a scan bin (each bin the nearest return over its sector, as
+        :func:`agninav.scan.planner_scan` makes them) that is farther than the blind range but more than
+        ``margin`` nearer than the bin's reading is not there any more, or never was: a perception network's
+        under-estimate, kept because every bin of the ring is the nearest of up to 50 scans. A reading within
+        ``margin`` of the point confirms it and starts its count again, so a real obstacle that the network
+        misses now and then stays. Nearer than the blind range the camera does not see the floor, so a
+        low-lying obstacle it saw earlier must stay.
+
+        Args:
+            ranges: (N, beams) the new scan, metres; ``range_max`` and +inf read as free to the end of the
+                range, -inf (too close) and NaN (unknown) see through nothing.
+            angles: (beams,) uniformly spaced bin-centre angles in the base frame, radians.
+            blind: (N,) or scalar blind range of each robot's scan from the base origin, metres.
+            margin: how much nearer than the reading a point must be to be forgotten, metres (the scan's
+                noise: a real obstacle read a little farther now must stay).
+            scans: scans in a row that must see through a point before it is forgotten (1: the first).
+            seen: (N, beams) bins that observed something (obstacle or free); others (unknown) clear nothing.
+        """
+        if scans < 1:
+            raise ValueError(f"scans = {scans}: must be >= 1")
+        ranges = np.asarray(ranges, np.float32).reshape(len(self.x), -1)
+        angles = np.asarray(angles, np.float64)
+        increment = float(angles[1] - angles[0]) if len(angles) > 1 else 2 * math.pi
+        seen = ~np.isnan(ranges) if seen is None else np.asarray(seen, bool).reshape(ranges.shape)
+        blind = np.broadcast_to(np.asarray(blind, np.float64), (len(self.x),)).copy()
+        # REP-117: +inf is free to range_max, -inf too close to see through anything.
+        ranges = np.minimum(np.where(np.isnan(ranges) | (ranges == -np.inf), 0.0, ranges), self.range_max)
+        _see_through(
+            self.x,
+            self.y,
+            self.valid,
+            self.misses,
+            ranges.astype(np.float32),
+            seen,
+            float(angles[0] - increment / 2),
+            increment,
+            blind,
+            float(margin),
+            int(scans),
+        )
 
     def _binned(self) -> tuple[np.ndarray, np.ndarray]:
         ranges = np.empty((len(self.x), PLANNER_BINS), np.float32)
