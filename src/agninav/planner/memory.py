@@ -91,23 +91,30 @@ def _see_through(
     # confirms it (misses = 0), one more than ``margin`` farther is a miss; ``scans`` misses in a row forget it.
     n, p = x.shape
     bins = ranges.shape[1]
+    half = max(-angle_min, angle_min + bins * increment)  # widest side of the view
+    narrow = half < math.pi / 2
+    tan_half = math.tan(half) if narrow else 0.0
     for i in range(n):
         b2 = blind[i] * blind[i]
         for j in range(p):
             if not valid[i, j]:
                 continue
-            r2 = x[i, j] * x[i, j] + y[i, j] * y[i, j]
+            px, py = x[i, j], y[i, j]
+            if narrow and (px <= 0.0 or abs(py) > px * tan_half):
+                continue  # out of view; cheaper than the angle, and most remembered points are
+            r2 = px * px + py * py
             if r2 <= b2:
                 continue
-            b = math.floor((_atan2(y[i, j], x[i, j]) - angle_min) / increment)
+            b = math.floor((_atan2(py, px) - angle_min) / increment)
             if b < 0 or b >= bins or not seen[i, b]:
                 continue
-            r = math.sqrt(r2)
-            if r < ranges[i, b] - margin:
+            near = ranges[i, b] - margin
+            far = ranges[i, b] + margin
+            if near > 0.0 and r2 < near * near:
                 misses[i, j] += 1
                 if misses[i, j] >= scans:
                     valid[i, j] = False
-            elif r <= ranges[i, b] + margin:
+            elif r2 <= far * far:
                 misses[i, j] = 0
 
 
