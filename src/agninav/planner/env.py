@@ -238,29 +238,33 @@ class BatchedNavEnv:
 
     # --- observation ------------------------------------------------------------------------------------
 
-    def scan(self) -> np.ndarray:
-        """(N, 64) ranges in metres, noisy, clipped to [range_min, range_max]."""
+    def scan(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """(N, 64) ranges in metres (only ``rows``' rays are cast, the other rows are range_max), noisy,
+        clipped to [range_min, range_max]."""
         c = self.config
-        world_angles = self.pose[:, 2:3] + self.angles[None, :]
-        ranges = ray_cast(self.world, self.pose[:, :2], world_angles, c.range_max, self.blind if c.low_lying else None)
-        if c.range_noise_m > 0:
+        world, index = (self.world, slice(None)) if rows is None else (self.world.take(rows), rows)
+        world_angles = self.pose[index, 2:3] + self.angles[None, :]
+        blind = self.blind[index] if c.low_lying else None
+        ranges = np.full((self.n, c.bins), c.range_max, np.float32)
+        ranges[index] = ray_cast(world, self.pose[index, :2], world_angles, c.range_max, blind)
+        if c.range_noise_m > 0:  # drawn for every row, so the noise stream does not depend on who resets
             ranges = ranges + self.rng.normal(0.0, c.range_noise_m, ranges.shape).astype(np.float32)
         return np.clip(ranges, c.range_min, c.range_max)
 
     def sense(self, rows: np.ndarray | None = None) -> None:
         """Take a new scan (of every robot, or only ``rows``) and remember its points."""
-        ranges = self.scan()
+        ranges = self.scan(rows)
         if rows is None:
             self.ranges = ranges
         else:
             self.ranges[rows] = ranges[rows]
         self.memory.add(ranges, self.angles, rows)
-        self.memory.clear_footprint(self.footprint)
-        if self.config.memory_see_through_m is not None:
-            blind = self.blind if self.config.low_lying else self.config.view_blind_m
-            c = self.config
+        self.memory.clear_footprint(self.footprint, rows)
+        c = self.config
+        if c.memory_see_through_m is not None:
+            blind = self.blind if c.low_lying else c.view_blind_m
             self.memory.clear_seen_through(
-                self.ranges, self.angles, blind, c.memory_see_through_m, c.memory_see_through_scans
+                self.ranges, self.angles, blind, c.memory_see_through_m, c.memory_see_through_scans, rows=rows
             )
 
     def goal_in_robot_frame(self) -> np.ndarray:

@@ -86,15 +86,16 @@ def _see_through(
     blind: np.ndarray,
     margin: float,
     scans: int,
+    rows: np.ndarray,
 ) -> None:
     # Per robot i and point j beyond blind[i] in scan bin b's sector: a reading within ``margin`` of the point
     # confirms it (misses = 0), one more than ``margin`` farther is a miss; ``scans`` misses in a row forget it.
-    n, p = x.shape
+    p = x.shape[1]
     bins = ranges.shape[1]
     half = max(-angle_min, angle_min + bins * increment)  # widest side of the view
     narrow = half < math.pi / 2
     tan_half = math.tan(half) if narrow else 0.0
-    for i in range(n):
+    for i in rows:
         b2 = blind[i] * blind[i]
         for j in range(p):
             if not valid[i, j]:
@@ -211,7 +212,7 @@ class ScanMemory:
         self.misses[rows[:, None], idx] = 0
         self.slot[rows] = (self.slot[rows] + 1) % self.steps
 
-    def clear_footprint(self, footprint: np.ndarray) -> None:
+    def clear_footprint(self, footprint: np.ndarray, rows: np.ndarray | None = None) -> None:
         """Forget the points inside each robot's footprint rectangle.
 
         The robot stands there without touching anything, so such a point is a perception error carried
@@ -221,10 +222,13 @@ class ScanMemory:
 
         Args:
             footprint: (N, 3) L1, L2, W/2 of each robot, metres (base frame: x forward, y left).
+            rows: only these robots (default: all).
         """
-        fp = np.asarray(footprint, np.float32).reshape(-1, 3)
-        inside = (self.x < fp[:, 0:1]) & (self.x > -fp[:, 1:2]) & (np.abs(self.y) < fp[:, 2:3])
-        self.valid &= ~inside
+        rows = np.arange(len(self.x)) if rows is None else np.asarray(rows)
+        fp = np.asarray(footprint, np.float32).reshape(-1, 3)[rows]
+        x, y = self.x[rows], self.y[rows]
+        inside = (x < fp[:, 0:1]) & (x > -fp[:, 1:2]) & (np.abs(y) < fp[:, 2:3])
+        self.valid[rows] &= ~inside
 
     def clear_seen_through(
         self,
@@ -234,6 +238,7 @@ class ScanMemory:
         margin: float,
         scans: int = 1,
         seen: np.ndarray | None = None,
+        rows: np.ndarray | None = None,
     ) -> None:
         """Forget the points that ``scans`` new scans in a row see through.
 
@@ -254,6 +259,7 @@ class ScanMemory:
                 noise: a real obstacle read a little farther now must stay).
             scans: scans in a row that must see through a point before it is forgotten (1: the first).
             seen: (N, beams) bins that observed something (obstacle or free); others (unknown) clear nothing.
+            rows: only these robots take the scan (default: all; each robot's count must see each scan once).
         """
         if scans < 1:
             raise ValueError(f"scans = {scans}: must be >= 1")
@@ -276,6 +282,7 @@ class ScanMemory:
             blind,
             float(margin),
             int(scans),
+            np.arange(len(self.x)) if rows is None else np.asarray(rows, np.int64),
         )
 
     def _binned(self) -> tuple[np.ndarray, np.ndarray]:

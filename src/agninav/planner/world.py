@@ -52,6 +52,12 @@ class WorldBatch:
             np.zeros((n, MAX_RECTS), bool),
         )
 
+    def take(self, rows: np.ndarray) -> WorldBatch:
+        """The worlds ``rows`` as a batch of their own (copies)."""
+        return WorldBatch(
+            self.rects[rows], self.rect_valid[rows], self.circles[rows], self.circle_valid[rows], self.rect_low[rows]
+        )
+
     def set_world(self, i: int, rects: list[tuple], circles: list[tuple], low: list[bool] | None = None) -> None:
         """Replace world i's obstacles; ``low`` flags the low-lying rectangles (default: none).
 
