@@ -199,13 +199,14 @@ def camera_fov_deg(profile: RobotProfile) -> float:
 
 
 def planner_config(profile: RobotProfile, trial: TrialConfig, lidar: bool = False) -> EnvConfig:
-    """The planner's :class:`~agninav.planner.env.EnvConfig` for a robot: its camera's field of view and floor
-    blind range (none for the planar LiDAR, which sees everything at its height)."""
-    from agninav.planner.env import EnvConfig
+    """The deployed planner's :class:`~agninav.planner.env.EnvConfig` for a robot: its camera's field of view,
+    the scan memory's see-through rule and the camera's floor blind range (none for the planar LiDAR, which
+    sees everything at its height)."""
+    from agninav.planner.env import SEE_THROUGH_M, EnvConfig
     from agninav.scan import floor_blind_range
 
     blind = 0.0 if lidar else min(floor_blind_range(trial_camera(profile, trial)), EnvConfig.range_max)
-    return EnvConfig(fov_deg=camera_fov_deg(profile), view_blind_m=blind)
+    return EnvConfig(fov_deg=camera_fov_deg(profile), memory_see_through_m=SEE_THROUGH_M, view_blind_m=blind)
 
 
 def mismatched(profile: RobotProfile, kind: str) -> Embodiment:

@@ -57,6 +57,10 @@ OBS_SIZE = 140
 _WORLD_TRIES = 50
 
 
+SEE_THROUGH_M = 0.1
+"""``EnvConfig.memory_see_through_m`` of a planner deployed behind a camera, metres."""
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """Options of the training world."""
@@ -75,11 +79,14 @@ class EnvConfig:
     memory_keyframe_deg: float = 5.0
     """Motion since the memory's last keyframe that makes a scan a new keyframe (0 and 0: every scan is one,
     a pure 5 s memory); below it a scan replaces the last keyframe, so a creeping robot forgets nothing."""
-    memory_see_through_m: float | None = 0.1
-    """A remembered point inside the scan's view, beyond the blind range, that a new scan reads more than this
-    farther than is forgotten (:meth:`ScanMemory.clear_seen_through`), metres; None keeps every point for
-    ``memory_steps`` keyframes. Without it the ring in view is the nearest of up to 50 scans, so a perception
-    network's under-estimates pile up into phantom obstacles in front of the robot."""
+    memory_see_through_m: float | None = None
+    """A remembered point inside the scan's view, beyond the blind range, that ``memory_see_through_scans``
+    scans in a row read more than this farther is forgotten (:meth:`ScanMemory.clear_seen_through`), metres;
+    None keeps every point for ``memory_steps`` keyframes. Deployed behind a camera, 0.1
+    (:data:`SEE_THROUGH_M`, :func:`agninav.evaluate.benchmark.planner_config`): otherwise the ring in view is the
+    nearest of up to 50 scans, and a perception network's under-estimates pile up into phantom obstacles in
+    front of the robot. Off in the training world: its scan casts one ray per bin, not the nearest return over
+    the bin's sector that the rule assumes, so a thin cable a ray passes beside would be forgotten."""
     memory_see_through_scans: int = 3
     """Scans in a row that must see through a remembered point before it is forgotten; a reading at the point
     starts the count again, so an obstacle that perception misses now and then stays."""
