@@ -1,10 +1,10 @@
-data: runs/synth-24k-168
-out: runs/i2s-tiny-geo-24k
+data: runs/synth-32k-168
+out: runs/i2s-stage3
 preset: tiny-geo
 config_file: ''
 epochs: 3
 batch_size: 32
-seed: 1
+seed: 2
 curriculum: progressive
 backbone_lr: 0.0001
 head_lr: 0.0005
@@ -15,4 +15,4 @@ labels: colmin
 limit_frames: 0
 workers: 0
 resume: false
-init_from: runs/i2s-tiny-geo
+init_from: default  # the stage-2 built-in model (commit efb0fcc)
