@@ -5,9 +5,9 @@ The memory keeps the obstacle points of the last ``steps`` keyframe scans in the
 forward, y left, metres), moves them by the inverse of each control step's motion (integrated from (v, w), so a
 deployed robot needs no odometry topic), and summarises them as 64 range bins over 360 deg: the nearest
 remembered point per bin, ``range_max`` where none. A point the robot's footprint comes to cover is
-forgotten (:meth:`ScanMemory.clear_footprint`), and so is one that a new scan sees through
-(:meth:`ScanMemory.clear_seen_through`: inside the scan's view, beyond its blind range, nearer than the new
-reading). A scan becomes a new keyframe only after the robot has
+forgotten (:meth:`ScanMemory.clear_footprint`), and, where the caller asks (a deployed planner), one that
+new scans see through (:meth:`ScanMemory.clear_seen_through`: inside the scan's view, beyond its blind range,
+nearer than the new readings). A scan becomes a new keyframe only after the robot has
 moved ``keyframe_m`` or turned ``keyframe_rad`` since the last one; otherwise it replaces the last one. At
 cruising speed every scan is a keyframe; a robot that creeps or waits keeps what it saw on the way in
 rather than forgetting it after ``steps`` control periods (a wide robot turning slowly beside a table leg
@@ -224,7 +224,7 @@ class ScanMemory:
             footprint: (N, 3) L1, L2, W/2 of each robot, metres (base frame: x forward, y left).
             rows: only these robots (default: all).
         """
-        rows = np.arange(len(self.x)) if rows is None else np.asarray(rows)
+        rows = slice(None) if rows is None else np.asarray(rows)  # a slice: no copies of the whole memory
         fp = np.asarray(footprint, np.float32).reshape(-1, 3)[rows]
         x, y = self.x[rows], self.y[rows]
         inside = (x < fp[:, 0:1]) & (x > -fp[:, 1:2]) & (np.abs(y) < fp[:, 2:3])
