@@ -194,6 +194,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         return 0
     from agninav.planner.env import EnvConfig
     from agninav.planner.evaluate import dwa_actions, fixed_episodes, plot_trajectories, run, sac_actions
+    from agninav.planner.subgoal import SubgoalConfig
 
     config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying, shield=args.shield)
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
@@ -210,10 +211,12 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         planners["DWA"] = dwa_actions(config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    subgoal = SubgoalConfig() if args.subgoal else None
     for name, planner in planners.items():
-        result = run(planner, episodes, config)
+        result = run(planner, episodes, config, subgoal)
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
+        world += ", memory subgoals" if args.subgoal else ""
         print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg{world}, seed {args.seed})\n\n{table}\n")
         (out / f"{name.lower()}.md").write_text(table + "\n")
         plot_trajectories(out / f"{name.lower()}_trajectories.png", result, episodes, config, title=name)
@@ -633,6 +636,12 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--per-cell", type=int, default=10, help="episodes per (size group, difficulty) (default 10)")
     pe.add_argument("--seed", type=int, default=12345, help="test-set seed (default 12345)")
     pe.add_argument("--out", default="runs/planner-eval", metavar="DIR", help="where tables and pictures go")
+    pe.add_argument(
+        "--subgoal",
+        action="store_true",
+        help="steer toward subgoals over the scan memory where the straight line to the goal is blocked, as "
+        "the deployed planner does (agninav.planner.subgoal)",
+    )
     for world_options in (pt, pe):
         world_options.add_argument(
             "--low-lying",

@@ -57,6 +57,8 @@ class MethodSpec:
     """For a depth network: ``colmin`` or ``centerrow``."""
     mismatch: str = ""
     """Configuration-mismatch control: ``h_max`` or ``footprint`` of another robot given to a correct robot."""
+    subgoal: bool = True
+    """The planner steers toward subgoals over its scan memory (:mod:`agninav.planner.subgoal`)."""
     about: str = ""
 
 
@@ -71,6 +73,9 @@ METHODS = {
     "agninav-dwa": MethodSpec("network", planner="dwa", about="I2S + DWA"),
     "agninav-unshielded": MethodSpec(
         "network", planner="dclp-unshielded", about="ablation: I2S + DRL-DCLP without the safety shield"
+    ),
+    "agninav-direct": MethodSpec(
+        "network", subgoal=False, about="ablation: I2S + DRL-DCLP given the goal itself, no memory subgoals"
     ),
     "i2s-centerrow-labels": MethodSpec("network", model="", about="ablation: I2S trained on centre-row labels"),
     "i2s-single-height": MethodSpec("network", model="", about="ablation: I2S trained at one H_max"),
@@ -162,18 +167,20 @@ def _predictor(path: str, rule: str):
     return _CACHE[key]
 
 
-def _planner(kind: str, policy: str, config: EnvConfig):
-    key = ("planner", kind, policy, config)
+def _planner(kind: str, policy: str, config: EnvConfig, subgoal: bool):
+    key = ("planner", kind, policy, config, subgoal)
     if key not in _CACHE:
+        from agninav.planner.dclp import DEFAULT_SHIELD, DEFAULT_SUBGOAL, DclpPlanner, default_policy_path
+
+        subgoals = DEFAULT_SUBGOAL if subgoal else None
         if kind == "dwa":
             from agninav.planner.dwa import DWALocalPlanner
 
-            _CACHE[key] = DWALocalPlanner(config)
+            _CACHE[key] = DWALocalPlanner(config, subgoal=subgoals)
         else:
-            from agninav.planner.dclp import DEFAULT_SHIELD, DclpPlanner, default_policy_path
-
             shield = None if kind == "dclp-unshielded" else DEFAULT_SHIELD
-            _CACHE[key] = DclpPlanner.load(policy or default_policy_path(config.fov_deg), config, shield)
+            path = policy or default_policy_path(config.fov_deg)
+            _CACHE[key] = DclpPlanner.load(path, config, shield, subgoals)
     return _CACHE[key]
 
 
@@ -248,7 +255,7 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
         _scene(item.route.scene_index, config.seed),
         _renderer(trial.image_size),
         source,
-        _planner(spec.planner, config.policy, planner_config(profile, trial, lidar=spec.scan == "lidar")),
+        _planner(spec.planner, config.policy, planner_config(profile, trial, lidar=spec.scan == "lidar"), spec.subgoal),
         method=item.method,
         config=trial,
         given=given,

@@ -33,8 +33,10 @@ from agninav.planner.local import LocalPlanner
 from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, V_RANGE, W_RANGE
 from agninav.planner.shield import ShieldConfig
+from agninav.planner.subgoal import SubgoalConfig
 
 DEFAULT_SHIELD = ShieldConfig()
+DEFAULT_SUBGOAL = SubgoalConfig()
 
 POLICY_DIR = Path(__file__).parent / "policies"
 """Built-in trained policies (``dclp-fov<deg>.zip``), each with a card (``.md``) saying how it was made."""
@@ -177,27 +179,43 @@ def make_sac(env: VecEnv, config: EnvConfig, *, seed: int, tensorboard_log: str 
 class DclpPlanner(LocalPlanner):
     """A trained DRL-DCLP policy for deployment: one robot, one command per call (rules: :class:`LocalPlanner`).
 
-    The safety shield (:mod:`agninav.planner.shield`) is on unless ``shield=None``.
+    The safety shield (:mod:`agninav.planner.shield`) is on unless ``shield=None``; subgoals over the scan
+    memory (:mod:`agninav.planner.subgoal`) are on unless ``subgoal=None``.
     """
 
-    def __init__(self, model: SAC, config: EnvConfig, shield: ShieldConfig | None = DEFAULT_SHIELD) -> None:
-        super().__init__(config, shield)
+    def __init__(
+        self,
+        model: SAC,
+        config: EnvConfig,
+        shield: ShieldConfig | None = DEFAULT_SHIELD,
+        subgoal: SubgoalConfig | None = DEFAULT_SUBGOAL,
+    ) -> None:
+        super().__init__(config, shield, subgoal)
         self.model = model
 
     @classmethod
-    def default(cls, fov_deg: float = 80.0, shield: ShieldConfig | None = DEFAULT_SHIELD) -> DclpPlanner:
+    def default(
+        cls,
+        fov_deg: float = 80.0,
+        shield: ShieldConfig | None = DEFAULT_SHIELD,
+        subgoal: SubgoalConfig | None = DEFAULT_SUBGOAL,
+    ) -> DclpPlanner:
         """The built-in policy for a ``fov_deg`` scan (see :func:`default_policy_path`)."""
-        return cls.load(default_policy_path(fov_deg), EnvConfig(fov_deg=fov_deg), shield)
+        return cls.load(default_policy_path(fov_deg), EnvConfig(fov_deg=fov_deg), shield, subgoal)
 
     @classmethod
     def load(
-        cls, path: str | os.PathLike, config: EnvConfig, shield: ShieldConfig | None = DEFAULT_SHIELD
+        cls,
+        path: str | os.PathLike,
+        config: EnvConfig,
+        shield: ShieldConfig | None = DEFAULT_SHIELD,
+        subgoal: SubgoalConfig | None = DEFAULT_SUBGOAL,
     ) -> DclpPlanner:
         """Load a policy saved by ``agninav planner train`` (SB3 zip)."""
         path = Path(path)
         if not path.is_file():
             raise InputError(f"{path}: no such policy file")
-        return cls(SAC.load(path, device="cpu"), config, shield)
+        return cls(SAC.load(path, device="cpu"), config, shield, subgoal)
 
     def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
         action, _ = self.model.predict(obs[None], deterministic=True)

@@ -18,6 +18,7 @@ from agninav.planner.env import OBS, EnvConfig
 from agninav.planner.local import LocalPlanner
 from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.rollout import constant_command_rollout, footprint_clearance, scan_points
+from agninav.planner.subgoal import SubgoalConfig
 
 
 @dataclass(frozen=True)
@@ -95,10 +96,13 @@ class DWAPlanner:
 
 
 class DWALocalPlanner(LocalPlanner):
-    """The DWA baseline behind the deployment interface; it sees the scan and the scan memory."""
+    """The DWA baseline behind the deployment interface; it sees the scan and the scan memory (and, with
+    ``subgoal``, steers toward the subgoals of :mod:`agninav.planner.subgoal`)."""
 
-    def __init__(self, config: EnvConfig, dwa_config: DWAConfig | None = None) -> None:
-        super().__init__(config)
+    def __init__(
+        self, config: EnvConfig, dwa_config: DWAConfig | None = None, subgoal: SubgoalConfig | None = None
+    ) -> None:
+        super().__init__(config, subgoal=subgoal)
         self.dwa = DWAPlanner(np.concatenate([config.bin_angles(), MEMORY_ANGLES]), config.range_max, dwa_config)
 
     def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:

@@ -7,6 +7,7 @@ Any planner is a function from a batch of observations (N, 140) to actions (N, 2
 
 from __future__ import annotations
 
+import math
 import os
 from collections import Counter, defaultdict
 from collections.abc import Callable
@@ -18,6 +19,7 @@ from agninav.atomic import atomic_output
 from agninav.planner.dwa import DWAConfig, DWALocalPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig
 from agninav.planner.sampling import KINEMATIC_BANDS, SIZE_GROUPS
+from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner
 from agninav.planner.world import DIFFICULTY_LEVELS
 
 Planner = Callable[[np.ndarray], np.ndarray]
@@ -74,15 +76,39 @@ class Evaluation:
         return "\n".join(lines)
 
 
-def run(planner: Planner, episodes: list[tuple[int, int, int]], config: EnvConfig) -> Evaluation:
-    """Run every episode to its end (success, collision or timeout) and collect the results."""
+def with_subgoals(obs: np.ndarray, env: BatchedNavEnv, subgoals: list[SubgoalPlanner], rows: np.ndarray) -> np.ndarray:
+    """``obs`` with the goal of each robot in ``rows`` replaced by what its :class:`SubgoalPlanner` guides it
+    to over its scan memory, as the deployed planner does (:class:`agninav.planner.local.LocalPlanner` with
+    ``subgoal``); call once per step."""
+    obs = obs.copy()
+    for i in rows:
+        distance, sin_b, cos_b = (float(x) for x in obs[i, OBS["goal"]])
+        known = env.memory.valid[i]
+        points = np.stack([env.memory.x[i, known], env.memory.y[i, known]], -1)
+        goal = subgoals[i].guide(points, np.array([distance * cos_b, distance * sin_b]), env.footprint[i])
+        bearing = math.atan2(goal[1], goal[0])
+        obs[i, OBS["goal"]] = (np.hypot(*goal), math.sin(bearing), math.cos(bearing))
+    return obs
+
+
+def run(
+    planner: Planner,
+    episodes: list[tuple[int, int, int]],
+    config: EnvConfig,
+    subgoal: SubgoalConfig | None = None,
+) -> Evaluation:
+    """Run every episode to its end (success, collision or timeout) and collect the results; with
+    ``subgoal`` the planner steers toward subgoals over its memory (:mod:`agninav.planner.subgoal`)."""
     env = BatchedNavEnv(len(episodes), config)
     obs = env.reset(episodes)
+    subgoals = None if subgoal is None else [SubgoalPlanner(subgoal, config.dt) for _ in range(env.n)]
     done = np.zeros(env.n, bool)
     paths = [[env.pose[i].copy()] for i in range(env.n)]
     evaluation = Evaluation()
     results: list[EpisodeResult | None] = [None] * env.n
     while not done.all():
+        if subgoals is not None:
+            obs = with_subgoals(obs, env, subgoals, np.flatnonzero(~done))
         actions = np.asarray(planner(obs), dtype=np.float32)
         actions[done] = (-1.0, 0.0)
         _, success, collision, timeout = env.advance(actions)

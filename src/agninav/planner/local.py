@@ -25,6 +25,7 @@ from agninav.errors import InputError
 from agninav.planner.env import OBS, EnvConfig
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
+from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner
 from agninav.scan import PLANNER_BINS
 
 log = logging.getLogger(__name__)
@@ -35,14 +36,18 @@ class LocalPlanner:
 
     The memory integrates the ``velocity`` passed to each call over the control period ``config.dt``; call
     :meth:`reset` when the robot is moved by hand or after a pause. ``shield`` (a :class:`ShieldConfig`) turns
-    on the safety shield over the scan and the memory.
+    on the safety shield over the scan and the memory; ``subgoal`` (a :class:`SubgoalConfig`) gives the
+    policy the way around what the memory knows when it stalls with the straight line to the goal blocked.
     """
 
-    def __init__(self, config: EnvConfig, shield: ShieldConfig | None = None) -> None:
+    def __init__(
+        self, config: EnvConfig, shield: ShieldConfig | None = None, subgoal: SubgoalConfig | None = None
+    ) -> None:
         self.config = config
         self.memory = config.scan_memory(1)
         self.angles = config.bin_angles()
         self.shield = None if shield is None else SafetyShield(self.angles, config.range_max, shield)
+        self.subgoal = None if subgoal is None else SubgoalPlanner(subgoal, config.dt)
         self._warned: set[str] = set()
         self._started = False
 
@@ -50,6 +55,8 @@ class LocalPlanner:
         """Forget the scan memory (a new start pose)."""
         self.memory.clear()
         self._started = False
+        if self.subgoal is not None:
+            self.subgoal.reset()
 
     def _warn_once(self, key: str, message: str) -> None:
         if key not in self._warned:
@@ -79,8 +86,6 @@ class LocalPlanner:
         lim_net = np.clip(lim, lo, hi)
         if not np.allclose(lim, lim_net):
             self._warn_once("limits", f"limits {lim.tolist()} outside the trained range: clamped for the policy")
-        distance = float(np.linalg.norm(goal))
-        bearing = math.atan2(goal[1], goal[0])
         measured = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
         vel = np.clip(measured, [0.0, -lim_net[1]], lim_net[:2])
         if self._started:  # the robot moved at about ``velocity`` since the previous scan
@@ -92,6 +97,11 @@ class LocalPlanner:
             self.memory.clear_seen_through(
                 scan[None], self.angles, c.view_blind_m, c.memory_see_through_m, c.memory_see_through_scans, seen[None]
             )
+        if self.subgoal is not None:
+            known = self.memory.valid[0]
+            points = np.stack([self.memory.x[0, known], self.memory.y[0, known]], -1)
+            goal = self.subgoal.guide(points, goal, fp)
+        distance, bearing = float(np.linalg.norm(goal)), math.atan2(goal[1], goal[0])
         ring = self.memory.ring()[0]
         return np.concatenate(
             [scan, ring, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]

@@ -1,0 +1,191 @@
+"""Subgoals over the scan memory: the way around what the robot knows, for a policy that sees the goal as a
+straight line.
+
+DRL-DCLP steers toward the goal it is given and around what its scan and memory ring show. When the goal
+lies behind a wall or a row of furniture that fills the view, every direction it sees leads away from the
+goal, and the policy dithers in front of the obstacle (a local minimum; replays in docs/benchmark.md). A
+Nav2-style stack has a global planner for this; a mapless local planner can still plan over what it
+remembers. :meth:`SubgoalPlanner.subgoal` rasterises the memory's points (and so the latest scan) into an
+egocentric occupancy grid, keeps the cells whose clearance leaves the robot's half width (OpenCV distance
+transform), treats never-seen cells as free (optimistic: the robot finds out as it goes), and computes the
+geodesic distance of every cell to the goal (SciPy's Dijkstra on the 8-connected grid). When the straight
+line to the goal is clear in that grid the goal passes unchanged. Otherwise the policy is given a goal in
+the direction of the point ``lookahead_m`` along the shortest path, at the path's length: the way around,
+at the distance the robot still has to go. With no known path (the goal walled off in the grid) the goal
+passes unchanged.
+
+A perception network's scan memory holds phantom points as well as obstacles, so a plan over it may send
+a robot that was doing well on a detour. :meth:`SubgoalPlanner.guide` therefore plans only for a robot
+that is stalled: one that has not come ``progress_m`` nearer the goal in the last ``stall_s``. It then
+follows subgoals until it is ``progress_m`` nearer the goal than when they began, or for at most
+``follow_s``, and goes back to the goal itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+_NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))
+"""Half of the 8-neighbourhood (the graph is undirected)."""
+
+
+@dataclass(frozen=True)
+class SubgoalConfig:
+    """Parameters of the grid and the path (base frame: x forward, y left, metres)."""
+
+    cell_m: float = 0.1
+    """Grid cell side, metres."""
+    extent_m: float = 5.0
+    """The grid spans [-extent, extent] in x and y around the robot (the scan's 5 m range)."""
+    clearance_m: float = 0.0
+    """Room a path keeps beyond the robot's half width W/2 (and half a cell), metres. The path only guides the
+    policy; the safety shield keeps the margins."""
+    lookahead_m: float = 1.0
+    """How far along the path the subgoal's direction is taken, metres."""
+    stall_s: float = 5.0
+    progress_m: float = 0.5
+    """A robot that has not come ``progress_m`` nearer the goal in ``stall_s`` seconds is stalled and follows
+    subgoals until it is ``progress_m`` nearer than when it began to."""
+    follow_s: float = 20.0
+    """Longest a robot follows subgoals before it is given the goal itself again, seconds."""
+
+
+class SubgoalPlanner:
+    """Egocentric grid planner over obstacle points for one robot (see the module docstring).
+
+    Args:
+        config: grid, path and stall parameters.
+        dt: period of the calls to :meth:`guide`, seconds.
+    """
+
+    def __init__(self, config: SubgoalConfig | None = None, dt: float = 0.1) -> None:
+        self.config = c = config or SubgoalConfig()
+        self.size = round(2 * c.extent_m / c.cell_m)
+        centres = (np.arange(self.size) + 0.5) * c.cell_m - c.extent_m
+        self.cx, self.cy = np.meshgrid(centres, centres, indexing="xy")  # (row = y, column = x)
+        self.window = round(c.stall_s / dt) + 1  # distances spanning stall_s
+        self.follow_steps = max(1, round(c.follow_s / dt))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the progress history (a new start or goal)."""
+        self.distances: list[float] = []
+        self.following = 0
+        """Steps spent following subgoals so far (0: given the goal itself)."""
+        self.began_at = math.inf
+
+    def guide(self, points: np.ndarray, goal: np.ndarray, footprint) -> np.ndarray:
+        """The goal to give the policy this step: :meth:`subgoal` while the robot is stalled (see the module
+        docstring), ``goal`` itself otherwise. Call once per control period; arguments as :meth:`subgoal`."""
+        c = self.config
+        goal = np.asarray(goal, np.float64)
+        distance = float(np.hypot(*goal))
+        self.distances = [*self.distances[-(self.window - 1) :], distance]
+        if self.following:
+            done = distance <= self.began_at - c.progress_m or self.following >= self.follow_steps
+            self.following = 0 if done else self.following + 1
+            if done:  # the progress test starts afresh
+                self.distances = [distance]
+        elif len(self.distances) == self.window and self.distances[0] - distance < c.progress_m:
+            self.following, self.began_at = 1, distance
+        return self.subgoal(points, goal, footprint) if self.following else goal
+
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        c = self.config
+        col = min(max(int((x + c.extent_m) / c.cell_m), 0), self.size - 1)
+        row = min(max(int((y + c.extent_m) / c.cell_m), 0), self.size - 1)
+        return row, col
+
+    def passable(self, points: np.ndarray, footprint) -> np.ndarray:
+        """(size, size) bool: cells a path may cross, rows along y and columns along x from -extent.
+
+        Args:
+            points: (P, 2) obstacle points in the base frame, metres.
+            footprint: (L1, L2, W/2), metres; the cells under the footprint are passable (the robot is there).
+        """
+        c = self.config
+        free = np.ones((self.size, self.size), np.uint8)
+        points = np.asarray(points, np.float64).reshape(-1, 2)
+        inside = (np.abs(points) < c.extent_m).all(axis=1)
+        cols = ((points[inside, 0] + c.extent_m) / c.cell_m).astype(np.int64)
+        rows = ((points[inside, 1] + c.extent_m) / c.cell_m).astype(np.int64)
+        free[rows, cols] = 0
+        clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * c.cell_m
+        l1, l2, half_width = (float(f) for f in footprint)
+        # a cell is blocked when its centre is within W/2 + clearance of an obstacle cell's centre; half a cell
+        # of that is the rasterisation's own error
+        ok = clearance >= half_width + c.clearance_m + c.cell_m / 2
+        # The robot may already stand nearer than that (beside a wall): it can still move away, so the cells
+        # within that distance of it are passable unless an obstacle is in them.
+        near = np.hypot(self.cx, self.cy) < max(l1, l2, half_width) + c.clearance_m + c.cell_m
+        ok |= near & (free > 0)
+        return ok
+
+    def subgoal(self, points: np.ndarray, goal: np.ndarray, footprint) -> np.ndarray:
+        """The goal to give the policy, (2,) base frame, metres (``goal`` itself when its straight line is clear
+        or no path is known).
+
+        Args:
+            points: (P, 2) obstacle points (memory and scan) in the base frame, metres.
+            goal: (2,) the goal in the base frame, metres.
+            footprint: (L1, L2, W/2), metres.
+        """
+        c = self.config
+        goal = np.asarray(goal, np.float64)
+        distance = float(np.hypot(*goal))
+        reach = min(distance, c.extent_m - c.cell_m)  # a goal beyond the grid is planned to via its edge
+        target = goal * (reach / distance) if distance > 0 else goal
+        ok = self.passable(points, footprint)
+        if self._line_clear(ok, target):
+            return goal
+        start, end = self._cell(0.0, 0.0), self._cell(*target)
+        ok[end] = True
+        field = self._distances(ok, end)
+        if not np.isfinite(field[start]):
+            return goal
+        row, col, travelled = *start, 0.0
+        while travelled < c.lookahead_m and (row, col) != end:
+            best, step = None, 0.0
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    r, k = row + dr, col + dc
+                    inside = 0 <= r < self.size and 0 <= k < self.size
+                    if inside and field[r, k] < field[row, col] and (best is None or field[r, k] < field[best]):
+                        best, step = (r, k), math.hypot(dr, dc) * c.cell_m
+            if best is None:
+                break
+            (row, col), travelled = best, travelled + step
+        direction = np.array([self.cx[row, col], self.cy[row, col]])
+        length = float(field[start]) + (distance - reach)
+        return direction / max(float(np.hypot(*direction)), 1e-9) * length
+
+    def _line_clear(self, ok: np.ndarray, target: np.ndarray) -> bool:
+        c = self.config
+        t = np.linspace(0.0, 1.0, max(2, int(np.hypot(*target) / (c.cell_m / 2))))[:, None]
+        cells = np.clip(((t * target + c.extent_m) / c.cell_m).astype(np.int64), 0, self.size - 1)
+        return bool(ok[cells[:, 1], cells[:, 0]].all())
+
+    def _distances(self, ok: np.ndarray, source: tuple[int, int]) -> np.ndarray:
+        index = np.full(ok.shape, -1, np.int64)
+        index[ok] = np.arange(int(ok.sum()))
+        rows, cols = np.nonzero(ok)
+        heads, tails, lengths = [], [], []
+        for dr, dc in _NEIGHBOURS:
+            r, k = rows + dr, cols + dc
+            keep = (r >= 0) & (r < self.size) & (k >= 0) & (k < self.size)
+            keep[keep] &= ok[r[keep], k[keep]]
+            heads.append(index[rows[keep], cols[keep]])
+            tails.append(index[r[keep], k[keep]])
+            lengths.append(np.full(int(keep.sum()), math.hypot(dr, dc) * self.config.cell_m))
+        n = len(rows)
+        graph = coo_matrix((np.concatenate(lengths), (np.concatenate(heads), np.concatenate(tails))), shape=(n, n))
+        along = dijkstra(graph.tocsr(), directed=False, indices=int(index[source]))
+        field = np.full(ok.shape, np.inf)
+        field[ok] = along
+        return field

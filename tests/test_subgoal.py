@@ -1,0 +1,99 @@
+"""Subgoals over the scan memory: the way around a known obstacle, the goal itself where the way is clear."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agninav.planner.env import OBS, EnvConfig
+from agninav.planner.local import LocalPlanner
+from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner
+
+FOOTPRINT = (0.2, 0.2, 0.3)
+
+
+def _wall(x: float, y0: float, y1: float) -> np.ndarray:
+    """Points of a wall across the way at ``x``, from ``y0`` to ``y1`` (base frame, metres)."""
+    y = np.arange(y0, y1, 0.02)
+    return np.stack([np.full_like(y, x), y], -1)
+
+
+def test_a_clear_straight_line_keeps_the_goal():
+    planner = SubgoalPlanner()
+    goal = np.array([3.0, 1.0])
+    assert np.array_equal(planner.subgoal(np.zeros((0, 2)), goal, FOOTPRINT), goal)
+    beside = _wall(1.5, 1.2, 3.0)  # a wall that does not cross the line
+    assert np.array_equal(planner.subgoal(beside, goal, FOOTPRINT), goal)
+
+
+def test_a_wall_across_the_way_turns_the_goal_toward_its_open_end_at_the_path_length():
+    planner = SubgoalPlanner()
+    goal = np.array([3.0, 0.0])
+    wall = _wall(1.5, -1.0, 3.0)  # open below y = -1 m
+    sub = planner.subgoal(wall, goal, FOOTPRINT)
+    assert math.atan2(sub[1], sub[0]) < -math.radians(20)  # toward the open end, to the right
+    # the way around is longer than the line; the wall's end is 1.8 m away, the goal 1.5 m on from there
+    assert np.hypot(*sub) > 3.0 + 0.5
+    mirrored = planner.subgoal(wall * [1, -1], goal, FOOTPRINT)
+    assert math.atan2(mirrored[1], mirrored[0]) > math.radians(20)
+
+
+def test_a_gap_narrower_than_the_robot_is_no_way():
+    planner = SubgoalPlanner()
+    goal = np.array([3.0, 0.0])
+    gap = np.concatenate([_wall(1.5, -5.0, -0.25), _wall(1.5, 0.25, 5.0)])  # 0.5 m, robot 0.6 m wide
+    assert np.array_equal(planner.subgoal(gap, goal, FOOTPRINT), goal)  # walled off: the goal unchanged
+    wide = np.concatenate([_wall(1.5, -5.0, -1.0), _wall(1.5, -0.1, 5.0)])  # 0.9 m, off to the right
+    sub = planner.subgoal(wide, goal, FOOTPRINT)
+    assert math.atan2(sub[1], sub[0]) < 0
+
+
+def test_a_robot_standing_close_beside_a_wall_still_finds_the_way():
+    planner = SubgoalPlanner()
+    side = np.stack([np.arange(-2.0, 2.0, 0.02), np.full(200, 0.33)], -1)  # 3 cm from its left side
+    across = _wall(1.0, -1.0, 0.34)
+    sub = planner.subgoal(np.concatenate([side, across]), np.array([3.0, 0.0]), FOOTPRINT)
+    assert sub[1] < 0  # around the wall across, to the right
+
+
+def test_a_goal_beyond_the_grid_is_planned_to_through_its_edge():
+    planner = SubgoalPlanner(SubgoalConfig(extent_m=3.0))
+    goal = np.array([8.0, 0.0])
+    assert np.array_equal(planner.subgoal(np.zeros((0, 2)), goal, FOOTPRINT), goal)
+    sub = planner.subgoal(_wall(1.5, -1.0, 3.0), goal, FOOTPRINT)
+    assert sub[1] < 0 and np.hypot(*sub) > 8.0
+
+
+def test_guide_plans_only_for_a_stalled_robot_until_it_has_made_progress():
+    config = SubgoalConfig(stall_s=1.0, progress_m=0.5, follow_s=3.0)
+    guide = SubgoalPlanner(config, dt=0.1)
+    wall = _wall(1.5, -1.0, 3.0)
+    goal = np.array([3.0, 0.0])
+    for _ in range(10):  # progress is judged over 1 s: 11 distances, 10 steps apart
+        assert np.array_equal(guide.guide(wall, goal, FOOTPRINT), goal)
+    assert guide.guide(wall, goal, FOOTPRINT)[1] < 0  # no progress in 1 s: around the wall's open end
+    assert np.array_equal(guide.guide(wall, goal - (0.6, 0.0), FOOTPRINT), goal - (0.6, 0.0))  # 0.6 m nearer: done
+    moving = SubgoalPlanner(config, dt=0.1)
+    for step in range(30):  # a robot that keeps coming nearer is never diverted
+        nearer = goal + (5.0 - 0.1 * step, 0.0)
+        assert np.array_equal(moving.guide(wall + (5.0 - 0.1 * step, 0.0), nearer, FOOTPRINT), nearer)
+    stuck = SubgoalPlanner(config, dt=0.1)
+    diverted = [stuck.guide(wall, goal, FOOTPRINT)[1] < 0 for _ in range(60)]
+    assert not any(diverted[:10]) and all(diverted[10:40]) and not diverted[40]  # at most follow_s = 3 s, then the goal again
+
+
+def test_the_deployed_planner_gives_its_stalled_policy_the_subgoal_of_what_it_remembers():
+    args = np.array([3.0, 0.0]), np.zeros(2), FOOTPRINT, (1.0, 1.0, 1.0, 1.0)
+    config = EnvConfig(fov_deg=80.0)
+    angles = config.bin_angles()
+    scan = np.minimum(1.5 / np.cos(angles), 5.0)  # a wall 1.5 m ahead across the whole view
+    bearings = {}
+    for subgoal in (SubgoalConfig(), None):
+        planner = LocalPlanner(config, subgoal=subgoal)
+        for _ in range(round(SubgoalConfig().stall_s / config.dt) + 1):  # standing still in front of it
+            obs = planner.observation(scan, *args)
+        _, sin_b, cos_b = obs[OBS["goal"]]
+        bearings[subgoal is None] = math.atan2(sin_b, cos_b)
+    assert bearings[True] == 0.0  # the goal straight ahead
+    assert abs(bearings[False]) > math.radians(20)  # around the wall's end, which the view does not reach
