@@ -335,7 +335,7 @@ def test_deployment_planners_follow_the_safety_rules(kind):
 
         planner = DclpPlanner(make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0), config)
         assert planner.shield is not None  # deployed behind the safety shield unless told otherwise
-        assert planner.subgoal is not None  # and with memory subgoals
+        assert planner.subgoal is None  # memory subgoals only when asked for
     else:
         planner = DWALocalPlanner(config)
     scan = np.full(64, 3.0)

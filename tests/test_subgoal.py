@@ -76,11 +76,13 @@ def test_guide_plans_only_for_a_stalled_robot_until_it_has_made_progress():
     assert np.array_equal(guide.guide(wall, goal - (0.6, 0.0), FOOTPRINT), goal - (0.6, 0.0))  # 0.6 m nearer: done
     moving = SubgoalPlanner(config, dt=0.1)
     for step in range(30):  # a robot that keeps coming nearer is never diverted
-        nearer = goal + (5.0 - 0.1 * step, 0.0)
-        assert np.array_equal(moving.guide(wall + (5.0 - 0.1 * step, 0.0), nearer, FOOTPRINT), nearer)
+        shift = np.array([5.0 - 0.1 * step, 0.0])
+        assert np.array_equal(moving.guide(wall + shift, goal + shift, FOOTPRINT), goal + shift)
     stuck = SubgoalPlanner(config, dt=0.1)
     diverted = [stuck.guide(wall, goal, FOOTPRINT)[1] < 0 for _ in range(60)]
-    assert not any(diverted[:10]) and all(diverted[10:40]) and not diverted[40]  # at most follow_s = 3 s, then the goal again
+    assert (
+        not any(diverted[:10]) and all(diverted[10:40]) and not diverted[40]
+    )  # at most follow_s = 3 s, then the goal again
 
 
 def test_the_deployed_planner_gives_its_stalled_policy_the_subgoal_of_what_it_remembers():

@@ -57,8 +57,8 @@ class MethodSpec:
     """For a depth network: ``colmin`` or ``centerrow``."""
     mismatch: str = ""
     """Configuration-mismatch control: ``h_max`` or ``footprint`` of another robot given to a correct robot."""
-    subgoal: bool = True
-    """The planner steers toward subgoals over its scan memory (:mod:`agninav.planner.subgoal`)."""
+    subgoal: bool = False
+    """The planner steers toward subgoals over its scan memory when stalled (:mod:`agninav.planner.subgoal`)."""
     about: str = ""
 
 
@@ -74,8 +74,8 @@ METHODS = {
     "agninav-unshielded": MethodSpec(
         "network", planner="dclp-unshielded", about="ablation: I2S + DRL-DCLP without the safety shield"
     ),
-    "agninav-direct": MethodSpec(
-        "network", subgoal=False, about="ablation: I2S + DRL-DCLP given the goal itself, no memory subgoals"
+    "agninav-subgoal": MethodSpec(
+        "network", subgoal=True, about="variant: I2S + DRL-DCLP with subgoals over its scan memory when stalled"
     ),
     "i2s-centerrow-labels": MethodSpec("network", model="", about="ablation: I2S trained on centre-row labels"),
     "i2s-single-height": MethodSpec("network", model="", about="ablation: I2S trained at one H_max"),

@@ -37,6 +37,7 @@ from agninav.planner.subgoal import SubgoalConfig
 
 DEFAULT_SHIELD = ShieldConfig()
 DEFAULT_SUBGOAL = SubgoalConfig()
+"""Subgoals of the benchmark's ``agninav-subgoal`` (the defaults, as ``agninav planner evaluate --subgoal``)."""
 
 POLICY_DIR = Path(__file__).parent / "policies"
 """Built-in trained policies (``dclp-fov<deg>.zip``), each with a card (``.md``) saying how it was made."""
@@ -180,7 +181,8 @@ class DclpPlanner(LocalPlanner):
     """A trained DRL-DCLP policy for deployment: one robot, one command per call (rules: :class:`LocalPlanner`).
 
     The safety shield (:mod:`agninav.planner.shield`) is on unless ``shield=None``; subgoals over the scan
-    memory (:mod:`agninav.planner.subgoal`) are on unless ``subgoal=None``.
+    memory (:mod:`agninav.planner.subgoal`) are off unless ``subgoal`` is given (e.g. :data:`DEFAULT_SUBGOAL`):
+    with a perception network's memory they cost collisions in the closed loop (docs/benchmark.md).
     """
 
     def __init__(
@@ -188,7 +190,7 @@ class DclpPlanner(LocalPlanner):
         model: SAC,
         config: EnvConfig,
         shield: ShieldConfig | None = DEFAULT_SHIELD,
-        subgoal: SubgoalConfig | None = DEFAULT_SUBGOAL,
+        subgoal: SubgoalConfig | None = None,
     ) -> None:
         super().__init__(config, shield, subgoal)
         self.model = model
@@ -198,7 +200,7 @@ class DclpPlanner(LocalPlanner):
         cls,
         fov_deg: float = 80.0,
         shield: ShieldConfig | None = DEFAULT_SHIELD,
-        subgoal: SubgoalConfig | None = DEFAULT_SUBGOAL,
+        subgoal: SubgoalConfig | None = None,
     ) -> DclpPlanner:
         """The built-in policy for a ``fov_deg`` scan (see :func:`default_policy_path`)."""
         return cls.load(default_policy_path(fov_deg), EnvConfig(fov_deg=fov_deg), shield, subgoal)
@@ -209,7 +211,7 @@ class DclpPlanner(LocalPlanner):
         path: str | os.PathLike,
         config: EnvConfig,
         shield: ShieldConfig | None = DEFAULT_SHIELD,
-        subgoal: SubgoalConfig | None = DEFAULT_SUBGOAL,
+        subgoal: SubgoalConfig | None = None,
     ) -> DclpPlanner:
         """Load a policy saved by ``agninav planner train`` (SB3 zip)."""
         path = Path(path)
