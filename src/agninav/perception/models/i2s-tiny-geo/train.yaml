@@ -1,10 +1,10 @@
-data: runs/synth-32k-168
-out: runs/i2s-stage3
+data: runs/synth-32k-168-b
+out: runs/i2s-stage4
 preset: tiny-geo
 config_file: ''
-epochs: 3
+epochs: 2
 batch_size: 32
-seed: 2
+seed: 4
 curriculum: progressive
 backbone_lr: 0.0001
 head_lr: 0.0005
@@ -15,4 +15,4 @@ labels: colmin
 limit_frames: 0
 workers: 0
 resume: false
-init_from: default  # the stage-2 built-in model (commit efb0fcc)
+init_from: default  # the stage-3 built-in model (commit e413aa8)
