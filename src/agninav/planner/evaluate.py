@@ -83,9 +83,7 @@ def with_subgoals(obs: np.ndarray, env: BatchedNavEnv, subgoals: list[SubgoalPla
     obs = obs.copy()
     for i in rows:
         distance, sin_b, cos_b = (float(x) for x in obs[i, OBS["goal"]])
-        known = env.memory.valid[i]
-        points = np.stack([env.memory.x[i, known], env.memory.y[i, known]], -1)
-        goal = subgoals[i].guide(points, np.array([distance * cos_b, distance * sin_b]), env.footprint[i])
+        goal = subgoals[i].guide(env.memory.points(i), np.array([distance * cos_b, distance * sin_b]), env.footprint[i])
         bearing = math.atan2(goal[1], goal[0])
         obs[i, OBS["goal"]] = (np.hypot(*goal), math.sin(bearing), math.cos(bearing))
     return obs

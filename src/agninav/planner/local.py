@@ -98,9 +98,7 @@ class LocalPlanner:
                 scan[None], self.angles, c.view_blind_m, c.memory_see_through_m, c.memory_see_through_scans, seen[None]
             )
         if self.subgoal is not None:
-            known = self.memory.valid[0]
-            points = np.stack([self.memory.x[0, known], self.memory.y[0, known]], -1)
-            goal = self.subgoal.guide(points, goal, fp)
+            goal = self.subgoal.guide(self.memory.points(0), goal, fp)
         distance, bearing = float(np.linalg.norm(goal)), math.atan2(goal[1], goal[0])
         ring = self.memory.ring()[0]
         return np.concatenate(

@@ -295,6 +295,11 @@ class ScanMemory:
         """(N, 64) nearest remembered obstacle per 360 deg bin (:data:`MEMORY_ANGLES`), metres."""
         return self._binned()[0]
 
+    def points(self, i: int) -> np.ndarray:
+        """(P, 2) every point robot ``i`` remembers, where it is (x forward, y left, metres)."""
+        known = self.valid[i]
+        return np.stack([self.x[i, known], self.y[i, known]], -1).astype(np.float64)
+
     def nearest_points(self) -> list[np.ndarray]:
         """Per robot, (P, 2) the points behind its ring, where they are (x forward, y left, metres).
 

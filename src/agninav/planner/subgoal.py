@@ -24,6 +24,7 @@ follows subgoals until it is ``progress_m`` nearer the goal than when they began
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import cv2
@@ -75,7 +76,7 @@ class SubgoalPlanner:
 
     def reset(self) -> None:
         """Forget the progress history (a new start or goal)."""
-        self.distances: list[float] = []
+        self.distances: deque[float] = deque(maxlen=self.window)
         self.following = 0
         """Steps spent following subgoals so far (0: given the goal itself)."""
         self.began_at = math.inf
@@ -86,12 +87,13 @@ class SubgoalPlanner:
         c = self.config
         goal = np.asarray(goal, np.float64)
         distance = float(np.hypot(*goal))
-        self.distances = [*self.distances[-(self.window - 1) :], distance]
+        self.distances.append(distance)
         if self.following:
             done = distance <= self.began_at - c.progress_m or self.following >= self.follow_steps
             self.following = 0 if done else self.following + 1
             if done:  # the progress test starts afresh
-                self.distances = [distance]
+                self.distances.clear()
+                self.distances.append(distance)
         elif len(self.distances) == self.window and self.distances[0] - distance < c.progress_m:
             self.following, self.began_at = 1, distance
         return self.subgoal(points, goal, footprint) if self.following else goal
