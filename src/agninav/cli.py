@@ -639,8 +639,8 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument(
         "--subgoal",
         action="store_true",
-        help="steer toward subgoals over the scan memory where the straight line to the goal is blocked, as "
-        "the deployed planner does (agninav.planner.subgoal)",
+        help="give a stalled robot subgoals over its scan memory where the straight line to the goal is blocked "
+        "(agninav.planner.subgoal; off by default in deployment, the benchmark's agninav-subgoal)",
     )
     for world_options in (pt, pe):
         world_options.add_argument(

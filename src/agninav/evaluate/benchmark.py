@@ -170,14 +170,16 @@ def _predictor(path: str, rule: str):
 def _planner(kind: str, policy: str, config: EnvConfig, subgoal: bool):
     key = ("planner", kind, policy, config, subgoal)
     if key not in _CACHE:
-        from agninav.planner.dclp import DEFAULT_SHIELD, DEFAULT_SUBGOAL, DclpPlanner, default_policy_path
+        from agninav.planner.subgoal import SubgoalConfig
 
-        subgoals = DEFAULT_SUBGOAL if subgoal else None
+        subgoals = SubgoalConfig() if subgoal else None
         if kind == "dwa":
             from agninav.planner.dwa import DWALocalPlanner
 
             _CACHE[key] = DWALocalPlanner(config, subgoal=subgoals)
         else:
+            from agninav.planner.dclp import DEFAULT_SHIELD, DclpPlanner, default_policy_path
+
             shield = None if kind == "dclp-unshielded" else DEFAULT_SHIELD
             path = policy or default_policy_path(config.fov_deg)
             _CACHE[key] = DclpPlanner.load(path, config, shield, subgoals)

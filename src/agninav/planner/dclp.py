@@ -36,8 +36,6 @@ from agninav.planner.shield import ShieldConfig
 from agninav.planner.subgoal import SubgoalConfig
 
 DEFAULT_SHIELD = ShieldConfig()
-DEFAULT_SUBGOAL = SubgoalConfig()
-"""Subgoals of the benchmark's ``agninav-subgoal`` (the defaults, as ``agninav planner evaluate --subgoal``)."""
 
 POLICY_DIR = Path(__file__).parent / "policies"
 """Built-in trained policies (``dclp-fov<deg>.zip``), each with a card (``.md``) saying how it was made."""
@@ -181,7 +179,7 @@ class DclpPlanner(LocalPlanner):
     """A trained DRL-DCLP policy for deployment: one robot, one command per call (rules: :class:`LocalPlanner`).
 
     The safety shield (:mod:`agninav.planner.shield`) is on unless ``shield=None``; subgoals over the scan
-    memory (:mod:`agninav.planner.subgoal`) are off unless ``subgoal`` is given (e.g. :data:`DEFAULT_SUBGOAL`):
+    memory (:mod:`agninav.planner.subgoal`) are off unless ``subgoal`` is given (e.g. ``SubgoalConfig()``):
     with a perception network's memory they cost collisions in the closed loop (docs/benchmark.md).
     """
 

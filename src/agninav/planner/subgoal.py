@@ -98,26 +98,28 @@ class SubgoalPlanner:
             self.following, self.began_at = 1, distance
         return self.subgoal(points, goal, footprint) if self.following else goal
 
-    def _cell(self, x: float, y: float) -> tuple[int, int]:
+    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(rows, columns) of the grid cells holding (P, 2) base-frame points, clipped to the grid."""
         c = self.config
-        col = min(max(int((x + c.extent_m) / c.cell_m), 0), self.size - 1)
-        row = min(max(int((y + c.extent_m) / c.cell_m), 0), self.size - 1)
-        return row, col
+        index = np.clip(((np.asarray(points, np.float64) + c.extent_m) / c.cell_m).astype(np.int64), 0, self.size - 1)
+        return index[:, 1], index[:, 0]
+
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        rows, cols = self._cells(np.array([[x, y]]))
+        return int(rows[0]), int(cols[0])
 
     def passable(self, points: np.ndarray, footprint) -> np.ndarray:
         """(size, size) bool: cells a path may cross, rows along y and columns along x from -extent.
 
         Args:
             points: (P, 2) obstacle points in the base frame, metres.
-            footprint: (L1, L2, W/2), metres; the cells under the footprint are passable (the robot is there).
+            footprint: (L1, L2, W/2), metres; the obstacle-free cells within the footprint's reach of the robot
+                are passable however near an obstacle (the robot is there and can move away).
         """
         c = self.config
         free = np.ones((self.size, self.size), np.uint8)
         points = np.asarray(points, np.float64).reshape(-1, 2)
-        inside = (np.abs(points) < c.extent_m).all(axis=1)
-        cols = ((points[inside, 0] + c.extent_m) / c.cell_m).astype(np.int64)
-        rows = ((points[inside, 1] + c.extent_m) / c.cell_m).astype(np.int64)
-        free[rows, cols] = 0
+        free[self._cells(points[(np.abs(points) < c.extent_m).all(axis=1)])] = 0
         clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * c.cell_m
         l1, l2, half_width = (float(f) for f in footprint)
         # a cell is blocked when its centre is within W/2 + clearance of an obstacle cell's centre; half a cell
@@ -168,10 +170,8 @@ class SubgoalPlanner:
         return direction / max(float(np.hypot(*direction)), 1e-9) * length
 
     def _line_clear(self, ok: np.ndarray, target: np.ndarray) -> bool:
-        c = self.config
-        t = np.linspace(0.0, 1.0, max(2, int(np.hypot(*target) / (c.cell_m / 2))))[:, None]
-        cells = np.clip(((t * target + c.extent_m) / c.cell_m).astype(np.int64), 0, self.size - 1)
-        return bool(ok[cells[:, 1], cells[:, 0]].all())
+        t = np.linspace(0.0, 1.0, max(2, int(np.hypot(*target) / (self.config.cell_m / 2))))[:, None]
+        return bool(ok[self._cells(t * target)].all())
 
     def _distances(self, ok: np.ndarray, source: tuple[int, int]) -> np.ndarray:
         index = np.full(ok.shape, -1, np.int64)
