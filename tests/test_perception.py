@@ -17,7 +17,7 @@ from agninav.perception.checkpoint import load_model, save_model
 from agninav.perception.config import BackboneConfig, I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
 from agninav.perception.model import I2S
-from agninav.perception.train import TrainArgs, scan_losses, train
+from agninav.perception.train import TrainArgs, height_dependent, scan_losses, train
 from conftest import small_camera
 
 WIDTH, HEIGHT = 56, 42
@@ -377,3 +377,39 @@ def test_levelled_network_input_replicates_the_border_instead_of_black_wedges():
     assert (rectify_image(grey, camera.intrinsics, 0.06, 0.07) == 0).any()  # the plain warp leaves wedges
     levelled, net_camera = prepare_image(grey, tilted, tiny_config())
     assert (levelled == 120).all() and net_camera.mount.is_level
+
+
+def test_height_dependent_columns_are_those_whose_label_changes_with_h_max():
+    """Of four columns (free, wall, table top in front of a wall, overhang), the last two depend on H_max."""
+    validity = torch.tensor([[[0.0, 1, 1, 0], [0.0, 1, 1, 1]]])  # (B=1, heights=2, W_s=4), H_max rising
+    z = torch.tensor([[[0.0, 2.0, 3.0, 0.0], [0.0, 2.0, 1.2, 1.5]]])
+    batch = {"validity": validity, "z": z, "supervised": torch.ones_like(validity)}
+    assert height_dependent(batch)[0, 0].tolist() == [False, False, True, True]
+    batch["supervised"] = torch.tensor([[[1.0, 1, 1, 1], [1.0, 1, 1, 0]]])  # unknown at one height: left out
+    assert height_dependent(batch)[0, 0].tolist() == [False, False, True, False]
+
+
+def test_height_weight_raises_the_share_of_the_height_dependent_columns_in_the_loss():
+    validity = torch.tensor([[[0.0, 1, 1, 0], [0.0, 1, 1, 1]]])
+    z = torch.tensor([[[0.0, 2.0, 3.0, 0.0], [0.0, 2.0, 1.2, 1.5]]])
+    batch = {
+        "validity": validity,
+        "z": z,
+        "x": torch.zeros_like(z),
+        "supervised": torch.ones_like(validity),
+        "depth": torch.zeros(1, 2, 2),
+        "depth_mask": torch.ones(1, 2, 2),
+    }
+    # Right on every column but the overhang (column 3), which is predicted free at both heights.
+    out = {
+        "logit": torch.tensor([[[-9.0, 9, 9, -9], [-9.0, 9, 9, -9]]]),
+        "z": z.clone(),
+        "x": torch.zeros_like(z),
+        "depth": torch.zeros(1, 2, 2),
+    }
+    plain, weighted = scan_losses(out, batch), scan_losses(out, batch, height_weight=4.0)
+    # The one wrong entry weighs 1 of 8 plainly, 4 of 20 when columns 2 and 3 weigh 4.
+    assert torch.isclose(weighted["validity"], plain["validity"] * (4 / 20) / (1 / 8))
+    assert torch.isclose(weighted["regression"], plain["regression"])  # the obstacles' ranges are right
+    with pytest.raises(ConfigError, match="height_weight"):
+        TrainArgs(data="d", out="o", height_weight=0.5)

@@ -241,6 +241,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             heights=args.heights,
             fixed_h_max=args.fixed_h_max,
             labels=args.labels,
+            height_weight=args.height_weight,
             limit_frames=args.limit_frames,
             workers=args.workers,
             resume=args.resume,
@@ -683,6 +684,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fixed-h-max", type=float, default=0.60, help="H_max of --heights fixed, m (default 0.60)")
     p.add_argument(
         "--labels", default="colmin", choices=("colmin", "centerrow"), help="label rule (centerrow: the ablation)"
+    )
+    p.add_argument(
+        "--height-weight",
+        type=float,
+        default=1.0,
+        metavar="W",
+        help="weight of the columns whose label depends on H_max (overhangs) in the scan losses (default 1: "
+        "every column alike)",
     )
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")

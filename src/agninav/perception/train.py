@@ -8,7 +8,10 @@ a resumed run starts at the next epoch and, as samples depend only on (seed, epo
 uninterrupted run exactly. Checkpoints are safetensors and YAML only: nothing is unpickled.
 
 Losses (masked to supervised columns; unknown columns count nowhere): focal loss on validity (alpha 0.25,
-gamma 2), smooth-L1 on z and x for obstacle columns, L1 on log depth for the auxiliary head. The
+gamma 2), smooth-L1 on z and x for obstacle columns, L1 on log depth for the auxiliary head. With
+``height_weight`` w > 1, the columns whose label depends on H_max within the sample (state or range differ
+between its heights: the overhangs a short robot passes under) weigh w times an ordinary column in the
+validity and regression means: they are ~10 % of all columns (FACTS) and carry the conditioning. The
 ``progressive`` curriculum moves the weights from depth (w_d 1, w_s 0.1) to scan (w_d 0.1, w_s 1) with a
 smooth step centred at half the epochs; ``static`` keeps w_d 0.5, w_s 1.0; ``scan-only`` w_d 0.
 
@@ -72,6 +75,8 @@ class TrainArgs:
     workers: int = 0
     """DataLoader worker processes."""
     resume: bool = False
+    height_weight: float = 1.0
+    """Weight of the H_max-dependent columns in the scan losses (1 = every column alike; see the module doc)."""
     init_from: str = ""
     """Start from the weights of a trained model (a run folder or model directory) whose configuration equals
     this run's, with a fresh optimizer and learning-rate schedule: to go on training on more data."""
@@ -85,31 +90,52 @@ class TrainArgs:
             raise ConfigError(f"labels = {self.labels!r}: must be colmin or centerrow")
         if self.heights not in ("auto", "pair", "fixed"):
             raise ConfigError(f"heights = {self.heights!r}: must be auto, pair or fixed")
+        if not self.height_weight >= 1.0:
+            raise ConfigError(f"height_weight = {self.height_weight}: must be >= 1")
         if self.epochs < 1 or self.batch_size < 1:
             raise ConfigError(f"epochs = {self.epochs}, batch_size = {self.batch_size}: must be >= 1")
 
 
-def focal_loss(logit: torch.Tensor, target: torch.Tensor, mask: torch.Tensor, alpha=0.25, gamma=2.0):
-    """Mean binary focal loss over masked entries (Lin et al. 2017)."""
+def focal_loss(logit: torch.Tensor, target: torch.Tensor, weight: torch.Tensor, alpha=0.25, gamma=2.0):
+    """Weighted mean binary focal loss (Lin et al. 2017); ``weight`` 0 leaves an entry out."""
     p = torch.sigmoid(logit)
     ce = F.binary_cross_entropy_with_logits(logit, target, reduction="none")
     p_t = p * target + (1 - p) * (1 - target)
     a_t = alpha * target + (1 - alpha) * (1 - target)
-    return (a_t * (1 - p_t) ** gamma * ce * mask).sum() / mask.sum().clamp(min=1)
+    return (a_t * (1 - p_t) ** gamma * ce * weight).sum() / weight.sum().clamp(min=1e-6)
 
 
-def scan_losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    """Validity, regression and depth losses of one batch."""
-    mask = batch["supervised"]
-    obstacle = batch["validity"] * mask
-    n = obstacle.sum().clamp(min=1)
+def height_dependent(batch: dict[str, torch.Tensor], tolerance_m: float = 0.25) -> torch.Tensor:
+    """(B, 1, W_s) bool: columns supervised at every height of the sample whose label differs between heights.
+
+    Differs: an obstacle at one H_max and free at another, or an obstacle at all of them whose forward range z
+    spans more than ``tolerance_m`` (the FN tolerance of the evaluation): a table top in front of a wall.
+    """
+    supervised = batch["supervised"].amin(1, keepdim=True) > 0
+    validity = batch["validity"]
+    state_changes = validity.amax(1, keepdim=True) != validity.amin(1, keepdim=True)
+    obstacle = validity > 0
+    z_far = torch.where(obstacle, batch["z"], -torch.inf).amax(1, keepdim=True)
+    z_near = torch.where(obstacle, batch["z"], torch.inf).amin(1, keepdim=True)
+    range_changes = obstacle.all(1, keepdim=True) & (z_far - z_near > tolerance_m)
+    return supervised & (state_changes | range_changes)
+
+
+def scan_losses(
+    out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], height_weight: float = 1.0
+) -> dict[str, torch.Tensor]:
+    """Validity, regression and depth losses of one batch; ``height_weight`` see the module docstring."""
+    weight = batch["supervised"]
+    if height_weight != 1.0:
+        weight = weight * (1.0 + (height_weight - 1.0) * height_dependent(batch).float())
+    obstacle = batch["validity"] * weight
     regression = (
         (F.smooth_l1_loss(out["z"], batch["z"], reduction="none", beta=0.1) * obstacle).sum()
         + (F.smooth_l1_loss(out["x"], batch["x"], reduction="none", beta=0.1) * obstacle).sum()
-    ) / n
+    ) / obstacle.sum().clamp(min=1e-6)
     depth_mask = batch["depth_mask"]
     depth = (torch.abs(out["depth"] - batch["depth"]) * depth_mask).sum() / depth_mask.sum().clamp(min=1)
-    return {"validity": focal_loss(out["logit"], batch["validity"], mask), "regression": regression, "depth": depth}
+    return {"validity": focal_loss(out["logit"], batch["validity"], weight), "regression": regression, "depth": depth}
 
 
 def depth_losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -256,7 +282,7 @@ def train(args: TrainArgs) -> Path:
                 losses = depth_losses(out, batch)
                 loss = losses["depth"]
             else:
-                losses = scan_losses(out, batch)
+                losses = scan_losses(out, batch, args.height_weight)
                 loss = w_scan * (10.0 * losses["validity"] + losses["regression"]) + w_depth * losses["depth"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
