@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -99,6 +100,25 @@ def test_low_lying_obstacles_are_added_after_the_ordinary_world_of_a_seed(diffic
     with_low = random_world(np.random.default_rng(7), difficulty, low_lying=True)
     assert not any(low) and with_low[1:3] == (circles, half)
     assert with_low[0][: len(rects)] == rects and with_low[3][len(rects) :] and all(with_low[3][len(rects) :])
+
+
+def test_doorways_cross_the_start_goal_line_with_an_opening_barely_wider_than_the_robot():
+    episodes = fixed_episodes(2, seed=777)
+    env = BatchedNavEnv(len(episodes), EnvConfig(doorway_share=1.0, low_lying=True))
+    env.reset(episodes)
+    for i in range(len(episodes)):
+        left, right = (
+            shapely.affinity.rotate(shapely.box(x - hx, y - hy, x + hx, y + hy), yaw, use_radians=True)
+            for x, y, hx, hy, yaw in env.world.rects[i, :2]
+        )
+        line = shapely.LineString([env.pose[i, :2], env.goal[i]])
+        wall = shapely.MultiPolygon([left, right])
+        opening = left.distance(right) - 2 * env.footprint[i, 2]
+        assert 0.15 - 1e-4 <= opening <= 0.40 + 1e-4
+        assert line.intersects(wall.convex_hull)  # the wall and its opening cross the start-goal line
+        assert not footprint_collides(env.world.take(np.array([i])), env.pose[i : i + 1], env.footprint[i : i + 1])[0]
+    with pytest.raises(ValueError, match="doorway_share"):
+        EnvConfig(doorway_share=1.5)
 
 
 def test_sampled_footprints_and_limits_respect_the_paper_ranges():

@@ -184,6 +184,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 n_envs=args.n_envs,
                 fov_deg=args.fov_deg,
                 low_lying=args.low_lying,
+                doorway_share=args.doorway_share,
                 shield=args.shield,
                 eval_every=args.eval_every,
                 resume=args.resume,
@@ -196,7 +197,9 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     from agninav.planner.evaluate import dwa_actions, fixed_episodes, plot_trajectories, run, sac_actions
     from agninav.planner.subgoal import SubgoalConfig
 
-    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying, shield=args.shield)
+    config = EnvConfig(
+        fov_deg=args.fov_deg, low_lying=args.low_lying, doorway_share=args.doorway_share, shield=args.shield
+    )
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     planners = {}
     if args.policy:
@@ -216,6 +219,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         result = run(planner, episodes, config, subgoal)
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
+        world += f", doorways in {args.doorway_share:.0%} of episodes" if args.doorway_share else ""
         world += ", memory subgoals" if args.subgoal else ""
         print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg{world}, seed {args.seed})\n\n{table}\n")
         (out / f"{name.lower()}.md").write_text(table + "\n")
@@ -649,6 +653,14 @@ def build_parser() -> argparse.ArgumentParser:
             action="store_true",
             help="worlds also hold cables and low boxes that the scan loses nearer than a blind range drawn "
             "per episode (0.3-1.5 m; a forward camera does not see the floor just ahead)",
+        )
+        world_options.add_argument(
+            "--doorway-share",
+            type=float,
+            default=0.0,
+            metavar="P",
+            help="share of episodes whose world also gets a wall across the start-goal line with one opening "
+            "15-40 cm wider than the robot (default 0)",
         )
         world_options.add_argument(
             "--shield",

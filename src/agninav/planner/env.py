@@ -41,7 +41,17 @@ from agninav.planner.sampling import (
     sample_limits,
 )
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
-from agninav.planner.world import WorldBatch, footprint_collides, random_world, ray_cast, start_and_goal
+from agninav.planner.world import (
+    MAX_RECTS,
+    WorldBatch,
+    clearance,
+    doorway,
+    footprint_collides,
+    random_world,
+    ray_cast,
+    reachable,
+    start_and_goal,
+)
 from agninav.scan import PLANNER_BINS
 
 OBS = {
@@ -55,6 +65,20 @@ OBS = {
 """Named slices of the observation vector."""
 OBS_SIZE = 140
 _WORLD_TRIES = 50
+
+
+def _still_solvable(
+    rects: list[tuple],
+    circles: list[tuple],
+    half: float,
+    start: np.ndarray,
+    goal: np.ndarray,
+    radius: float,
+    gap_m: float,
+) -> bool:
+    """Do start and goal keep their room, and a path its clearance, among these obstacles?"""
+    room = min(clearance(rects, circles, start), clearance(rects, circles, goal))
+    return room > radius + 0.1 and reachable(rects, circles, half, start, goal, gap_m)
 
 
 SEE_THROUGH_M = 0.1
@@ -96,6 +120,9 @@ class EnvConfig:
     nearer. With ``low_lying`` the training world uses each episode's blind range instead."""
     low_lying: bool = False
     """Worlds also hold low-lying obstacles, unseen nearer than the episode's blind range."""
+    doorway_share: float = 0.0
+    """Share of the episodes whose world also gets a doorway across the start-goal line, an opening 15-40 cm
+    wider than the robot (:func:`agninav.planner.world.doorway`): threading a gap barely wider than itself."""
     blind_range_m: tuple[float, float] = (0.3, 1.5)
     """Range of the per-episode blind range with ``low_lying``, metres (the built-in cameras: 0.67 m for
     DMR1-DMR3, 0.95 m for DMR4, 1.43 m for DMR5)."""
@@ -127,6 +154,8 @@ class EnvConfig:
             raise ValueError(f"memory_see_through_scans = {self.memory_see_through_scans}: must be >= 1")
         if not 0.0 <= self.view_blind_m <= self.range_max:
             raise ValueError(f"view_blind_m = {self.view_blind_m}: must be in [0, range_max]")
+        if not 0.0 <= self.doorway_share <= 1.0:
+            raise ValueError(f"doorway_share = {self.doorway_share}: must be in [0, 1]")
         lo, hi = self.blind_range_m
         if not 0.0 <= lo <= hi <= self.range_max:
             raise ValueError(f"blind_range_m = {self.blind_range_m}: must satisfy 0 <= low <= high <= range_max")
@@ -219,9 +248,16 @@ class BatchedNavEnv:
             rects, circles, half, low = random_world(rng, difficulty, self.config.low_lying)
             try:
                 start, goal = start_and_goal(rng, rects, circles, half, radius, difficulty, footprint[2] + 0.05)
-                break
             except RuntimeError:
                 continue
+            # Drawn only when doorways are on, so that worlds without them stay the same for a seed.
+            if self.config.doorway_share and rng.random() < self.config.doorway_share:
+                wall = doorway(rng, start, goal, footprint[2], half)
+                kept = MAX_RECTS - len(wall)  # the last-drawn boxes give up their slots (fewer obstacles)
+                if not _still_solvable(wall + rects[:kept], circles, half, start, goal, radius, footprint[2] + 0.05):
+                    continue
+                rects, low = wall + rects[:kept], [False] * len(wall) + low[:kept]
+            break
         else:
             raise RuntimeError(f"no solvable episode in {_WORLD_TRIES} worlds (group {group}, difficulty {difficulty})")
         self.world.set_world(i, rects, circles, low)

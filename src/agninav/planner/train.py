@@ -48,6 +48,8 @@ class TrainArgs:
     low_lying: bool = False
     """Train in worlds with low-lying obstacles that the scan loses nearer than a blind range
     (:class:`agninav.planner.env.EnvConfig`)."""
+    doorway_share: float = 0.0
+    """Share of episodes with a doorway barely wider than the robot (:class:`agninav.planner.env.EnvConfig`)."""
     shield: bool = False
     """Train with the safety shield between the policy and the world, as it is deployed."""
     eval_every: int = 20_000
@@ -132,7 +134,9 @@ def train(args: TrainArgs) -> Path:
     """Train (or resume) a DRL-DCLP policy; returns the run folder."""
     run_dir = Path(args.out)
     run_dir.mkdir(parents=True, exist_ok=True)
-    config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying, shield=args.shield)
+    config = EnvConfig(
+        fov_deg=args.fov_deg, low_lying=args.low_lying, doorway_share=args.doorway_share, shield=args.shield
+    )
     curriculum = Curriculum()
     if args.resume:
         state = json.loads((run_dir / "curriculum.json").read_text())

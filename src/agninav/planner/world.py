@@ -6,7 +6,9 @@ A batch holds N worlds, each with up to M oriented rectangles (cx, cy, half_x, h
 openings plus clutter. Optionally a world also holds low-lying rectangles (cables, low boxes): a robot
 collides with them like with any obstacle, but a forward camera loses them from view once they are nearer
 than its blind range (the floor closer than z_cam / tan(vertical half-FOV) is outside the image; DMR1's
-camera at 0.42 m and 32 deg loses a cable 0.67 m ahead), so only the scan memory still knows them. The two
+camera at 0.42 m and 32 deg loses a cable 0.67 m ahead), so only the scan memory still knows them. A
+doorway (:func:`doorway`) is a wall across the start-goal line with one opening 15-40 cm wider than the
+episode's robot: the tight passages between table legs and cabinets that a wide robot meets indoors. The two
 geometric queries, both vectorised over the whole batch, are a ray cast (the simulated range scan) and the
 footprint-rectangle collision test (separating axes; circles by the closest point).
 """
@@ -229,6 +231,29 @@ def random_world(
         extra = _low_lying(rng, half)[: MAX_RECTS - len(rects)]
         rects, low = rects + extra, low + [True] * len(extra)
     return rects, circles[:MAX_CIRCLES], half, low
+
+
+def doorway(
+    rng: np.random.Generator, start: np.ndarray, goal: np.ndarray, half_width: float, half: float
+) -> list[tuple]:
+    """Two wall segments across the start-goal line, leaving one opening 2 W/2 + 0.15-0.40 m wide.
+
+    The wall crosses the line 35-65 % of the way to the goal, at right angles, and reaches past the arena's
+    walls; the opening's centre lies within 1 m of the line. Returns the segments as rectangles.
+    """
+    along = (goal - start) / np.linalg.norm(goal - start)
+    across = np.array([-along[1], along[0]])
+    centre = start + (goal - start) * rng.uniform(0.35, 0.65)
+    opening = 2 * half_width + rng.uniform(0.15, 0.40)
+    offset = rng.uniform(-1.0, 1.0)
+    thickness = rng.uniform(0.03, 0.10)
+    yaw = math.atan2(across[1], across[0])
+    reach = 3 * half
+    segments = []
+    for a, b in ((-reach, offset - opening / 2), (offset + opening / 2, reach)):
+        cx, cy = centre + across * (a + b) / 2
+        segments.append((float(cx), float(cy), (b - a) / 2, thickness / 2, yaw))
+    return segments
 
 
 def clearance(rects: list[tuple], circles: list[tuple], point: np.ndarray) -> float:
