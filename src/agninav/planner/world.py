@@ -238,7 +238,7 @@ def doorway(
 ) -> list[tuple]:
     """Two wall segments across the start-goal line, leaving one opening 2 W/2 + 0.15-0.40 m wide.
 
-    The wall crosses the line 35-65 % of the way to the goal, at right angles, and reaches past the arena's
+    The wall crosses the line 35-65 % of the way to the goal, at right angles, and ends inside the arena's
     walls; the opening's centre lies within 1 m of the line. Returns the segments as rectangles.
     """
     along = (goal - start) / np.linalg.norm(goal - start)
@@ -248,9 +248,15 @@ def doorway(
     offset = rng.uniform(-1.0, 1.0)
     thickness = rng.uniform(0.03, 0.10)
     yaw = math.atan2(across[1], across[0])
-    reach = 3 * half
+
+    def reach(direction: np.ndarray) -> float:  # to the middle of the arena wall (half + 0.1) along direction
+        bound = half + 0.1
+        return min((bound - np.sign(d) * c) / abs(d) for c, d in zip(centre, direction, strict=True) if abs(d) > 1e-9)
+
     segments = []
-    for a, b in ((-reach, offset - opening / 2), (offset + opening / 2, reach)):
+    for a, b in ((-reach(-across), offset - opening / 2), (offset + opening / 2, reach(across))):
+        if b <= a:  # the opening reaches past the arena on this side
+            continue
         cx, cy = centre + across * (a + b) / 2
         segments.append((float(cx), float(cy), (b - a) / 2, thickness / 2, yaw))
     return segments
