@@ -1,10 +1,10 @@
-data: runs/synth-32k-168-b
-out: runs/i2s-stage4
+data: runs/synth-32k-168
+out: runs/i2s-stage5
 preset: tiny-geo
 config_file: ''
 epochs: 2
 batch_size: 32
-seed: 4
+seed: 5
 curriculum: progressive
 backbone_lr: 0.0001
 head_lr: 0.0005
@@ -15,4 +15,5 @@ labels: colmin
 limit_frames: 0
 workers: 0
 resume: false
-init_from: default  # the stage-3 built-in model (commit e413aa8)
+height_weight: 4.0
+init_from: src/agninav/perception/models/i2s-tiny-geo
