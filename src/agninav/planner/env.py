@@ -7,8 +7,10 @@ robot sees K = 64 range bins over the camera's horizontal field of view (default
 profiles' cameras; 360 deg optional) from its base origin, with range noise, clipped to [r_min, r_max].
 With ``low_lying`` the worlds also hold cables and low boxes that the scan loses nearer than a blind range
 drawn per episode (a forward camera does not see the floor right in front of it; see
-:mod:`agninav.planner.world`): the policy learns to trust its scan memory for them. With ``shield`` every
-command passes the safety shield first (:mod:`agninav.planner.shield`), as in deployment.
+:mod:`agninav.planner.world`): the policy learns to trust its scan memory for them. With ``doorway_share``
+that share of the worlds also gets a wall across the start-goal line with an opening barely wider than the
+robot. With ``shield`` every command passes the safety shield first (:mod:`agninav.planner.shield`), as in
+deployment.
 
 Outcomes (DESIGN.md section 5): success when the footprint centre is within 0.3 m of the goal; collision
 when an obstacle meets the footprint rectangle; timeout after 500 steps. Reward: 2 x progress toward the
