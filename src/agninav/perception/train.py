@@ -70,13 +70,13 @@ class TrainArgs:
     """H_max of the single-height ablation (``heights: fixed``)."""
     labels: str = "colmin"
     """Label rule: ``colmin`` (the paper) or ``centerrow`` (the label ablation)."""
+    height_weight: float = 1.0
+    """Weight of the H_max-dependent columns in the scan losses (1 = every column alike; see the module doc)."""
     limit_frames: int = 0
     """Use only the first N frames of each split (0 = all)."""
     workers: int = 0
     """DataLoader worker processes."""
     resume: bool = False
-    height_weight: float = 1.0
-    """Weight of the H_max-dependent columns in the scan losses (1 = every column alike; see the module doc)."""
     init_from: str = ""
     """Start from the weights of a trained model (a run folder or model directory) whose configuration equals
     this run's, with a fresh optimizer and learning-rate schedule: to go on training on more data."""

@@ -46,12 +46,11 @@ from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
 from agninav.planner.world import (
     MAX_RECTS,
     WorldBatch,
-    clearance,
     doorway,
     footprint_collides,
     random_world,
     ray_cast,
-    reachable,
+    solvable,
     start_and_goal,
 )
 from agninav.scan import PLANNER_BINS
@@ -67,20 +66,6 @@ OBS = {
 """Named slices of the observation vector."""
 OBS_SIZE = 140
 _WORLD_TRIES = 50
-
-
-def _still_solvable(
-    rects: list[tuple],
-    circles: list[tuple],
-    half: float,
-    start: np.ndarray,
-    goal: np.ndarray,
-    radius: float,
-    gap_m: float,
-) -> bool:
-    """Do start and goal keep their room, and a path its clearance, among these obstacles?"""
-    room = min(clearance(rects, circles, start), clearance(rects, circles, goal))
-    return room > radius + 0.1 and reachable(rects, circles, half, start, goal, gap_m)
 
 
 SEE_THROUGH_M = 0.1
@@ -256,7 +241,7 @@ class BatchedNavEnv:
             if self.config.doorway_share and rng.random() < self.config.doorway_share:
                 wall = doorway(rng, start, goal, footprint[2], half)
                 kept = MAX_RECTS - len(wall)  # the last-drawn boxes give up their slots (fewer obstacles)
-                if not _still_solvable(wall + rects[:kept], circles, half, start, goal, radius, footprint[2] + 0.05):
+                if not solvable(wall + rects[:kept], circles, half, start, goal, radius, footprint[2] + 0.05):
                     continue
                 rects, low = wall + rects[:kept], [False] * len(wall) + low[:kept]
             break

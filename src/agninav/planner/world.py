@@ -331,9 +331,21 @@ def start_and_goal(
         goal = rng.uniform(-half + radius, half - radius, 2)
         if not lo <= np.linalg.norm(goal - start) <= hi:
             continue
-        if clearance(rects, circles, start) <= radius + 0.1 or clearance(rects, circles, goal) <= radius + 0.1:
-            continue
-        if passage_m > 0 and not reachable(rects, circles, half, start, goal, passage_m):
-            continue
-        return start, goal
+        if solvable(rects, circles, half, start, goal, radius, passage_m):
+            return start, goal
     raise RuntimeError("no free start and goal found in 2000 tries")
+
+
+def solvable(
+    rects: list[tuple],
+    circles: list[tuple],
+    half: float,
+    start: np.ndarray,
+    goal: np.ndarray,
+    radius: float,
+    passage_m: float,
+) -> bool:
+    """Do start and goal have ``radius`` + 0.1 m clearance and, with ``passage_m`` > 0, a path keeping it?"""
+    if clearance(rects, circles, start) <= radius + 0.1 or clearance(rects, circles, goal) <= radius + 0.1:
+        return False
+    return passage_m <= 0 or reachable(rects, circles, half, start, goal, passage_m)
