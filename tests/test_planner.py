@@ -121,6 +121,34 @@ def test_doorways_cross_the_start_goal_line_with_an_opening_barely_wider_than_th
         EnvConfig(doorway_share=1.5)
 
 
+def test_tables_put_four_legs_on_the_start_goal_line_some_passable_some_not():
+    episodes = fixed_episodes(2, seed=778)
+    env = BatchedNavEnv(len(episodes), EnvConfig(table_share=1.0))
+    env.reset(episodes)
+    gaps = []
+    for i in range(len(episodes)):
+        legs = env.world.circles[i, :4]
+        assert env.world.circle_valid[i, :4].all() and np.all((legs[:, 2] >= 0.01) & (legs[:, 2] <= 0.025))
+        start, goal, centre = env.pose[i, :2], env.goal[i], legs[:, :2].mean(axis=0)
+        along = np.dot(centre - start, goal - start) / np.dot(goal - start, goal - start)
+        assert 0.35 - 1e-3 <= along <= 0.65 + 1e-3
+        assert shapely.LineString([start, goal]).distance(shapely.Point(centre)) <= 0.3 + 1e-4
+        # legs in the order (left, near), (left, far), (right, near), (right, far)
+        depth, gap = (
+            np.linalg.norm(legs[1, :2] - legs[0, :2]),
+            np.linalg.norm(legs[2, :2] - legs[0, :2]) - 2 * legs[0, 2],
+        )
+        assert 0.4 - 1e-4 <= depth <= 0.85 + 1e-4
+        gaps.append(gap - 2 * env.footprint[i, 2])
+        assert not footprint_collides(env.world.take(np.array([i])), env.pose[i : i + 1], env.footprint[i : i + 1])[0]
+    assert min(gaps) < 0 < max(gaps) and all(-0.2 - 1e-4 <= g <= 0.6 + 1e-4 for g in gaps)
+    plain = BatchedNavEnv(len(episodes), EnvConfig())
+    plain.reset(episodes)
+    assert not np.allclose(plain.world.circles, env.world.circles)
+    with pytest.raises(ValueError, match="table_share"):
+        EnvConfig(table_share=-0.1)
+
+
 def test_sampled_footprints_and_limits_respect_the_paper_ranges():
     rng = np.random.default_rng(0)
     for group in range(5):

@@ -185,6 +185,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 fov_deg=args.fov_deg,
                 low_lying=args.low_lying,
                 doorway_share=args.doorway_share,
+                table_share=args.table_share,
                 shield=args.shield,
                 eval_every=args.eval_every,
                 resume=args.resume,
@@ -198,7 +199,11 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     from agninav.planner.subgoal import SubgoalConfig
 
     config = EnvConfig(
-        fov_deg=args.fov_deg, low_lying=args.low_lying, doorway_share=args.doorway_share, shield=args.shield
+        fov_deg=args.fov_deg,
+        low_lying=args.low_lying,
+        doorway_share=args.doorway_share,
+        table_share=args.table_share,
+        shield=args.shield,
     )
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     planners = {}
@@ -220,6 +225,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
         world += f", doorways in {args.doorway_share:.0%} of episodes" if args.doorway_share else ""
+        world += f", tables in {args.table_share:.0%} of episodes" if args.table_share else ""
         world += ", memory subgoals" if args.subgoal else ""
         print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg{world}, seed {args.seed})\n\n{table}\n")
         (out / f"{name.lower()}.md").write_text(table + "\n")
@@ -661,6 +667,14 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="P",
             help="share of episodes whose world also gets a wall across the start-goal line with one opening "
             "15-40 cm wider than the robot (default 0)",
+        )
+        world_options.add_argument(
+            "--table-share",
+            type=float,
+            default=0.0,
+            metavar="P",
+            help="share of episodes whose world also gets a table's four legs on the start-goal line, 20 cm "
+            "narrower to 60 cm wider apart than the robot: posts to pass between or drive around (default 0)",
         )
         world_options.add_argument(
             "--shield",

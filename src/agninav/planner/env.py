@@ -9,8 +9,8 @@ With ``low_lying`` the worlds also hold cables and low boxes that the scan loses
 drawn per episode (a forward camera does not see the floor right in front of it; see
 :mod:`agninav.planner.world`): the policy learns to trust its scan memory for them. With ``doorway_share``
 that share of the worlds also gets a wall across the start-goal line with an opening barely wider than the
-robot. With ``shield`` every command passes the safety shield first (:mod:`agninav.planner.shield`), as in
-deployment.
+robot, and with ``table_share`` a table's four legs stand on that line. With ``shield`` every command
+passes the safety shield first (:mod:`agninav.planner.shield`), as in deployment.
 
 Outcomes (DESIGN.md section 5): success when the footprint centre is within 0.3 m of the goal; collision
 when an obstacle meets the footprint rectangle; timeout after 500 steps. Reward: 2 x progress toward the
@@ -44,6 +44,7 @@ from agninav.planner.sampling import (
 )
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
 from agninav.planner.world import (
+    MAX_CIRCLES,
     MAX_RECTS,
     WorldBatch,
     doorway,
@@ -52,6 +53,7 @@ from agninav.planner.world import (
     ray_cast,
     solvable,
     start_and_goal,
+    table_legs,
 )
 from agninav.scan import PLANNER_BINS
 
@@ -110,6 +112,10 @@ class EnvConfig:
     doorway_share: float = 0.0
     """Share of the episodes whose world also gets a doorway across the start-goal line, an opening 15-40 cm
     wider than the robot (:func:`agninav.planner.world.doorway`): threading a gap barely wider than itself."""
+    table_share: float = 0.0
+    """Share of the episodes whose world also gets a table's four legs on the start-goal line, 20 cm
+    narrower to 60 cm wider apart than the robot (:func:`agninav.planner.world.table_legs`): the posts a
+    robot lower than the table top passes between, or must drive around."""
     blind_range_m: tuple[float, float] = (0.3, 1.5)
     """Range of the per-episode blind range with ``low_lying``, metres (the built-in cameras: 0.67 m for
     DMR1-DMR3, 0.95 m for DMR4, 1.43 m for DMR5)."""
@@ -141,8 +147,9 @@ class EnvConfig:
             raise ValueError(f"memory_see_through_scans = {self.memory_see_through_scans}: must be >= 1")
         if not 0.0 <= self.view_blind_m <= self.range_max:
             raise ValueError(f"view_blind_m = {self.view_blind_m}: must be in [0, range_max]")
-        if not 0.0 <= self.doorway_share <= 1.0:
-            raise ValueError(f"doorway_share = {self.doorway_share}: must be in [0, 1]")
+        for name in ("doorway_share", "table_share"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} = {getattr(self, name)}: must be in [0, 1]")
         lo, hi = self.blind_range_m
         if not 0.0 <= lo <= hi <= self.range_max:
             raise ValueError(f"blind_range_m = {self.blind_range_m}: must satisfy 0 <= low <= high <= range_max")
@@ -237,13 +244,19 @@ class BatchedNavEnv:
                 start, goal = start_and_goal(rng, rects, circles, half, radius, difficulty, footprint[2] + 0.05)
             except RuntimeError:
                 continue
-            # Drawn only when doorways are on, so that worlds without them stay the same for a seed.
+            # Drawn only when doorways / tables are on, so that worlds without them stay the same for a seed.
             if self.config.doorway_share and rng.random() < self.config.doorway_share:
                 wall = doorway(rng, start, goal, footprint[2], half)
                 kept = MAX_RECTS - len(wall)  # the last-drawn boxes give up their slots (fewer obstacles)
                 if not solvable(wall + rects[:kept], circles, half, start, goal, radius, footprint[2] + 0.05):
                     continue
                 rects, low = wall + rects[:kept], [False] * len(wall) + low[:kept]
+            if self.config.table_share and rng.random() < self.config.table_share:
+                legs = table_legs(rng, start, goal, footprint[2])
+                kept = MAX_CIRCLES - len(legs)
+                if not solvable(rects, legs + circles[:kept], half, start, goal, radius, footprint[2] + 0.05):
+                    continue
+                circles = legs + circles[:kept]
             break
         else:
             raise RuntimeError(f"no solvable episode in {_WORLD_TRIES} worlds (group {group}, difficulty {difficulty})")

@@ -50,6 +50,8 @@ class TrainArgs:
     (:class:`agninav.planner.env.EnvConfig`)."""
     doorway_share: float = 0.0
     """Share of episodes with a doorway barely wider than the robot (:class:`agninav.planner.env.EnvConfig`)."""
+    table_share: float = 0.0
+    """Share of episodes with a table's legs on the start-goal line (:class:`agninav.planner.env.EnvConfig`)."""
     shield: bool = False
     """Train with the safety shield between the policy and the world, as it is deployed."""
     eval_every: int = 20_000
@@ -135,7 +137,11 @@ def train(args: TrainArgs) -> Path:
     run_dir = Path(args.out)
     run_dir.mkdir(parents=True, exist_ok=True)
     config = EnvConfig(
-        fov_deg=args.fov_deg, low_lying=args.low_lying, doorway_share=args.doorway_share, shield=args.shield
+        fov_deg=args.fov_deg,
+        low_lying=args.low_lying,
+        doorway_share=args.doorway_share,
+        table_share=args.table_share,
+        shield=args.shield,
     )
     curriculum = Curriculum()
     if args.resume:

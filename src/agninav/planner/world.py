@@ -8,9 +8,11 @@ collides with them like with any obstacle, but a forward camera loses them from 
 than its blind range (the floor closer than z_cam / tan(vertical half-FOV) is outside the image; DMR1's
 camera at 0.42 m and 32 deg loses a cable 0.67 m ahead), so only the scan memory still knows them. A
 doorway (:func:`doorway`) is a wall across the start-goal line with one opening 15-40 cm wider than the
-episode's robot: the tight passages between table legs and cabinets that a wide robot meets indoors. The two
-geometric queries, both vectorised over the whole batch, are a ray cast (the simulated range scan) and the
-footprint-rectangle collision test (separating axes; circles by the closest point).
+episode's robot: the tight passages between cabinets and walls that a wide robot meets indoors. A table
+(:func:`table_legs`) is four thin posts on the start-goal line, seen as a robot shorter than its top sees it;
+the gap between its legs may be a little wider or narrower than the robot. The two geometric queries, both
+vectorised over the whole batch, are a ray cast (the simulated range scan) and the footprint-rectangle
+collision test (separating axes; circles by the closest point).
 """
 
 from __future__ import annotations
@@ -260,6 +262,29 @@ def doorway(
         cx, cy = centre + across * (a + b) / 2
         segments.append((float(cx), float(cy), (b - a) / 2, thickness / 2, yaw))
     return segments
+
+
+def table_legs(rng: np.random.Generator, start: np.ndarray, goal: np.ndarray, half_width: float) -> list[tuple]:
+    """The four legs (circles, radius 1-2.5 cm) of a table standing on the start-goal line.
+
+    A robot lower than the table top meets only its legs: two gates one behind the other, as a wide robot
+    (DMR3, 0.8 m) meets them under the tables of the closed-loop scenes (:func:`agninav.sim.generate.table`).
+    The table's centre lies 35-65 % of the way to the goal and within 0.3 m of the line, its long side across
+    the line and 0.4-0.85 m deep along it; the gap between the legs across the line is 2 W/2 - 0.2 m to
+    2 W/2 + 0.6 m, so some tables let the robot through and some must be driven around.
+    """
+    along = (goal - start) / np.linalg.norm(goal - start)
+    across = np.array([-along[1], along[0]])
+    centre = start + (goal - start) * rng.uniform(0.35, 0.65) + across * rng.uniform(-0.3, 0.3)
+    radius = rng.uniform(0.01, 0.025)
+    gap = max(2 * half_width + rng.uniform(-0.2, 0.6), 0.3)
+    depth = rng.uniform(0.4, 0.85)
+    legs = []
+    for a in (-1, 1):
+        for b in (-1, 1):
+            x, y = centre + across * a * (gap / 2 + radius) + along * b * depth / 2
+            legs.append((float(x), float(y), float(radius)))
+    return legs
 
 
 def clearance(rects: list[tuple], circles: list[tuple], point: np.ndarray) -> float:
