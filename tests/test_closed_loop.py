@@ -31,6 +31,29 @@ def test_routes_are_reproducible_feasible_and_in_scenes_never_used_for_training(
         assert abs(math.remainder(bearing - route.start.yaw, 2 * math.pi)) <= math.pi / 6 + 1e-9
 
 
+def test_nearest_obstacle_is_the_nearest_in_band_one_and_failures_are_classed():
+    from agninav.evaluate.benchmark import failure_causes
+    from agninav.sim.collision import footprint_polygon
+
+    robot = load_robot("dmr4")
+    route = trial_routes(robot.embodiment, 1, seed=0, robot=robot.name)[0]
+    world = CollisionWorld(held_out_scene(route.scene_index, 0))
+    footprint = footprint_polygon(route.start, robot.embodiment)
+    in_band = [i for i in range(len(world.names)) if world.z_min[i] <= robot.embodiment.h_max]
+    brute = min(in_band, key=lambda i: footprint.distance(world.polygons[i]))
+    index, distance = world.nearest(route.start, robot.embodiment, 20.0)
+    assert index == brute and distance == pytest.approx(footprint.distance(world.polygons[brute]))
+    assert world.nearest(route.start, robot.embodiment, 0.5 * distance) == (-1, math.inf)
+    results = [
+        {"outcome": "collision", "collision_with": "table_leg_13", "stopped_near": ""},
+        {"outcome": "collision", "collision_with": "table_leg_7", "stopped_near": ""},
+        {"outcome": "stuck", "collision_with": "", "stopped_near": "cable_2"},
+        {"outcome": "timeout", "collision_with": "", "stopped_near": ""},
+        {"outcome": "success", "collision_with": "", "stopped_near": ""},
+    ]
+    assert failure_causes(results) == {"collision": {"table_leg": 2}, "stopped": {"cable": 1, "open floor": 1}}
+
+
 def test_bootstrap_interval_brackets_the_rate_and_narrows_with_more_trials():
     hits = np.array([1] * 36 + [0] * 4)
     lo, hi = bootstrap_interval(hits, seed=0)
@@ -90,6 +113,7 @@ def test_the_watchdog_stops_the_robot_when_no_frame_arrives(renderer):
 
     result = _trial("dmr1", "gt", renderer, faults=FaultConfig(drop_rate=1.0), max_steps=200, stuck_s=5.0)
     assert result.outcome == "stuck" and result.stale_steps == result.steps == 50
+    assert result.stopped_near == ""  # routes start with room around the robot
     start = np.asarray(result.path[0][:2])
     assert np.allclose(np.asarray(result.path)[:, :2], start)  # never moved
 
@@ -115,6 +139,7 @@ def test_benchmark_writes_tables_gallery_and_resumes_without_rerunning(tmp_path)
     tables = run_benchmark(config, progress=False).read_text()
     assert "| dmr1 | agninav |" in tables and "| dmr1 | lidar-2d |" in tables
     assert "| agninav |" in tables.split("## Perception")[1]  # perception figures for the network method
+    assert "## What the failed trials ended at" in tables
     summary = json.loads((tmp_path / "bench" / "summary.json").read_text())
     assert set(summary["rates"]) == {"dmr1/agninav", "dmr1/lidar-2d"}
     assert (tmp_path / "bench" / "gallery_dmr1.png").stat().st_size > 10_000

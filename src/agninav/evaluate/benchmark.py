@@ -18,6 +18,7 @@ import json
 import logging
 import math
 import os
+import re
 import zlib
 from collections import defaultdict
 from collections.abc import Iterator
@@ -31,7 +32,15 @@ from tqdm import tqdm
 from agninav.atomic import atomic_output, atomic_write_bytes
 from agninav.config import BUILTIN_ROBOTS, Embodiment, RobotProfile, load_robot
 from agninav.errors import ConfigError
-from agninav.evaluate.closed_loop import ERROR_BIN_M, FaultConfig, TrialConfig, TrialResult, run_trial, trial_camera
+from agninav.evaluate.closed_loop import (
+    ERROR_BIN_M,
+    STOPPED_NEAR_M,
+    FaultConfig,
+    TrialConfig,
+    TrialResult,
+    run_trial,
+    trial_camera,
+)
 from agninav.evaluate.motion import gait_of
 from agninav.evaluate.routes import Route, held_out_scene, trial_routes
 from agninav.evaluate.stats import bootstrap_interval
@@ -447,6 +456,24 @@ def latency_summary(results: list[dict]) -> dict:
     return out
 
 
+def object_class(name: str) -> str:
+    """A scene object's class from its name: ``table_leg_13`` -> ``table_leg``."""
+    return re.sub(r"_\d+$", "", name)
+
+
+def failure_causes(results: list[dict]) -> dict[str, dict[str, int]]:
+    """What the failed trials ended at, by object class: ``collision`` (the obstacle hit) and ``stopped``
+    (stuck or timed out: the nearest obstacle within :data:`STOPPED_NEAR_M` of the footprint, ``open floor``
+    when none was that near), each {class: count}, most frequent first."""
+    causes: dict[str, dict[str, int]] = {"collision": defaultdict(int), "stopped": defaultdict(int)}
+    for r in results:
+        if r["outcome"] == "collision":
+            causes["collision"][object_class(r["collision_with"])] += 1
+        elif r["outcome"] in ("stuck", "timeout") and "stopped_near" in r:  # absent in results of older code
+            causes["stopped"][object_class(r["stopped_near"]) if r["stopped_near"] else "open floor"] += 1
+    return {k: dict(sorted(v.items(), key=lambda kv: (-kv[1], kv[0]))) for k, v in causes.items()}
+
+
 def _pct(count: int, n: int, ci: tuple[float, float]) -> str:
     return f"{count}/{n} [{100 * ci[0]:.0f}-{100 * ci[1]:.0f} %]"
 
@@ -498,6 +525,25 @@ def write_reports(results: list[dict], config: BenchmarkConfig) -> Path:
         summary["perception"][method] = p
         fns = " | ".join(f"{100 * p[f'fn_{c}']:.1f} %" for c in HAZARDS)
         lines.append(f"| {method} | {p['columns']} | {p['mae']:.3f} | {p['p95']:.2f} | {fns} | {100 * p['fp']:.1f} % |")
+    lines += [
+        "",
+        "## What the failed trials ended at",
+        "",
+        "Collisions: the obstacle hit. Stopped (stuck or timed out): the nearest obstacle reaching into the "
+        f"robot's [0, H_max] within {STOPPED_NEAR_M:g} m of its footprint at the end, or open floor.",
+        "",
+        "| robot | method | collisions with | stopped at |",
+        "|---|---|---|---|",
+    ]
+    summary["failures"] = {}
+    for robot in robots:
+        for method in methods:
+            causes = failure_causes(groups.get((robot, method), []))
+            if not any(causes.values()):
+                continue
+            summary["failures"][f"{robot}/{method}"] = causes
+            cells = (", ".join(f"{name} {n}" for name, n in causes[k].items()) or "-" for k in causes)
+            lines.append(f"| {robot} | {method} | " + " | ".join(cells) + " |")
     stages = ("render", "perception", "planner", "collision")
     lines += [
         "",

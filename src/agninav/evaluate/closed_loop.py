@@ -42,6 +42,8 @@ from agninav.sim.scene import Scene
 
 OUTCOMES = ("success", "collision", "timeout", "stuck")
 ERROR_BIN_M = 0.01
+STOPPED_NEAR_M = 0.3
+"""A robot that stopped (stuck or timed out) with an obstacle this near its footprint stopped at it, metres."""
 """Scan errors are kept as a histogram of 1 cm bins (0-5 m) to merge trials exactly to the centimetre."""
 _SUBSTEP_M = 0.02
 
@@ -107,6 +109,9 @@ class TrialResult:
     goal: tuple[float, float]
     collision_with: str = ""
     """Name of the obstacle hit."""
+    stopped_near: str = ""
+    """Stuck or timed out: the name of the nearest obstacle within :data:`STOPPED_NEAR_M` of the footprint
+    at the end (reaching into the robot's true [0, H_max]); empty when none was that near."""
     stale_steps: int = 0
     """Steps on which the watchdog stopped the robot."""
     latency_ms: dict[str, list[float]] = field(default_factory=dict)
@@ -246,6 +251,10 @@ def run_trial(
         if still * config.dt >= config.stuck_s:
             outcome = "stuck"
             break
+    stopped_near = ""
+    if outcome in ("stuck", "timeout"):
+        near, _ = world.nearest(pose, true_c, STOPPED_NEAR_M)
+        stopped_near = world.names[near] if near >= 0 else ""
     return TrialResult(
         robot=profile.name,
         method=method,
@@ -256,6 +265,7 @@ def run_trial(
         start=(route.start.x, route.start.y, route.start.yaw),
         goal=route.goal,
         collision_with=hit_name,
+        stopped_near=stopped_near,
         stale_steps=stale,
         latency_ms={k: [round(v, 3) for v in vals] for k, vals in latency.items()},
         perception=_perception_counts(report) if report.errors else {},

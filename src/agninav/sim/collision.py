@@ -73,6 +73,17 @@ class CollisionWorld:
         hits = self._tree.query(footprint_polygon(pose, embodiment), predicate="intersects")
         return sorted(int(i) for i in hits if self.z_min[i] <= embodiment.h_max)
 
+    def nearest(self, pose: Pose2D, embodiment: Embodiment, within: float) -> tuple[int, float]:
+        """The obstacle reaching into [0, H_max] nearest to the footprint at ``pose``, if it lies within
+        ``within`` metres: (index, distance in metres), or (-1, inf)."""
+        footprint = footprint_polygon(pose, embodiment)
+        best = (-1, math.inf)
+        for i in self._tree.query(footprint.buffer(within)):
+            distance = footprint.distance(self.polygons[i])
+            if self.z_min[i] <= embodiment.h_max and distance <= within and distance < best[1]:
+                best = (int(i), float(distance))
+        return best
+
     def collides(self, pose: Pose2D, embodiment: Embodiment) -> bool:
         """True when the robot's footprint rectangle meets an obstacle reaching into [0, H_max]."""
         return bool(self.colliding(pose, embodiment))
