@@ -12,7 +12,7 @@ from agninav.config import load_robot
 from agninav.errors import ConfigError
 from agninav.evaluate.routes import HELD_OUT_SEED_BASE, ROUTE_LENGTH_M, held_out_scene, trial_routes
 from agninav.evaluate.stats import bootstrap_interval
-from agninav.sim.collision import CollisionWorld
+from agninav.sim.collision import CollisionWorld, Pose2D
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -32,7 +32,7 @@ def test_routes_are_reproducible_feasible_and_in_scenes_never_used_for_training(
 
 
 def test_nearest_obstacle_is_the_nearest_in_band_one_and_failures_are_classed():
-    from agninav.evaluate.benchmark import failure_causes
+    from agninav.evaluate.benchmark import failure_causes, with_stopped_near
     from agninav.sim.collision import footprint_polygon
 
     robot = load_robot("dmr4")
@@ -52,6 +52,12 @@ def test_nearest_obstacle_is_the_nearest_in_band_one_and_failures_are_classed():
         {"outcome": "success", "collision_with": "", "stopped_near": ""},
     ]
     assert failure_causes(results) == {"collision": {"table_leg": 2}, "stopped": {"cable": 1, "open floor": 1}}
+    # a result of older code: filled in from its last pose, here moved to 0.1 m from the nearest obstacle
+    toward = np.asarray(world.polygons[index].centroid.coords[0]) - (route.start.x, route.start.y)
+    x, y = np.array([route.start.x, route.start.y]) + toward / np.linalg.norm(toward) * (distance - 0.1)
+    old = {"robot": "dmr4", "index": route.scene_index, "outcome": "stuck", "path": [[x, y, route.start.yaw]]}
+    near, _ = world.nearest(Pose2D(x, y, route.start.yaw), robot.embodiment, 0.3)
+    assert near >= 0 and with_stopped_near([old], seed=0)[0]["stopped_near"] == world.names[near]
 
 
 def test_bootstrap_interval_brackets_the_rate_and_narrows_with_more_trials():

@@ -461,6 +461,21 @@ def object_class(name: str) -> str:
     return re.sub(r"_\d+$", "", name)
 
 
+def with_stopped_near(results: list[dict], seed: int) -> list[dict]:
+    """The results with ``stopped_near`` filled in where older code did not record it (from the last pose
+    of the path, in the trial's scene)."""
+    from agninav.sim.collision import CollisionWorld, Pose2D
+
+    filled = []
+    for r in results:
+        if r["outcome"] in ("stuck", "timeout") and "stopped_near" not in r:
+            world = CollisionWorld(held_out_scene(r["index"], seed))
+            near, _ = world.nearest(Pose2D(*r["path"][-1]), load_robot(r["robot"]).embodiment, STOPPED_NEAR_M)
+            r = {**r, "stopped_near": world.names[near] if near >= 0 else ""}
+        filled.append(r)
+    return filled
+
+
 def failure_causes(results: list[dict]) -> dict[str, dict[str, int]]:
     """What the failed trials ended at, by object class: ``collision`` (the obstacle hit) and ``stopped``
     (stuck or timed out: the nearest obstacle within :data:`STOPPED_NEAR_M` of the footprint, ``open floor``
@@ -469,7 +484,7 @@ def failure_causes(results: list[dict]) -> dict[str, dict[str, int]]:
     for r in results:
         if r["outcome"] == "collision":
             causes["collision"][object_class(r["collision_with"])] += 1
-        elif r["outcome"] in ("stuck", "timeout") and "stopped_near" in r:  # absent in results of older code
+        elif r["outcome"] in ("stuck", "timeout"):
             causes["stopped"][object_class(r["stopped_near"]) if r["stopped_near"] else "open floor"] += 1
     return {k: dict(sorted(v.items(), key=lambda kv: (-kv[1], kv[0]))) for k, v in causes.items()}
 
@@ -481,6 +496,7 @@ def _pct(count: int, n: int, ci: tuple[float, float]) -> str:
 def write_reports(results: list[dict], config: BenchmarkConfig) -> Path:
     """``tables.md``, ``summary.json`` and the galleries from the trial results."""
     out = Path(config.out)
+    results = with_stopped_near(results, config.seed)
     groups = defaultdict(list)
     for r in results:
         groups[(r["robot"], r["method"])].append(r)
