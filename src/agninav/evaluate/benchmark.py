@@ -466,10 +466,12 @@ def with_stopped_near(results: list[dict], seed: int) -> list[dict]:
     of the path, in the trial's scene)."""
     from agninav.sim.collision import CollisionWorld, Pose2D
 
-    filled = []
+    filled, worlds = [], {}
     for r in results:
         if r["outcome"] in ("stuck", "timeout") and "stopped_near" not in r:
-            world = CollisionWorld(held_out_scene(r["index"], seed))
+            if r["index"] not in worlds:  # every method drives the same scenes
+                worlds[r["index"]] = CollisionWorld(held_out_scene(r["index"], seed))
+            world = worlds[r["index"]]
             near, _ = world.nearest(Pose2D(*r["path"][-1]), load_robot(r["robot"]).embodiment, STOPPED_NEAR_M)
             r = {**r, "stopped_near": world.names[near] if near >= 0 else ""}
         filled.append(r)

@@ -42,9 +42,9 @@ from agninav.sim.scene import Scene
 
 OUTCOMES = ("success", "collision", "timeout", "stuck")
 ERROR_BIN_M = 0.01
+"""Scan errors are kept as a histogram of 1 cm bins (0-5 m) to merge trials exactly to the centimetre."""
 STOPPED_NEAR_M = 0.3
 """A robot that stopped (stuck or timed out) with an obstacle this near its footprint stopped at it, metres."""
-"""Scan errors are kept as a histogram of 1 cm bins (0-5 m) to merge trials exactly to the centimetre."""
 _SUBSTEP_M = 0.02
 
 
