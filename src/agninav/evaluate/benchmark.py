@@ -39,6 +39,7 @@ from agninav.evaluate.closed_loop import (
     TrialConfig,
     TrialResult,
     run_trial,
+    stopped_at,
     trial_camera,
 )
 from agninav.evaluate.motion import gait_of
@@ -466,14 +467,15 @@ def with_stopped_near(results: list[dict], seed: int) -> list[dict]:
     of the path, in the trial's scene)."""
     from agninav.sim.collision import CollisionWorld, Pose2D
 
-    filled, worlds = [], {}
+    filled, worlds, embodiments = [], {}, {}
     for r in results:
         if r["outcome"] in ("stuck", "timeout") and "stopped_near" not in r:
             if r["index"] not in worlds:  # every method drives the same scenes
                 worlds[r["index"]] = CollisionWorld(held_out_scene(r["index"], seed))
-            world = worlds[r["index"]]
-            near, _ = world.nearest(Pose2D(*r["path"][-1]), load_robot(r["robot"]).embodiment, STOPPED_NEAR_M)
-            r = {**r, "stopped_near": world.names[near] if near >= 0 else ""}
+            if r["robot"] not in embodiments:
+                embodiments[r["robot"]] = load_robot(r["robot"]).embodiment
+            name = stopped_at(worlds[r["index"]], Pose2D(*r["path"][-1]), embodiments[r["robot"]])
+            r = {**r, "stopped_near": name}
         filled.append(r)
     return filled
 

@@ -251,10 +251,6 @@ def run_trial(
         if still * config.dt >= config.stuck_s:
             outcome = "stuck"
             break
-    stopped_near = ""
-    if outcome in ("stuck", "timeout"):
-        near, _ = world.nearest(pose, true_c, STOPPED_NEAR_M)
-        stopped_near = world.names[near] if near >= 0 else ""
     return TrialResult(
         robot=profile.name,
         method=method,
@@ -265,11 +261,18 @@ def run_trial(
         start=(route.start.x, route.start.y, route.start.yaw),
         goal=route.goal,
         collision_with=hit_name,
-        stopped_near=stopped_near,
+        stopped_near=stopped_at(world, pose, true_c) if outcome in ("stuck", "timeout") else "",
         stale_steps=stale,
         latency_ms={k: [round(v, 3) for v in vals] for k, vals in latency.items()},
         perception=_perception_counts(report) if report.errors else {},
     )
+
+
+def stopped_at(world: CollisionWorld, pose: Pose2D, embodiment: Embodiment) -> str:
+    """Name of the obstacle reaching into [0, H_max] nearest to a stopped robot's footprint, if it lies within
+    :data:`STOPPED_NEAR_M`; empty otherwise (the robot stopped on open floor)."""
+    near, _ = world.nearest(pose, embodiment, STOPPED_NEAR_M)
+    return world.names[near] if near >= 0 else ""
 
 
 def _perception_counts(report: PerceptionReport) -> dict:

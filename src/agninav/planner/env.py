@@ -238,23 +238,24 @@ class BatchedNavEnv:
         footprint = sample_footprint(rng, group)
         limits = sample_limits(rng)
         radius = float(math.hypot(max(footprint[0], footprint[1]), footprint[2]))
+        passage = footprint[2] + 0.05  # the closed-loop routes' clearance (agninav.evaluate.routes)
         for _ in range(_WORLD_TRIES):
             rects, circles, half, low = random_world(rng, difficulty, self.config.low_lying)
             try:
-                start, goal = start_and_goal(rng, rects, circles, half, radius, difficulty, footprint[2] + 0.05)
+                start, goal = start_and_goal(rng, rects, circles, half, radius, difficulty, passage)
             except RuntimeError:
                 continue
             # Drawn only when doorways / tables are on, so that worlds without them stay the same for a seed.
             if self.config.doorway_share and rng.random() < self.config.doorway_share:
                 wall = doorway(rng, start, goal, footprint[2], half)
                 kept = MAX_RECTS - len(wall)  # the last-drawn boxes give up their slots (fewer obstacles)
-                if not solvable(wall + rects[:kept], circles, half, start, goal, radius, footprint[2] + 0.05):
+                if not solvable(wall + rects[:kept], circles, half, start, goal, radius, passage):
                     continue
                 rects, low = wall + rects[:kept], [False] * len(wall) + low[:kept]
             if self.config.table_share and rng.random() < self.config.table_share:
                 legs = table_legs(rng, start, goal, footprint[2])
                 kept = MAX_CIRCLES - len(legs)
-                if not solvable(rects, legs + circles[:kept], half, start, goal, radius, footprint[2] + 0.05):
+                if not solvable(rects, legs + circles[:kept], half, start, goal, radius, passage):
                     continue
                 circles = legs + circles[:kept]
             break
