@@ -27,7 +27,14 @@ from agninav.planner.sampling import (
     sample_limits,
     size_group,
 )
-from agninav.planner.world import WorldBatch, footprint_collides, random_world, ray_cast
+from agninav.planner.world import (
+    TABLE_DEPTH_M,
+    WorldBatch,
+    footprint_collides,
+    random_world,
+    ray_cast,
+    table_stretch,
+)
 
 
 def _rect_polygon(cx, cy, hx, hy, yaw):
@@ -147,6 +154,30 @@ def test_tables_put_four_legs_on_the_start_goal_line_some_passable_some_not():
     assert not np.allclose(plain.world.circles, env.world.circles)
     with pytest.raises(ValueError, match="table_share"):
         EnvConfig(table_share=-0.1)
+
+
+def test_a_table_stands_clear_of_the_doorway_on_the_same_line():
+    """Both on at once: the table goes to the longer side of the wall, far enough for the robot to stand
+    between them (these episodes had no solvable world when the two could overlap)."""
+    episodes = [(1, 4, 0), (3, 4, 0), (3, 4, 2), (7, 4, 0), (10, 3, 1), (10, 3, 3), (17, 2, 2), (14, 4, 2)]
+    env = BatchedNavEnv(len(episodes), EnvConfig(doorway_share=1.0, table_share=1.0, low_lying=True))
+    env.reset(episodes)
+    tables = 0
+    for i in range(len(episodes)):
+        start, goal = env.pose[i, :2].astype(np.float64), env.goal[i].astype(np.float64)
+        line = goal - start
+        door_at = np.dot(env.world.rects[i, 0, :2] - start, line) / np.dot(line, line)
+        radius = float(np.hypot(max(env.footprint[i, 0], env.footprint[i, 1]), env.footprint[i, 2]))
+        low, high = table_stretch(door_at, start, goal, radius)
+        legs = env.world.circles[i, :4]
+        if not (env.world.circle_valid[i, :4].all() and np.allclose(legs[:, 2], legs[0, 2])):  # no table: no room
+            assert high <= low
+            continue
+        tables += 1
+        keep = (TABLE_DEPTH_M[1] / 2 + radius + 0.1) / np.linalg.norm(goal - start)
+        table_at = np.dot(legs[:, :2].mean(axis=0) - start, line) / np.dot(line, line)
+        assert low - 1e-4 <= table_at <= high + 1e-4 and abs(table_at - door_at) >= keep - 1e-4
+    assert tables >= 2
 
 
 def test_sampled_footprints_and_limits_respect_the_paper_ranges():

@@ -44,6 +44,7 @@ from agninav.planner.sampling import (
 )
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
 from agninav.planner.world import (
+    LINE_STRETCH,
     MAX_CIRCLES,
     MAX_RECTS,
     WorldBatch,
@@ -54,6 +55,7 @@ from agninav.planner.world import (
     solvable,
     start_and_goal,
     table_legs,
+    table_stretch,
 )
 from agninav.scan import PLANNER_BINS
 
@@ -115,7 +117,9 @@ class EnvConfig:
     table_share: float = 0.0
     """Share of the episodes whose world also gets a table's four legs on the start-goal line, 20 cm
     narrower to 60 cm wider apart than the robot (:func:`agninav.planner.world.table_legs`): the posts a
-    robot lower than the table top passes between, or must drive around."""
+    robot lower than the table top passes between, or must drive around. With a doorway too, the table
+    stands on the longer side of its wall (:func:`agninav.planner.world.table_stretch`), or is left out
+    where the line is too short for both."""
     blind_range_m: tuple[float, float] = (0.3, 1.5)
     """Range of the per-episode blind range with ``low_lying``, metres (the built-in cameras: 0.67 m for
     DMR1-DMR3, 0.95 m for DMR4, 1.43 m for DMR5)."""
@@ -246,14 +250,17 @@ class BatchedNavEnv:
             except RuntimeError:
                 continue
             # Drawn only when doorways / tables are on, so that worlds without them stay the same for a seed.
+            door_at = None
             if self.config.doorway_share and rng.random() < self.config.doorway_share:
-                wall = doorway(rng, start, goal, footprint[2], half)
+                door_at = rng.uniform(*LINE_STRETCH)
+                wall = doorway(rng, start, goal, footprint[2], half, door_at)
                 kept = MAX_RECTS - len(wall)  # the last-drawn boxes give up their slots (fewer obstacles)
                 if not solvable(wall + rects[:kept], circles, half, start, goal, radius, passage):
                     continue
                 rects, low = wall + rects[:kept], [False] * len(wall) + low[:kept]
-            if self.config.table_share and rng.random() < self.config.table_share:
-                legs = table_legs(rng, start, goal, footprint[2])
+            stretch = LINE_STRETCH if door_at is None else table_stretch(door_at, start, goal, radius)
+            if self.config.table_share and rng.random() < self.config.table_share and stretch[1] > stretch[0]:
+                legs = table_legs(rng, start, goal, footprint[2], stretch)
                 kept = MAX_CIRCLES - len(legs)
                 if not solvable(rects, legs + circles[:kept], half, start, goal, radius, passage):
                     continue

@@ -235,17 +235,22 @@ def random_world(
     return rects, circles[:MAX_CIRCLES], half, low
 
 
+LINE_STRETCH = (0.35, 0.65)
+"""Where along the start-goal line (fractions of its length) a doorway's wall or a table's centre is drawn."""
+
+
 def doorway(
-    rng: np.random.Generator, start: np.ndarray, goal: np.ndarray, half_width: float, half: float
+    rng: np.random.Generator, start: np.ndarray, goal: np.ndarray, half_width: float, half: float, at: float
 ) -> list[tuple]:
     """Two wall segments across the start-goal line, leaving one opening 2 W/2 + 0.15-0.40 m wide.
 
-    The wall crosses the line 35-65 % of the way to the goal, at right angles, and ends inside the arena's
-    walls; the opening's centre lies within 1 m of the line. Returns the segments as rectangles.
+    The wall crosses the line at the fraction ``at`` of the way to the goal (drawn from
+    :data:`LINE_STRETCH`), at right angles, and ends inside the arena's walls; the opening's centre lies
+    within 1 m of the line. Returns the segments as rectangles.
     """
     along = (goal - start) / np.linalg.norm(goal - start)
     across = np.array([-along[1], along[0]])
-    centre = start + (goal - start) * rng.uniform(0.35, 0.65)
+    centre = start + (goal - start) * at
     opening = 2 * half_width + rng.uniform(0.15, 0.40)
     offset = rng.uniform(-1.0, 1.0)
     thickness = rng.uniform(0.03, 0.10)
@@ -264,27 +269,48 @@ def doorway(
     return segments
 
 
-def table_legs(rng: np.random.Generator, start: np.ndarray, goal: np.ndarray, half_width: float) -> list[tuple]:
+TABLE_DEPTH_M = (0.4, 0.85)
+"""Depth of a table along the start-goal line, metres."""
+
+
+def table_legs(
+    rng: np.random.Generator,
+    start: np.ndarray,
+    goal: np.ndarray,
+    half_width: float,
+    stretch: tuple[float, float] = LINE_STRETCH,
+) -> list[tuple]:
     """The four legs (circles, radius 1-2.5 cm) of a table standing on the start-goal line.
 
     A robot lower than the table top meets only its legs: two gates one behind the other, as a wide robot
     (DMR3, 0.8 m) meets them under the tables of the closed-loop scenes (:func:`agninav.sim.generate.table`).
-    The table's centre lies 35-65 % of the way to the goal and within 0.3 m of the line, its long side across
-    the line and 0.4-0.85 m deep along it; the gap between the legs across the line is 2 W/2 - 0.2 m to
-    2 W/2 + 0.6 m, so some tables let the robot through and some must be driven around.
+    The table's centre lies in ``stretch`` (fractions of the way to the goal) and within 0.3 m of the line,
+    its long side across the line and :data:`TABLE_DEPTH_M` deep along it; the gap between the legs across
+    the line is 2 W/2 - 0.2 m to 2 W/2 + 0.6 m, so some tables let the robot through and some must be driven
+    around.
     """
     along = (goal - start) / np.linalg.norm(goal - start)
     across = np.array([-along[1], along[0]])
-    centre = start + (goal - start) * rng.uniform(0.35, 0.65) + across * rng.uniform(-0.3, 0.3)
+    centre = start + (goal - start) * rng.uniform(*stretch) + across * rng.uniform(-0.3, 0.3)
     radius = rng.uniform(0.01, 0.025)
     gap = max(2 * half_width + rng.uniform(-0.2, 0.6), 0.3)
-    depth = rng.uniform(0.4, 0.85)
+    depth = rng.uniform(*TABLE_DEPTH_M)
     legs = []
     for a in (-1, 1):
         for b in (-1, 1):
             x, y = centre + across * a * (gap / 2 + radius) + along * b * depth / 2
             legs.append((float(x), float(y), float(radius)))
     return legs
+
+
+def table_stretch(door_at: float, start: np.ndarray, goal: np.ndarray, radius: float) -> tuple[float, float]:
+    """Where a table's centre may stand (fractions of the start-goal line) when a doorway's wall crosses the
+    line at ``door_at``: the longer of the stretches before and after the wall, within 15-85 % of the line,
+    that keep half the deepest table plus the robot's circumradius ``radius`` + 0.1 m from the wall, so the
+    robot can stand between the two. Empty (high <= low) when the line is too short for both."""
+    keep = (TABLE_DEPTH_M[1] / 2 + radius + 0.1) / float(np.linalg.norm(goal - start))
+    before, after = (0.15, door_at - keep), (door_at + keep, 0.85)
+    return max(before, after, key=lambda stretch: stretch[1] - stretch[0])
 
 
 def clearance(rects: list[tuple], circles: list[tuple], point: np.ndarray) -> float:
