@@ -81,6 +81,24 @@ def test_the_shield_honours_remembered_points_where_they_are():
     assert shield.filter((0.1, 0.0), nothing_seen, np.zeros(2), FOOTPRINT, LIMITS, ahead) != (0.1, 0.0)
 
 
+def test_a_point_within_the_hold_distance_comes_no_nearer():
+    """A robot 5 mm from a post may turn away from it but not creep into it (halving the gap each step would)."""
+    config = EnvConfig(fov_deg=80.0)
+    shield = SafetyShield(config.bin_angles(), config.range_max)
+    nothing_seen = np.full(64, np.inf)
+    post = np.array([[0.205, 0.10]])  # 5 mm ahead of the front edge, left of centre
+    towards, away = (0.0, -0.05), (0.0, 0.05)  # turning right swings the left front edge forward
+
+    def gap(command):
+        x, y, yaw = hold_then_brake_rollout(np.array([command[0]]), np.array([command[1]]), 1.0, 4.0, 0.2, 0.05, 3.0)
+        return footprint_clearance(post, x, y, yaw, tuple(FOOTPRINT)).min()
+
+    assert 0.0025 < gap(towards) < 0.005  # the old half-distance margin (2.5 mm) let this command pass
+    assert shield.filter(away, nothing_seen, np.zeros(2), FOOTPRINT, LIMITS, post) == away
+    replaced = shield.filter(towards, nothing_seen, np.zeros(2), FOOTPRINT, LIMITS, post)
+    assert replaced != towards and gap(replaced) >= 0.005 - 1e-6
+
+
 def test_the_shield_cuts_the_collisions_of_a_reckless_planner():
     """Random commands in seeded worlds with a 360 deg scan: the shield must remove most of their collisions."""
     config = EnvConfig(fov_deg=360.0)

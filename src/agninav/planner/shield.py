@@ -11,11 +11,13 @@ controller. It cannot see what perception missed.
 
 The memory's points are checked where they are (``remembered``), not at the centre angles of its ring.
 A point already nearer than the margin gets half its current distance as its margin, so a robot close to
-an obstacle may still turn or drive away from it instead of freezing. A point inside the footprint now
-cannot be an obstacle where it reads (the robot would have collided): range noise (the memory forgets such
-points itself). Honouring it would freeze the robot and ignoring it would let noise hide a real obstacle
-just outside, so a command may not take the footprint deeper over it than ``inside_tolerance_m``; one that
-is more than ``artefact_depth_m`` inside is ignored.
+an obstacle may still turn or drive away from it instead of freezing, but never less than ``hold_m``: a
+point that near may not come any nearer. A scan point lies up to half a bin beside the surface it saw
+(millimetres at arm's length), so halving alone lets a robot that creeps, turning slowly beside a table
+leg, touch it. A point inside the footprint now cannot be an obstacle where it reads (the robot would have
+collided): range noise (the memory forgets such points itself). Honouring it would freeze the robot and
+ignoring it would let noise hide a real obstacle just outside, so a command may not take the footprint
+deeper over it than ``inside_tolerance_m``; one that is more than ``artefact_depth_m`` inside is ignored.
 """
 
 from __future__ import annotations
@@ -25,6 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from agninav.planner.rollout import footprint_distances, hold_then_brake_rollout, scan_points
+
+_NUMERIC_M = 1e-6
+"""Rounding allowance of the no-nearer test (a stop keeps every distance as it is), metres."""
 
 
 def within_window(command: tuple[float, float], velocity, limits, dt: float) -> tuple[float, float]:
@@ -44,6 +49,8 @@ class ShieldConfig:
 
     margin_m: float = 0.03
     """Distance every point must keep from the footprint rectangle, metres."""
+    hold_m: float = 0.01
+    """A point nearer than this to the footprint may not come any nearer, metres."""
     inside_tolerance_m: float = 0.002
     """How much deeper over a point that is inside the footprint now a command may go, metres."""
     artefact_depth_m: float = 0.05
@@ -113,9 +120,10 @@ class SafetyShield:
             return command
         footprint = tuple(float(f) for f in footprint)
         now = footprint_distances(points, 0.0, 0.0, 0.0, footprint)  # (P,)
+        approach = np.where(now > c.hold_m, np.maximum(now / 2, c.hold_m), now - _NUMERIC_M)
         margins = np.where(
             now > 0.0,
-            np.minimum(c.margin_m, now / 2),
+            np.minimum(c.margin_m, approach),
             np.where(now >= -c.artefact_depth_m, now - c.inside_tolerance_m, -np.inf),
         )
         v_c, w_c = command
