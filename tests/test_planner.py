@@ -259,6 +259,27 @@ def test_commands_never_exceed_the_limits(shield, actions):
         assert abs(v - before[0]) <= a_max * 0.1 + 1e-5 and abs(w - before[1]) <= alpha_max * 0.1 + 1e-5
 
 
+@pytest.mark.parametrize("backup", [False, True])
+def test_a_robot_held_at_a_wall_backs_up_only_with_the_back_up(backup):
+    env = BatchedNavEnv(1, EnvConfig(fov_deg=360.0, range_noise_m=0.0, shield=True, shield_backup=backup), seed=0)
+    env.reset([(1, 0, 0)])
+    env.world.set_world(0, [(0.358, 0.0, 0.05, 0.5, 0.0)], [])  # its face 8 mm ahead of the front edge
+    env.pose[0], env.goal[0], env.velocity[0] = (0.0, 0.0, 0.0), (3.0, 0.0), 0.0
+    env.footprint[0], env.limits[0] = (0.3, 0.3, 0.2), (1.0, 2.0, 0.5, 3.0)
+    env.memory.clear()
+    env.sense()
+    xs, vs = [], []
+    for _ in range(30):  # the policy keeps asking for "ahead and left"; turning swings a corner into the wall
+        _, _, collision, _ = env.advance(np.array([[1.0, 0.5]], np.float32))
+        assert not collision[0]
+        xs.append(env.pose[0, 0])
+        vs.append(env.velocity[0, 0])
+    if backup:
+        assert min(xs) <= -0.14 and min(vs) >= -0.1 - 1e-6  # backup_m 0.15 m at no more than 0.1 m/s
+    else:
+        assert min(xs) >= -1e-6 and max(np.abs(vs)) < 0.05  # held: it waits
+
+
 def test_scan_sees_the_wall_in_the_right_bins():
     env = _open_env(fov=80.0)
     env.world.set_world(0, [(2.0, 1.0, 0.1, 0.3, 0.0)], [])  # ahead-left

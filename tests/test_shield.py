@@ -8,7 +8,7 @@ import pytest
 from agninav.planner.env import EnvConfig
 from agninav.planner.evaluate import fixed_episodes, run
 from agninav.planner.rollout import footprint_clearance, hold_then_brake_rollout
-from agninav.planner.shield import SafetyShield
+from agninav.planner.shield import SafetyShield, ShieldConfig
 
 LIMITS = np.array([1.0, 2.0, 1.0, 4.0])  # v_max, w_max, a_max, alpha_max
 FOOTPRINT = np.array([0.2, 0.2, 0.15])  # L1, L2, W/2
@@ -24,6 +24,9 @@ def test_hold_then_brake_stops_at_the_kinematic_stopping_distance():
     assert 0.6 <= x[0, -1] <= 0.6 + 0.011 and np.allclose(y[0], 0.0) and np.allclose(yaw[0], 0.0)
     # Turning on the spot: 0.1 s at 2 rad/s, then w^2 / (2 alpha) = 0.5 rad.
     assert np.allclose(x[1], 0.0) and 0.7 <= yaw[1, -1] <= 0.7 + 0.021
+    # Reversing brakes the same way, backwards (the shield's back-up).
+    back, _, _ = hold_then_brake_rollout(np.array([-1.0]), np.array([0.0]), 1.0, 4.0, 0.1, 0.01, 2.0)
+    assert -0.6 - 0.011 <= back[0, -1] <= -0.6
 
 
 def test_footprint_clearance_is_the_distance_to_the_rectangle():
@@ -112,3 +115,52 @@ def test_the_shield_cuts_the_collisions_of_a_reckless_planner():
     safe = run(reckless(0), episodes, EnvConfig(fov_deg=360.0, shield=True))
     assert bare.rate("collision") >= 0.3, bare.table()
     assert safe.rate("collision") <= bare.rate("collision") / 4, safe.table()
+
+
+def _in_new_base_frame(points: np.ndarray, v: float, w: float, dt: float = 0.1) -> np.ndarray:
+    """``points`` seen from the base after a step of (v, w) (midpoint unicycle, as the training world)."""
+    yaw = w * dt
+    dx, dy = v * dt * np.cos(yaw / 2), v * dt * np.sin(yaw / 2)
+    c, s = np.cos(yaw), np.sin(yaw)
+    shifted = points - (dx, dy)
+    return np.stack([c * shifted[:, 0] + s * shifted[:, 1], -s * shifted[:, 0] + c * shifted[:, 1]], -1)
+
+
+def _drive(shield: SafetyShield, command, points: np.ndarray, steps: int) -> list[tuple[float, float]]:
+    """Commands the shield sends over ``steps`` control periods while the planner keeps asking for
+    ``command`` and the robot follows each one exactly."""
+    nothing_seen, velocity, sent = np.full(64, np.inf), np.zeros(2), []
+    for _ in range(steps):
+        v, w = shield.filter(command, nothing_seen, velocity, FOOTPRINT, LIMITS, points)
+        sent.append((v, w))
+        points, velocity = _in_new_base_frame(points, v, w), np.array([v, w])
+    return sent
+
+
+# A wall 5 mm ahead of the front edge and posts 5 mm beside both front corners: driving on is blocked and
+# turning either way swings a front corner into a post. Nothing behind.
+_BOXED_IN = np.array([[0.205, y] for y in np.linspace(-0.15, 0.15, 7)] + [[0.15, 0.155], [0.15, -0.155]])
+
+
+def test_a_boxed_in_robot_backs_up_then_hands_back_to_the_planner():
+    config = EnvConfig(fov_deg=80.0)
+    shield = SafetyShield(config.bin_angles(), config.range_max, ShieldConfig(backup=True))
+    sent = _drive(shield, (0.3, -1.0), _BOXED_IN, 40)
+    reversing = [v for v, _ in sent if v < 0]
+    back = shield.config.backup_mps
+    assert sent[0][0] < 0 and min(reversing) >= -back - 1e-9
+    # It backs up backup_m (to the step it crosses it), then the planner's commands count again.
+    travelled = -sum(reversing) * 0.1
+    assert shield.config.backup_m <= travelled <= shield.config.backup_m + back * 0.1 + 1e-9
+    assert sent[-1][0] >= 0.0
+    # Without the back-up (the default) it stays where it is: a stop is all the window offers.
+    frozen = SafetyShield(config.bin_angles(), config.range_max)
+    assert all(v == 0.0 and abs(w) < 1e-9 for v, w in _drive(frozen, (0.3, -1.0), _BOXED_IN, 10))
+
+
+def test_a_robot_boxed_in_front_and_back_does_not_reverse():
+    config = EnvConfig(fov_deg=80.0)
+    shield = SafetyShield(config.bin_angles(), config.range_max, ShieldConfig(backup=True))
+    behind = np.array([[-0.205, y] for y in np.linspace(-0.15, 0.15, 7)])
+    sent = _drive(shield, (0.3, -1.0), np.concatenate([_BOXED_IN, behind]), 10)
+    assert all(v == 0.0 for v, _ in sent)

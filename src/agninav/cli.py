@@ -204,7 +204,10 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         doorway_share=args.doorway_share,
         table_share=args.table_share,
         shield=args.shield,
+        shield_backup=args.backup,
     )
+    if args.backup and not args.shield:
+        raise AgniNavError("planner evaluate: --backup is a rule of the safety shield: give --shield too")
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     planners = {}
     if args.policy:
@@ -224,6 +227,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         result = run(planner, episodes, config, subgoal)
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
+        world += " with back-up" if args.backup else ""
         world += f", doorways in {args.doorway_share:.0%} of episodes" if args.doorway_share else ""
         world += f", tables in {args.table_share:.0%} of episodes" if args.table_share else ""
         world += ", memory subgoals" if args.subgoal else ""
@@ -682,6 +686,12 @@ def build_parser() -> argparse.ArgumentParser:
             help="commands pass the safety shield, as deployed: one that could not stop short of the scan or "
             "the scan memory is replaced by the nearest one that can (docs/planner.md)",
         )
+    pe.add_argument(
+        "--backup",
+        action="store_true",
+        help="with --shield: a robot held where only a stop is safe backs up 15 cm, slowly, through what the "
+        "scan memory shows free (off by default in deployment, the benchmark's agninav-backup)",
+    )
     p.set_defaults(func=_cmd_planner)
 
     p = sub.add_parser(

@@ -60,7 +60,8 @@ class MethodSpec:
     scan: str
     """``network`` (a perception network), ``gt`` (perfect depth + column-min) or ``lidar`` (2D LiDAR)."""
     planner: str = "dclp"
-    """``dclp`` (DRL-DCLP behind the safety shield), ``dclp-unshielded`` or ``dwa`` (the DWA baseline)."""
+    """``dclp`` (DRL-DCLP behind the safety shield), ``dclp-backup`` (the shield also backs a held robot up),
+    ``dclp-unshielded`` or ``dwa`` (the DWA baseline)."""
     model: str = "default"
     """Perception model: a built-in name, or "" when the user must give one (``models``)."""
     rule: str = "colmin"
@@ -86,6 +87,9 @@ METHODS = {
     ),
     "agninav-subgoal": MethodSpec(
         "network", subgoal=True, about="variant: I2S + DRL-DCLP with subgoals over its scan memory when stalled"
+    ),
+    "agninav-backup": MethodSpec(
+        "network", planner="dclp-backup", about="variant: I2S + DRL-DCLP, the shield backing a held robot up"
     ),
     "i2s-centerrow-labels": MethodSpec("network", model="", about="ablation: I2S trained on centre-row labels"),
     "i2s-single-height": MethodSpec("network", model="", about="ablation: I2S trained at one H_max"),
@@ -190,7 +194,8 @@ def _planner(kind: str, policy: str, config: EnvConfig, subgoal: bool):
         else:
             from agninav.planner.dclp import DEFAULT_SHIELD, DclpPlanner, default_policy_path
 
-            shield = None if kind == "dclp-unshielded" else DEFAULT_SHIELD
+            shields = {"dclp": DEFAULT_SHIELD, "dclp-backup": replace(DEFAULT_SHIELD, backup=True)}
+            shield = shields.get(kind)
             path = policy or default_policy_path(config.fov_deg)
             _CACHE[key] = DclpPlanner.load(path, config, shield, subgoals)
     return _CACHE[key]

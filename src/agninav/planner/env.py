@@ -19,7 +19,8 @@ goal, +10 on success, -10 on collision (paper: c1 = 2, r_s = 10, r_c = -10).
 Observation (float32, see :data:`OBS`): 64 ranges (m) | the scan memory, 64 ranges over 360 deg (m,
 :mod:`agninav.planner.memory`) | L1, L2, W/2 (m) | goal distance (m), sin and cos of its bearing |
 v (m/s), w (rad/s) | v_max, w_max, a_max, alpha_max. Action in [-1, 1]^2: forward speed
-(a0 + 1) / 2 * v_max (the camera sees only ahead, so the planner does not reverse) and yaw rate a1 * w_max.
+(a0 + 1) / 2 * v_max (the camera sees only ahead, so the policy does not reverse; the shield backs a
+boxed-in robot up slowly, :mod:`agninav.planner.shield`) and yaw rate a1 * w_max.
 """
 
 from __future__ import annotations
@@ -126,6 +127,8 @@ class EnvConfig:
     shield: bool = False
     """Pass every command through the safety shield (:mod:`agninav.planner.shield`) over the scan and the
     memory, as the deployed planner does; training with it teaches the policy to work with it."""
+    shield_backup: bool = False
+    """With ``shield``: the shield backs a held robot up (:attr:`ShieldConfig.backup`)."""
     dt: float = 0.1
     max_steps: int = 500
     success_radius: float = 0.3
@@ -232,7 +235,8 @@ class BatchedNavEnv:
         self.group = np.zeros(n, np.int64)
         self.difficulty = np.zeros(n, np.int64)
         self.fixed_episodes: list[tuple] | None = None
-        self.shield = SafetyShield(self.angles, self.config.range_max, ShieldConfig()) if self.config.shield else None
+        shield = ShieldConfig(backup=self.config.shield_backup)
+        self.shield = SafetyShield(self.angles, self.config.range_max, shield) if self.config.shield else None
 
     # --- episodes ---------------------------------------------------------------------------------------
 
@@ -277,6 +281,8 @@ class BatchedNavEnv:
         self.footprint[i], self.limits[i] = footprint, limits
         self.steps[i], self.group[i], self.difficulty[i] = 0, group, difficulty
         self.memory.clear(i)
+        if self.shield is not None:
+            self.shield.reset(i)
 
     def reset(self, episodes: list[tuple] | None = None) -> np.ndarray:
         """Start N new episodes; with ``episodes`` (seed, group, difficulty) per slot, a fixed test set."""
@@ -344,7 +350,7 @@ class BatchedNavEnv:
                 limits, velocity = self.limits[i].astype(np.float64), self.velocity[i].astype(np.float64)
                 proposed = within_window(tuple(command[i]), velocity, limits, self.config.dt)
                 command[i] = self.shield.filter(
-                    proposed, self.ranges[i], velocity, self.footprint[i], limits, remembered[i]
+                    proposed, self.ranges[i], velocity, self.footprint[i], limits, remembered[i], robot=i
                 )
         return command.astype(np.float32)
 
@@ -353,7 +359,7 @@ class BatchedNavEnv:
         dt = self.config.dt
         dv = np.clip(command[:, 0] - self.velocity[:, 0], -self.limits[:, 2] * dt, self.limits[:, 2] * dt)
         dw = np.clip(command[:, 1] - self.velocity[:, 1], -self.limits[:, 3] * dt, self.limits[:, 3] * dt)
-        v = np.clip(self.velocity[:, 0] + dv, 0.0, self.limits[:, 0])
+        v = np.clip(self.velocity[:, 0] + dv, -self.limits[:, 0], self.limits[:, 0])
         w = np.clip(self.velocity[:, 1] + dw, -self.limits[:, 1], self.limits[:, 1])
         self.velocity = np.stack([v, w], -1).astype(np.float32)
         self.memory.move_by_velocity(v, w, dt)

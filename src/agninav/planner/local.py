@@ -55,6 +55,8 @@ class LocalPlanner:
         """Forget the scan memory (a new start pose)."""
         self.memory.clear()
         self._started = False
+        if self.shield is not None:
+            self.shield.reset()
         if self.subgoal is not None:
             self.subgoal.reset()
 

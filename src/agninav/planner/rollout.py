@@ -76,7 +76,7 @@ def hold_then_brake_rollout(
     up to ``horizon_s`` (midpoint integration)."""
     t = np.arange(1, max(1, round(horizon_s / step_s)) + 1) * step_s  # (T,)
     braking = np.maximum(t - step_s - hold_s, 0.0)[None, :]  # at each interval's start: the faster speed
-    speed = np.maximum(v[:, None] - a_max * braking, 0.0)
+    speed = np.sign(v)[:, None] * np.maximum(np.abs(v)[:, None] - a_max * braking, 0.0)
     turn = np.sign(w)[:, None] * np.maximum(np.abs(w)[:, None] - alpha_max * braking, 0.0)
     yaw = np.cumsum(turn, axis=1) * step_s
     mid_yaw = yaw - turn * step_s / 2

@@ -18,6 +18,15 @@ leg, touch it. A point inside the footprint now cannot be an obstacle where it r
 collided): range noise (the memory forgets such points itself). Honouring it would freeze the robot and
 ignoring it would let noise hide a real obstacle just outside, so a command may not take the footprint
 deeper over it than ``inside_tolerance_m``; one that is more than ``artefact_depth_m`` inside is ignored.
+
+A robot that came to rest a few millimetres from an obstacle it saw late (a wide robot under a table, its
+front corner at a leg) is *held*: the only safe command left is a stop, and the planner, which does not
+reverse, would wait there until the timeout. With ``backup`` the shield backs it up: ``backup_m`` (15 cm) at no more
+than ``backup_mps`` (0.1 m/s), each reverse command checked as every other one, turning the way the planner
+asks, before the planner's commands count again. Nav2's BackUp recovery does much the same for a stuck robot
+(0.15 m by default, straight back, checked against the local costmap; docs.nav2.org, BackUp).
+Behind a forward camera the check knows only what the scan memory remembers: what the robot never saw
+behind it, it cannot avoid, hence the slow speed and the short distance.
 """
 
 from __future__ import annotations
@@ -68,6 +77,19 @@ class ShieldConfig:
     v_samples: int = 7
     w_samples: int = 15
     """Grid of the acceleration window searched for a replacement command."""
+    backup: bool = False
+    """Back a held robot up (see the module docstring). Off by default: in the closed loop, freed robots went
+    on to collide about as often as they reached the goal (docs/planner.md)."""
+    backup_mps: float = 0.1
+    """Top speed of a back-up, m/s, and at most ``backup_share`` of v_max."""
+    backup_share: float = 0.25
+    backup_m: float = 0.15
+    """Distance a back-up reverses before the planner's commands count again, metres: a fixed distance, as
+    Nav2's BackUp, not "until the planner's command is safe", which lets the robot rock in place."""
+    held_mps: float = 0.01
+    held_radps: float = 0.02
+    """A robot is *held* when the nearest safe forward command is slower than both (a stop, in effect) while
+    the planner asks for more: forward and turning are blocked, and only backing up can free it."""
 
 
 class SafetyShield:
@@ -84,11 +106,20 @@ class SafetyShield:
         self.config = config or ShieldConfig()
         self.interventions = 0
         """Commands replaced since construction (a diagnostic)."""
+        self.backing_m: dict[int, float] = {}
+        """Distance still to reverse, per robot of a batch, metres."""
+
+    def reset(self, robot: int | None = None) -> None:
+        """Forget a back-up in progress (of ``robot``, or of every robot): a new episode or start pose."""
+        if robot is None:
+            self.backing_m.clear()
+        else:
+            self.backing_m.pop(robot, None)
 
     def _safe(self, v, w, points, footprint, limits, margins) -> np.ndarray:
         c = self.config
         a_max, alpha_max = float(limits[2]), float(limits[3])
-        stop_s = c.reaction_s + max(float(np.max(v)) / a_max, float(np.max(np.abs(w))) / alpha_max)
+        stop_s = c.reaction_s + max(float(np.max(np.abs(v))) / a_max, float(np.max(np.abs(w))) / alpha_max)
         x, y, yaw = hold_then_brake_rollout(v, w, a_max, alpha_max, c.reaction_s, c.step_s, min(stop_s, c.horizon_s))
         return (footprint_distances(points, x, y, yaw, footprint) > margins).all(axis=(1, 2))
 
@@ -100,6 +131,7 @@ class SafetyShield:
         footprint: np.ndarray,
         limits: np.ndarray,
         remembered: np.ndarray | None = None,
+        robot: int = 0,
     ) -> tuple[float, float]:
         """The command to send instead of ``command``.
 
@@ -111,6 +143,7 @@ class SafetyShield:
             limits: (v_max, w_max, a_max, alpha_max).
             remembered: (P, 2) further obstacle points where they are, base frame, metres (the scan
                 memory's :meth:`~agninav.planner.memory.ScanMemory.nearest_points`).
+            robot: which robot of a batch this is (a back-up in progress is kept per robot).
         """
         c = self.config
         points = scan_points(scan, self.angles, self.range_max)
@@ -127,17 +160,42 @@ class SafetyShield:
             np.where(now >= -c.artefact_depth_m, now - c.inside_tolerance_m, -np.inf),
         )
         v_c, w_c = command
+        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
+        v0, w0 = float(velocity[0]), float(velocity[1])
+        ws = np.linspace(max(-w_max, w0 - alpha_max * c.dt), min(w_max, w0 + alpha_max * c.dt), c.w_samples)
+        if self.backing_m.get(robot, 0.0) > 0.0:
+            return self._back_up(robot, w_c, ws, velocity, points, footprint, limits, margins)
         if self._safe(np.array([v_c]), np.array([w_c]), points, footprint, limits, margins)[0]:
             return command
         self.interventions += 1
-        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
-        v0, w0 = float(velocity[0]), float(velocity[1])
         vs = np.linspace(max(0.0, v0 - a_max * c.dt), min(v_max, max(v0 + a_max * c.dt, 0.0)), c.v_samples)
-        ws = np.linspace(max(-w_max, w0 - alpha_max * c.dt), min(w_max, w0 + alpha_max * c.dt), c.w_samples)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
         safe = self._safe(v, w, points, footprint, limits, margins)
         if not safe.any():
             return float(vs[0]), float(np.clip(0.0, ws[0], ws[-1]))
         gap = ((v - v_c) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
         best = int(np.argmin(np.where(safe, gap, np.inf)))
+        held = v[best] < c.held_mps and abs(w[best]) < c.held_radps and (v_c >= c.held_mps or abs(w_c) >= c.held_radps)
+        if held and c.backup and min(c.backup_mps, c.backup_share * v_max) > 0.0:
+            self.backing_m[robot] = c.backup_m
+            return self._back_up(robot, w_c, ws, velocity, points, footprint, limits, margins)
+        return float(v[best]), float(w[best])
+
+    def _back_up(self, robot, w_c, ws, velocity, points, footprint, limits, margins) -> tuple[float, float]:
+        """The next command of a back-up: the safe reverse command of the window nearest to (-top speed,
+        the planner's w), so the robot turns the way the planner wants while it backs off; a stop (and the
+        back-up ends) when no reverse command is safe."""
+        c = self.config
+        v_max, w_max, a_max = (float(x) for x in limits[:3])
+        v0 = float(velocity[0])
+        top = min(c.backup_mps, c.backup_share * v_max)
+        vs = np.linspace(max(-top, v0 - a_max * c.dt), min(0.0, v0 + a_max * c.dt), c.v_samples)
+        v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
+        safe = self._safe(v, w, points, footprint, limits, margins) & (v < 0.0)
+        if not safe.any():
+            self.backing_m.pop(robot, None)
+            return float(np.clip(0.0, v0 - a_max * c.dt, v0 + a_max * c.dt)), float(np.clip(0.0, ws[0], ws[-1]))
+        gap = ((v + top) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
+        best = int(np.argmin(np.where(safe, gap, np.inf)))
+        self.backing_m[robot] -= abs(float(v[best])) * c.dt
         return float(v[best]), float(w[best])
