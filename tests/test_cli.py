@@ -80,6 +80,7 @@ def test_sample_then_labels_with_pictures(tmp_path, capsys):
         (["labels", "DATA", "--h-max", "0.5", "--r-min", "3", "--r-max", "2"], "r_max = 2.0"),
         (["labels", "NOWHERE", "--h-max", "0.5"], "no such dataset folder"),
         (["labels", "DATA", "--robot", "dmr9"], "not a built-in profile"),
+        (["planner", "evaluate", "--backup"], "--backup is a rule of the shield: give --shield too"),
     ],
 )
 def test_bad_input_is_a_clear_error(tmp_path, capsys, argv, needle):

@@ -173,6 +173,8 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_planner(args: argparse.Namespace) -> int:
+    if args.backup and not args.shield:
+        raise AgniNavError(f"planner {args.planner_command}: --backup is a rule of the shield: give --shield too")
     if args.planner_command == "train":
         from agninav.planner.train import TrainArgs, train
 
@@ -187,6 +189,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 doorway_share=args.doorway_share,
                 table_share=args.table_share,
                 shield=args.shield,
+                shield_backup=args.backup,
                 eval_every=args.eval_every,
                 resume=args.resume,
                 init_from=args.init_from or "",
@@ -206,8 +209,6 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         shield=args.shield,
         shield_backup=args.backup,
     )
-    if args.backup and not args.shield:
-        raise AgniNavError("planner evaluate: --backup is a rule of the safety shield: give --shield too")
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     planners = {}
     if args.policy:
@@ -686,12 +687,12 @@ def build_parser() -> argparse.ArgumentParser:
             help="commands pass the safety shield, as deployed: one that could not stop short of the scan or "
             "the scan memory is replaced by the nearest one that can (docs/planner.md)",
         )
-    pe.add_argument(
-        "--backup",
-        action="store_true",
-        help="with --shield: a robot held where only a stop is safe backs up 15 cm, slowly, through what the "
-        "scan memory shows free (off by default in deployment, the benchmark's agninav-backup)",
-    )
+        world_options.add_argument(
+            "--backup",
+            action="store_true",
+            help="with --shield: a robot held where only a stop is safe backs up 15 cm, slowly, through what the "
+            "scan memory shows free (off by default in deployment, the benchmark's agninav-backup)",
+        )
     p.set_defaults(func=_cmd_planner)
 
     p = sub.add_parser(

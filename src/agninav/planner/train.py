@@ -54,6 +54,8 @@ class TrainArgs:
     """Share of episodes with a table's legs on the start-goal line (:class:`agninav.planner.env.EnvConfig`)."""
     shield: bool = False
     """Train with the safety shield between the policy and the world, as it is deployed."""
+    shield_backup: bool = False
+    """With ``shield``: the shield backs a held robot up (:attr:`agninav.planner.shield.ShieldConfig.backup`)."""
     eval_every: int = 20_000
     eval_per_cell: int = 4
     """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
@@ -142,6 +144,7 @@ def train(args: TrainArgs) -> Path:
         doorway_share=args.doorway_share,
         table_share=args.table_share,
         shield=args.shield,
+        shield_backup=args.shield_backup,
     )
     curriculum = Curriculum()
     if args.resume:
