@@ -19,8 +19,8 @@ goal, +10 on success, -10 on collision (paper: c1 = 2, r_s = 10, r_c = -10).
 Observation (float32, see :data:`OBS`): 64 ranges (m) | the scan memory, 64 ranges over 360 deg (m,
 :mod:`agninav.planner.memory`) | L1, L2, W/2 (m) | goal distance (m), sin and cos of its bearing |
 v (m/s), w (rad/s) | v_max, w_max, a_max, alpha_max. Action in [-1, 1]^2: forward speed
-(a0 + 1) / 2 * v_max (the camera sees only ahead, so the policy does not reverse; the shield backs a
-boxed-in robot up slowly, :mod:`agninav.planner.shield`) and yaw rate a1 * w_max.
+(a0 + 1) / 2 * v_max (the camera sees only ahead, so the policy does not reverse; only the shield's
+optional back-up does, :mod:`agninav.planner.shield`) and yaw rate a1 * w_max.
 """
 
 from __future__ import annotations
