@@ -160,15 +160,15 @@ class SafetyShield:
             np.where(now >= -c.artefact_depth_m, now - c.inside_tolerance_m, -np.inf),
         )
         v_c, w_c = command
-        v_max, w_max, a_max, alpha_max = (float(x) for x in limits)
-        v0, w0 = float(velocity[0]), float(velocity[1])
-        ws = np.linspace(max(-w_max, w0 - alpha_max * c.dt), min(w_max, w0 + alpha_max * c.dt), c.w_samples)
         if self.backing_m.get(robot, 0.0) > 0.0:
-            return self._back_up(robot, w_c, ws, velocity, points, footprint, limits, margins)
+            return self._back_up(robot, w_c, velocity, points, footprint, limits, margins)
         if self._safe(np.array([v_c]), np.array([w_c]), points, footprint, limits, margins)[0]:
             return command
         self.interventions += 1
+        v_max, w_max, a_max = (float(x) for x in limits[:3])
+        v0 = float(velocity[0])
         vs = np.linspace(max(0.0, v0 - a_max * c.dt), min(v_max, max(v0 + a_max * c.dt, 0.0)), c.v_samples)
+        ws = self._yaw_window(velocity, limits)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
         safe = self._safe(v, w, points, footprint, limits, margins)
         if not safe.any():
@@ -176,20 +176,31 @@ class SafetyShield:
         gap = ((v - v_c) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
         best = int(np.argmin(np.where(safe, gap, np.inf)))
         held = v[best] < c.held_mps and abs(w[best]) < c.held_radps and (v_c >= c.held_mps or abs(w_c) >= c.held_radps)
-        if held and c.backup and min(c.backup_mps, c.backup_share * v_max) > 0.0:
+        if held and c.backup and self._backup_speed(v_max) > 0.0:
             self.backing_m[robot] = c.backup_m
-            return self._back_up(robot, w_c, ws, velocity, points, footprint, limits, margins)
+            return self._back_up(robot, w_c, velocity, points, footprint, limits, margins)
         return float(v[best]), float(w[best])
 
-    def _back_up(self, robot, w_c, ws, velocity, points, footprint, limits, margins) -> tuple[float, float]:
+    def _yaw_window(self, velocity, limits) -> np.ndarray:
+        """The yaw rates sampled in the acceleration window of ``velocity``, rad/s."""
+        c, w0 = self.config, float(velocity[1])
+        w_max, alpha_max = float(limits[1]), float(limits[3])
+        return np.linspace(max(-w_max, w0 - alpha_max * c.dt), min(w_max, w0 + alpha_max * c.dt), c.w_samples)
+
+    def _backup_speed(self, v_max: float) -> float:
+        """Top reverse speed of a back-up, m/s."""
+        return min(self.config.backup_mps, self.config.backup_share * v_max)
+
+    def _back_up(self, robot, w_c, velocity, points, footprint, limits, margins) -> tuple[float, float]:
         """The next command of a back-up: the safe reverse command of the window nearest to (-top speed,
         the planner's w), so the robot turns the way the planner wants while it backs off; a stop (and the
         back-up ends) when no reverse command is safe."""
         c = self.config
         v_max, w_max, a_max = (float(x) for x in limits[:3])
         v0 = float(velocity[0])
-        top = min(c.backup_mps, c.backup_share * v_max)
+        top = self._backup_speed(v_max)
         vs = np.linspace(max(-top, v0 - a_max * c.dt), min(0.0, v0 + a_max * c.dt), c.v_samples)
+        ws = self._yaw_window(velocity, limits)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
         safe = self._safe(v, w, points, footprint, limits, margins) & (v < 0.0)
         if not safe.any():
