@@ -483,8 +483,15 @@ def test_the_built_in_policies_load_and_command_within_the_limits(fov):
     planner = DclpPlanner.default(fov)
     v, w = planner.act(np.full(64, 5.0), (3.0, 0.0), (0.2, 0.0), (0.17, 0.17, 0.18), (0.5, 1.5, 0.8, 3.0))
     assert 0.0 <= v <= 0.5 and abs(w) <= 1.5 and v > 0.2  # open space, goal ahead: it accelerates
-    # the shield backs a held robot up only where the scan sees all around
-    assert planner.shield is not None and planner.shield.config.backup == (fov == 360.0)
+    # the shield backs a held robot up; behind a camera, over floor its scans showed free (kept by the planner)
+    assert planner.shield is not None and planner.shield.config.backup
+    assert planner.shield.config.seen_only == ("never" if fov == 360.0 else "recovering")
+    assert (planner.seen is None) == (fov == 360.0)
+    if planner.seen is not None:  # the planner keeps its seen floor: the open view ahead, forgotten by reset()
+        ahead, zero = np.full((1, 1), 2.0), np.zeros((1, 1))
+        assert planner.seen.rollouts_seen(0, ahead, zero, zero, (0.0, 0.0, 0.0))[0]
+        planner.reset()
+        assert not planner.seen.rollouts_seen(0, ahead, zero, zero, (0.0, 0.0, 0.0))[0]
     assert DclpPlanner.default(fov, shield=None).shield is None
     with pytest.raises(InputError, match="shield = 'on'"):
         DclpPlanner.default(fov, shield="on")

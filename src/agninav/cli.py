@@ -173,8 +173,9 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_planner(args: argparse.Namespace) -> int:
-    if args.backup and not args.shield:
-        raise AgniNavError(f"planner {args.planner_command}: --backup is a rule of the shield: give --shield too")
+    for option, given in (("--backup", args.backup), ("--seen-only", args.seen_only != "never")):
+        if given and not args.shield:
+            raise AgniNavError(f"planner {args.planner_command}: {option} is a rule of the shield: give --shield too")
     if args.planner_command == "train":
         from agninav.planner.train import TrainArgs, train
 
@@ -190,6 +191,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 table_share=args.table_share,
                 shield=args.shield,
                 shield_backup=args.backup,
+                shield_seen_only=args.seen_only,
                 eval_every=args.eval_every,
                 resume=args.resume,
                 init_from=args.init_from or "",
@@ -208,6 +210,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         table_share=args.table_share,
         shield=args.shield,
         shield_backup=args.backup,
+        shield_seen_only=args.seen_only,
     )
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     planners = {}
@@ -229,6 +232,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
         world += " with back-up" if args.backup else ""
+        world += f", over seen-free floor {args.seen_only}" if args.seen_only != "never" else ""
         world += f", doorways in {args.doorway_share:.0%} of episodes" if args.doorway_share else ""
         world += f", tables in {args.table_share:.0%} of episodes" if args.table_share else ""
         world += ", memory subgoals" if args.subgoal else ""
@@ -684,15 +688,27 @@ def build_parser() -> argparse.ArgumentParser:
         world_options.add_argument(
             "--shield",
             action="store_true",
-            help="commands pass the safety shield, as deployed: one that could not stop short of the scan or "
-            "the scan memory is replaced by the nearest one that can (docs/planner.md)",
+            help="commands pass the safety shield: one that could not stop short of the scan or the scan memory "
+            "is replaced by the nearest one that can (docs/planner.md; deployed with --backup, and behind a "
+            "camera --seen-only too)",
         )
         world_options.add_argument(
             "--backup",
             action="store_true",
             help="with --shield: a robot held where only a stop is safe backs up 15 cm, slowly, through what the "
-            "scan memory shows free (deployed: on behind a 360 deg scan, off behind a camera; the benchmark's "
-            "agninav-backup)",
+            "scan memory shows free (deployed; without --seen-only behind a camera, the benchmark's "
+            "agninav-blind-backup)",
+        )
+        world_options.add_argument(
+            "--seen-only",
+            nargs="?",
+            const="recovering",
+            default="never",
+            choices=("never", "recovering", "always"),  # agninav.planner.shield.SEEN_RULES, not imported for --help
+            help="with --shield: when commands must keep the footprint over floor the scans showed free in the "
+            "last 20 s (what a forward camera never saw may hold an obstacle; agninav.planner.seen): never "
+            "(default), recovering (during a back-up and 3 s after it; the value when the flag is given alone, "
+            "deployed behind a camera) or always",
         )
     p.set_defaults(func=_cmd_planner)
 

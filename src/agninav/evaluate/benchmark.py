@@ -60,8 +60,9 @@ class MethodSpec:
     scan: str
     """``network`` (a perception network), ``gt`` (perfect depth + column-min) or ``lidar`` (2D LiDAR)."""
     planner: str = "dclp"
-    """``dclp`` (DRL-DCLP behind the safety shield), ``dclp-backup`` (the shield also backs a held robot up),
-    ``dclp-unshielded`` or ``dwa`` (the DWA baseline)."""
+    """``dclp`` (DRL-DCLP behind the safety shield as deployed, :func:`agninav.planner.dclp.default_shield`),
+    ``dclp-no-backup`` (the shield does not back a held robot up), ``dclp-blind-backup`` (it backs up without
+    keeping the footprint over seen floor), ``dclp-unshielded`` or ``dwa`` (the DWA baseline)."""
     model: str = "default"
     """Perception model: a built-in name, or "" when the user must give one (``models``)."""
     rule: str = "colmin"
@@ -88,14 +89,13 @@ METHODS = {
     "agninav-subgoal": MethodSpec(
         "network", subgoal=True, about="variant: I2S + DRL-DCLP with subgoals over its scan memory when stalled"
     ),
-    "agninav-backup": MethodSpec(
-        "network", planner="dclp-backup", about="variant: I2S + DRL-DCLP, the shield backing a held robot up"
+    "agninav-no-backup": MethodSpec(
+        "network", planner="dclp-no-backup", about="ablation: I2S + DRL-DCLP, the shield not backing a held robot up"
     ),
-    "agninav-recover": MethodSpec(
+    "agninav-blind-backup": MethodSpec(
         "network",
-        planner="dclp-backup",
-        subgoal=True,
-        about="variant: I2S + DRL-DCLP with both recoveries, the shield's back-up and subgoals when stalled",
+        planner="dclp-blind-backup",
+        about="ablation: I2S + DRL-DCLP, the shield backing a held robot up over unseen floor too",
     ),
     "i2s-centerrow-labels": MethodSpec("network", model="", about="ablation: I2S trained on centre-row labels"),
     "i2s-single-height": MethodSpec("network", model="", about="ablation: I2S trained at one H_max"),
@@ -201,7 +201,11 @@ def _planner(kind: str, policy: str, config: EnvConfig, subgoal: bool):
             from agninav.planner.dclp import DclpPlanner, default_policy_path, default_shield
 
             deployed = default_shield(config.fov_deg)
-            shield = {"dclp": deployed, "dclp-backup": replace(deployed, backup=True)}.get(kind)
+            shield = {
+                "dclp": deployed,
+                "dclp-no-backup": replace(deployed, backup=False, seen_only="never"),
+                "dclp-blind-backup": replace(deployed, backup=True, seen_only="never"),
+            }.get(kind)
             path = policy or default_policy_path(config.fov_deg)
             _CACHE[key] = DclpPlanner.load(path, config, shield, subgoals)
     return _CACHE[key]

@@ -17,7 +17,6 @@ with the safety rules of ``docs/planner.md`` and, by default, the safety shield.
 from __future__ import annotations
 
 import os
-from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
@@ -37,13 +36,15 @@ from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, V_RANGE, W_RANGE
 from agninav.planner.shield import ShieldConfig
 from agninav.planner.subgoal import SubgoalConfig
 
-CAMERA_SHIELD = ShieldConfig()
-"""The shield behind a forward camera's scan: no back-up. What a held robot backs into and what its front
-corners sweep as it turns away lie beside it, outside the camera's view; in the closed loop the back-up cost
-about as many collisions as it won successes (docs/planner.md)."""
-ALL_ROUND_SHIELD = replace(CAMERA_SHIELD, backup=True)
-"""The shield behind a 360 deg scan: with the back-up. The scan sees where the robot backs and turns, and in
-the 2D world the back-up raised success to 90-91 % at no collisions (the built-in 360 deg policy's card)."""
+CAMERA_SHIELD = ShieldConfig(backup=True, seen_only="recovering")
+"""The shield behind a forward camera's scan: the back-up, over seen floor only while it recovers. What a
+held robot backs into and what its corners sweep as it turns away lie beside it, mostly outside the camera's
+view: the back-up alone cost about as many collisions as it won successes in the closed loop; kept over floor
+the scans showed free, it freed 12 robots that would have stayed stuck for 4 collisions more (and 1 fewer) in
+320 trials (docs/planner.md)."""
+ALL_ROUND_SHIELD = ShieldConfig(backup=True)
+"""The shield behind a 360 deg scan: the back-up. The scan sees where the robot backs and turns, and in the
+2D world the back-up raised success to 90-91 % at no collisions (the built-in 360 deg policy's card)."""
 
 
 def default_shield(fov_deg: float) -> ShieldConfig:
@@ -194,10 +195,10 @@ class DclpPlanner(LocalPlanner):
     """A trained DRL-DCLP policy for deployment: one robot, one command per call (rules: :class:`LocalPlanner`).
 
     The safety shield (:mod:`agninav.planner.shield`) is on unless ``shield=None``; ``"auto"`` (the default)
-    picks :func:`default_shield` for ``config.fov_deg``, i.e. the shield backs a held robot up only behind a
-    360 deg scan. Subgoals over the scan memory (:mod:`agninav.planner.subgoal`) are off unless ``subgoal`` is
-    given (e.g. ``SubgoalConfig()``): with a perception network's memory they cost collisions in the closed
-    loop (docs/benchmark.md).
+    picks :func:`default_shield` for ``config.fov_deg``: the shield backs a held robot up, behind a camera
+    over floor its scans showed free. Subgoals over the scan memory (:mod:`agninav.planner.subgoal`) are off
+    unless ``subgoal`` is given (e.g. ``SubgoalConfig()``): with a perception network's memory they cost
+    collisions in the closed loop (docs/benchmark.md).
     """
 
     def __init__(

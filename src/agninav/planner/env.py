@@ -43,6 +43,7 @@ from agninav.planner.sampling import (
     sample_footprint,
     sample_limits,
 )
+from agninav.planner.seen import SeenSpace
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
 from agninav.planner.world import (
     LINE_STRETCH,
@@ -129,6 +130,9 @@ class EnvConfig:
     memory, as the deployed planner does; training with it teaches the policy to work with it."""
     shield_backup: bool = False
     """With ``shield``: the shield backs a held robot up (:attr:`ShieldConfig.backup`)."""
+    shield_seen_only: str = "never"
+    """With ``shield``: when commands must keep the footprint over seen-free floor (:attr:`ShieldConfig.seen_only`:
+    ``never``, ``recovering`` or ``always``)."""
     dt: float = 0.1
     max_steps: int = 500
     success_radius: float = 0.3
@@ -235,8 +239,10 @@ class BatchedNavEnv:
         self.group = np.zeros(n, np.int64)
         self.difficulty = np.zeros(n, np.int64)
         self.fixed_episodes: list[tuple] | None = None
-        shield = ShieldConfig(backup=self.config.shield_backup)
+        shield = ShieldConfig(backup=self.config.shield_backup, seen_only=self.config.shield_seen_only)
         self.shield = SafetyShield(self.angles, self.config.range_max, shield) if self.config.shield else None
+        tracks_seen = self.shield is not None and shield.seen_only != "never"
+        self.seen = SeenSpace(n, range_max=self.config.range_max) if tracks_seen else None
 
     # --- episodes ---------------------------------------------------------------------------------------
 
@@ -283,6 +289,8 @@ class BatchedNavEnv:
         self.memory.clear(i)
         if self.shield is not None:
             self.shield.reset(i)
+        if self.seen is not None:
+            self.seen.clear(i)
 
     def reset(self, episodes: list[tuple] | None = None) -> np.ndarray:
         """Start N new episodes; with ``episodes`` (seed, group, difficulty) per slot, a fixed test set."""
@@ -317,6 +325,8 @@ class BatchedNavEnv:
             self.ranges[rows] = ranges[rows]
         self.memory.add(ranges, self.angles, rows)
         self.memory.clear_footprint(self.footprint, rows)
+        if self.seen is not None:
+            self.seen.add(ranges, self.angles, self.footprint, rows=rows)
         c = self.config
         if c.memory_see_through_m is not None:
             blind = self.blind if c.low_lying else c.view_blind_m
@@ -350,7 +360,7 @@ class BatchedNavEnv:
                 limits, velocity = self.limits[i].astype(np.float64), self.velocity[i].astype(np.float64)
                 proposed = within_window(tuple(command[i]), velocity, limits, self.config.dt)
                 command[i] = self.shield.filter(
-                    proposed, self.ranges[i], velocity, self.footprint[i], limits, remembered[i], robot=i
+                    proposed, self.ranges[i], velocity, self.footprint[i], limits, remembered[i], i, self.seen
                 )
         return command.astype(np.float32)
 
@@ -363,6 +373,8 @@ class BatchedNavEnv:
         w = np.clip(self.velocity[:, 1] + dw, -self.limits[:, 1], self.limits[:, 1])
         self.velocity = np.stack([v, w], -1).astype(np.float32)
         self.memory.move_by_velocity(v, w, dt)
+        if self.seen is not None:
+            self.seen.move_by_velocity(v, w, dt)
         yaw = self.pose[:, 2] + w * dt / 2  # midpoint heading
         self.pose[:, 0] += v * np.cos(yaw) * dt
         self.pose[:, 1] += v * np.sin(yaw) * dt

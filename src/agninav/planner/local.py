@@ -24,6 +24,7 @@ import numpy as np
 from agninav.errors import InputError
 from agninav.planner.env import OBS, EnvConfig
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
+from agninav.planner.seen import SeenSpace
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
 from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner
 from agninav.scan import PLANNER_BINS
@@ -47,6 +48,7 @@ class LocalPlanner:
         self.memory = config.scan_memory(1)
         self.angles = config.bin_angles()
         self.shield = None if shield is None else SafetyShield(self.angles, config.range_max, shield)
+        self.seen = None if shield is None or shield.seen_only == "never" else SeenSpace(1, range_max=config.range_max)
         self.subgoal = None if subgoal is None else SubgoalPlanner(subgoal, config.dt)
         self._warned: set[str] = set()
         self._started = False
@@ -57,6 +59,8 @@ class LocalPlanner:
         self._started = False
         if self.shield is not None:
             self.shield.reset()
+        if self.seen is not None:
+            self.seen.clear()
         if self.subgoal is not None:
             self.subgoal.reset()
 
@@ -92,9 +96,13 @@ class LocalPlanner:
         vel = np.clip(measured, [0.0, -lim_net[1]], lim_net[:2])
         if self._started:  # the robot moved at about ``velocity`` since the previous scan
             self.memory.move_by_velocity(measured[:1], measured[1:], c.dt)
+            if self.seen is not None:
+                self.seen.move_by_velocity(measured[:1], measured[1:], c.dt)
         self._started = True
         self.memory.add(scan[None], self.angles)
         self.memory.clear_footprint(fp[None])
+        if self.seen is not None:
+            self.seen.add(scan[None], self.angles, fp[None], seen[None])
         if c.memory_see_through_m is not None:
             self.memory.clear_seen_through(
                 scan[None], self.angles, c.view_blind_m, c.memory_see_through_m, c.memory_see_through_scans, seen[None]
@@ -132,5 +140,5 @@ class LocalPlanner:
         if self.shield is not None:
             velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
             remembered = self.memory.nearest_points()[0]
-            v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered)
+            v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen)
         return v, w

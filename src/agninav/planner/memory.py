@@ -29,7 +29,8 @@ MEMORY_ANGLES = (np.arange(PLANNER_BINS, dtype=np.float32) + 0.5) * (2 * math.pi
 
 
 @numba.njit(cache=True)
-def _atan2(y: float, x: float) -> float:
+def fast_atan2(y: float, x: float) -> float:
+    """atan2 for numba kernels over many points, radians (max error 2e-4 rad)."""
     # Polynomial atan2, max error 2e-4 rad (a bin is 0.098 rad wide): the ring is the training world's
     # hottest loop (N x 50 scans x 64 points per step) and libm's atan2 was half its time.
     ax, ay = abs(x), abs(y)
@@ -65,7 +66,7 @@ def _bin_min(
             r2 = x[i, j] * x[i, j] + y[i, j] * y[i, j]
             if r2 >= r2_max:
                 continue
-            b = min(int((_atan2(y[i, j], x[i, j]) + math.pi) * scale), bins - 1)
+            b = min(int((fast_atan2(y[i, j], x[i, j]) + math.pi) * scale), bins - 1)
             if r2 < out[i, b]:
                 out[i, b] = r2
                 nearest[i, b] = j
@@ -106,7 +107,7 @@ def _see_through(
             r2 = px * px + py * py
             if r2 <= b2:
                 continue
-            b = math.floor((_atan2(py, px) - angle_min) / increment)
+            b = math.floor((fast_atan2(py, px) - angle_min) / increment)
             if b < 0 or b >= bins or not seen[i, b]:
                 continue
             near = ranges[i, b] - margin
@@ -128,6 +129,13 @@ def _move(x: np.ndarray, y: np.ndarray, forward, left, dyaw) -> None:
             dx, dy = x[i, j] - forward[i], y[i, j] - left[i]
             x[i, j] = c * dx + s * dy
             y[i, j] = -s * dx + c * dy
+
+
+def midpoint_step(v: np.ndarray, w: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(forward, left, dyaw) of a step of (v, w) held for ``dt`` seconds, in the frame it starts from: the
+    midpoint unicycle, as the training world integrates it (metres, radians)."""
+    half = w * dt / 2
+    return v * dt * np.cos(half), v * dt * np.sin(half), w * dt
 
 
 class ScanMemory:
@@ -182,9 +190,8 @@ class ScanMemory:
         self.turned += np.abs(dyaw)
 
     def move_by_velocity(self, v: np.ndarray, w: np.ndarray, dt: float) -> None:
-        """:meth:`move` for a step of (v, w) held for ``dt`` seconds (midpoint unicycle, as the world)."""
-        half = w * dt / 2
-        self.move(v * dt * np.cos(half), v * dt * np.sin(half), w * dt)
+        """:meth:`move` for a step of (v, w) held for ``dt`` seconds (:func:`midpoint_step`)."""
+        self.move(*midpoint_step(v, w, dt))
 
     def add(self, ranges: np.ndarray, angles: np.ndarray, rows: np.ndarray | None = None) -> None:
         """Remember the obstacle points of a new scan: a new keyframe in place of the oldest, or, when the

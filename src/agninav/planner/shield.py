@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agninav.planner.rollout import footprint_distances, hold_then_brake_rollout, rollouts_clear, scan_points
+from agninav.planner.seen import SeenSpace
 
 _NUMERIC_M = 1e-6
 """Rounding allowance of the no-nearer test (a stop keeps every distance as it is), metres."""
@@ -51,6 +52,10 @@ def within_window(command: tuple[float, float], velocity, limits, dt: float) -> 
     v = min(max(v, v0 - a_max * dt, 0.0), v0 + a_max * dt, v_max)
     w = min(max(w, w0 - alpha_max * dt, -w_max), w0 + alpha_max * dt, w_max)
     return v, w
+
+
+SEEN_RULES = ("never", "recovering", "always")
+"""Values of :attr:`ShieldConfig.seen_only`."""
 
 
 @dataclass(frozen=True)
@@ -88,10 +93,26 @@ class ShieldConfig:
     backup_m: float = 0.15
     """Distance a back-up reverses before the planner's commands count again, metres: a fixed distance, as
     Nav2's BackUp, not "until the planner's command is safe", which lets the robot rock in place."""
+    seen_only: str = "never"
+    """When a command must also keep the footprint's outline over floor the scans have shown free
+    (:mod:`agninav.planner.seen`; the planner that owns the shield keeps that space and passes it to
+    :meth:`SafetyShield.filter`): ``never``; ``recovering``, during a back-up and ``recovering_s`` after it
+    (a held robot stands in clutter, and backing or turning out of it swings the footprint through what a
+    forward camera never saw: the closed loop's back-up collisions, docs/planner.md); or ``always`` (too
+    strict behind a forward camera: it holds the robot whenever a turn would swing a corner over floor
+    beside it that the 80 deg view never showed; 60 / 1 / 39 % in 2D against 80 / 2 / 18 % with ``never``)."""
+    recovering_s: float = 3.0
+    """How long after a back-up ``seen_only = "recovering"`` holds, s."""
     held_mps: float = 0.01
     held_radps: float = 0.02
     """A robot is *held* when the nearest safe forward command is slower than both (a stop, in effect) while
     the planner asks for more: forward and turning are blocked, and only backing up can free it."""
+
+    def __post_init__(self) -> None:
+        if self.seen_only not in SEEN_RULES:
+            raise ValueError(f"seen_only = {self.seen_only!r}: must be one of {', '.join(SEEN_RULES)}")
+        if not self.recovering_s >= 0:
+            raise ValueError(f"recovering_s = {self.recovering_s}: must be >= 0")
 
 
 class SafetyShield:
@@ -110,20 +131,43 @@ class SafetyShield:
         """Commands replaced since construction (a diagnostic)."""
         self.backing_m: dict[int, float] = {}
         """Distance still to reverse, per robot of a batch, metres."""
+        self.recovering: dict[int, int] = {}
+        """Control steps of ``seen_only = "recovering"`` still to go after a back-up, per robot."""
 
     def reset(self, robot: int | None = None) -> None:
         """Forget a back-up in progress (of ``robot``, or of every robot): a new episode or start pose."""
         if robot is None:
             self.backing_m.clear()
+            self.recovering.clear()
         else:
             self.backing_m.pop(robot, None)
+            self.recovering.pop(robot, None)
 
-    def _safe(self, v, w, points, footprint, limits, margins) -> np.ndarray:
+    def _seen_rule(self, robot: int, seen: SeenSpace | None) -> tuple[SeenSpace, int] | None:
+        """What this step's commands must keep the footprint over (see ``ShieldConfig.seen_only``), if anything."""
+        rule = self.config.seen_only
+        if rule == "never":
+            return None
+        if seen is None:
+            raise ValueError(f"ShieldConfig.seen_only = {rule!r}: filter() needs the seen-free space (seen=)")
+        if rule == "always" or self.backing_m.get(robot, 0.0) > 0.0:
+            return seen, robot
+        left = self.recovering.get(robot, 0)
+        if left <= 0:
+            return None
+        self.recovering[robot] = left - 1
+        return seen, robot
+
+    def _safe(self, v, w, points, footprint, limits, margins, seen: tuple[SeenSpace, int] | None) -> np.ndarray:
         c = self.config
         a_max, alpha_max = float(limits[2]), float(limits[3])
         stop_s = c.reaction_s + max(float(np.max(np.abs(v))) / a_max, float(np.max(np.abs(w))) / alpha_max)
         x, y, yaw = hold_then_brake_rollout(v, w, a_max, alpha_max, c.reaction_s, c.step_s, min(stop_s, c.horizon_s))
-        return rollouts_clear(points, x, y, yaw, footprint, margins)
+        safe = rollouts_clear(points, x, y, yaw, footprint, margins)
+        if seen is not None and safe.any():
+            space, robot = seen
+            safe[safe] = space.rollouts_seen(robot, x[safe], y[safe], yaw[safe], footprint)
+        return safe
 
     def filter(
         self,
@@ -134,6 +178,7 @@ class SafetyShield:
         limits: np.ndarray,
         remembered: np.ndarray | None = None,
         robot: int = 0,
+        seen: SeenSpace | None = None,
     ) -> tuple[float, float]:
         """The command to send instead of ``command``.
 
@@ -146,12 +191,15 @@ class SafetyShield:
             remembered: (P, 2) further obstacle points where they are, base frame, metres (the scan
                 memory's :meth:`~agninav.planner.memory.ScanMemory.nearest_points`).
             robot: which robot of a batch this is (a back-up in progress is kept per robot).
+            seen: the robots' seen-free floor, which commands must keep the footprint over when
+                ``config.seen_only`` says so (required then).
         """
         c = self.config
+        seen_of = self._seen_rule(robot, seen)
         points = scan_points(scan, self.angles, self.range_max)
         if remembered is not None:
             points = np.concatenate([points, np.asarray(remembered, dtype=np.float64).reshape(-1, 2)])
-        if len(points) == 0:
+        if len(points) == 0 and seen_of is None:
             return command
         footprint = tuple(float(f) for f in footprint)
         now = footprint_distances(points, 0.0, 0.0, 0.0, footprint)  # (P,)
@@ -163,8 +211,8 @@ class SafetyShield:
         )
         v_c, w_c = command
         if self.backing_m.get(robot, 0.0) > 0.0:
-            return self._back_up(robot, w_c, velocity, points, footprint, limits, margins)
-        if self._safe(np.array([v_c]), np.array([w_c]), points, footprint, limits, margins)[0]:
+            return self._back_up(robot, w_c, velocity, points, footprint, limits, margins, seen)
+        if self._safe(np.array([v_c]), np.array([w_c]), points, footprint, limits, margins, seen_of)[0]:
             return command
         self.interventions += 1
         v_max, w_max, a_max = (float(x) for x in limits[:3])
@@ -172,7 +220,7 @@ class SafetyShield:
         vs = np.linspace(max(0.0, v0 - a_max * c.dt), min(v_max, max(v0 + a_max * c.dt, 0.0)), c.v_samples)
         ws = self._yaw_window(velocity, limits)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
-        safe = self._safe(v, w, points, footprint, limits, margins)
+        safe = self._safe(v, w, points, footprint, limits, margins, seen_of)
         if not safe.any():
             return float(vs[0]), float(np.clip(0.0, ws[0], ws[-1]))
         gap = ((v - v_c) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
@@ -180,7 +228,7 @@ class SafetyShield:
         held = v[best] < c.held_mps and abs(w[best]) < c.held_radps and (v_c >= c.held_mps or abs(w_c) >= c.held_radps)
         if held and c.backup and self._backup_speed(v_max) > 0.0:
             self.backing_m[robot] = c.backup_m
-            return self._back_up(robot, w_c, velocity, points, footprint, limits, margins)
+            return self._back_up(robot, w_c, velocity, points, footprint, limits, margins, seen)
         return float(v[best]), float(w[best])
 
     def _yaw_window(self, velocity, limits) -> np.ndarray:
@@ -193,18 +241,23 @@ class SafetyShield:
         """Top reverse speed of a back-up, m/s."""
         return min(self.config.backup_mps, self.config.backup_share * v_max)
 
-    def _back_up(self, robot, w_c, velocity, points, footprint, limits, margins) -> tuple[float, float]:
+    def _back_up(self, robot, w_c, velocity, points, footprint, limits, margins, seen) -> tuple[float, float]:
         """The next command of a back-up: the safe reverse command of the window nearest to (-top speed,
         the planner's w), so the robot turns the way the planner wants while it backs off; a stop (and the
-        back-up ends) when no reverse command is safe."""
+        back-up ends) when no reverse command is safe. With ``seen_only`` other than ``never``, over seen
+        floor only, and the recovering time starts again."""
         c = self.config
+        seen_of = None
+        if c.seen_only != "never":
+            seen_of = (seen, robot)
+            self.recovering[robot] = round(c.recovering_s / c.dt)
         v_max, w_max, a_max = (float(x) for x in limits[:3])
         v0 = float(velocity[0])
         top = self._backup_speed(v_max)
         vs = np.linspace(max(-top, v0 - a_max * c.dt), min(0.0, v0 + a_max * c.dt), c.v_samples)
         ws = self._yaw_window(velocity, limits)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
-        safe = self._safe(v, w, points, footprint, limits, margins) & (v < 0.0)
+        safe = self._safe(v, w, points, footprint, limits, margins, seen_of) & (v < 0.0)
         if not safe.any():
             self.backing_m.pop(robot, None)
             return float(np.clip(0.0, v0 - a_max * c.dt, v0 + a_max * c.dt)), float(np.clip(0.0, ws[0], ws[-1]))

@@ -56,6 +56,9 @@ class TrainArgs:
     """Train with the safety shield between the policy and the world, as it is deployed."""
     shield_backup: bool = False
     """With ``shield``: the shield backs a held robot up (:attr:`agninav.planner.shield.ShieldConfig.backup`)."""
+    shield_seen_only: str = "never"
+    """With ``shield``: when commands must keep the footprint over seen-free floor
+    (:attr:`agninav.planner.shield.ShieldConfig.seen_only`)."""
     eval_every: int = 20_000
     eval_per_cell: int = 4
     """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
@@ -145,6 +148,7 @@ def train(args: TrainArgs) -> Path:
         table_share=args.table_share,
         shield=args.shield,
         shield_backup=args.shield_backup,
+        shield_seen_only=args.shield_seen_only,
     )
     curriculum = Curriculum()
     if args.resume:
