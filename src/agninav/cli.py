@@ -232,7 +232,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
         world += " with back-up" if args.backup else ""
-        world += f", over seen-free floor {args.seen_only}" if args.seen_only != "never" else ""
+        world += f", over seen floor ({args.seen_only})" if args.seen_only != "never" else ""
         world += f", doorways in {args.doorway_share:.0%} of episodes" if args.doorway_share else ""
         world += f", tables in {args.table_share:.0%} of episodes" if args.table_share else ""
         world += ", memory subgoals" if args.subgoal else ""

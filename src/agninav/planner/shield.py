@@ -21,13 +21,16 @@ deeper over it than ``inside_tolerance_m``; one that is more than ``artefact_dep
 
 A robot that came to rest a few millimetres from an obstacle it saw late (a wide robot under a table, its
 front corner at a leg) is *held*: the only safe command left is a stop, and the planner, which does not
-reverse, would wait there until the timeout. With ``backup`` (off here; ``DclpPlanner`` turns it on behind a
-360 deg scan, :func:`agninav.planner.dclp.default_shield`) the shield backs it up:
+reverse, would wait there until the timeout. With ``backup`` (off here; on in ``DclpPlanner``'s default,
+:func:`agninav.planner.dclp.default_shield`) the shield backs it up:
 ``backup_m`` (15 cm) at no more than ``backup_mps`` (0.1 m/s), each reverse command checked as every other
 one, turning the way the planner asks, before the planner's commands count again. Nav2's BackUp recovery
 does much the same for a stuck robot (0.15 m by default, straight back, checked against the local costmap;
-docs.nav2.org, BackUp). The check knows only what the scan and its memory show: what a forward camera never
-saw, or perception missed, it cannot avoid, during the back-up or after it.
+docs.nav2.org, BackUp). The point check knows only what the scan and its memory show, and a held robot stands
+in clutter, with what it backs into and what its corners sweep as it turns away beside it, mostly outside a
+forward camera's view. With ``seen_only = "recovering"`` (the camera default) every command of a back-up and
+of ``recovering_s`` after it must also keep the footprint over floor the scans showed free
+(:mod:`agninav.planner.seen`). What perception missed in its view the shield cannot avoid.
 """
 
 from __future__ import annotations
@@ -84,9 +87,10 @@ class ShieldConfig:
     w_samples: int = 15
     """Grid of the acceleration window searched for a replacement command."""
     backup: bool = False
-    """Back a held robot up (see the module docstring). Off by default: behind a forward camera, freed robots
-    went on to collide about as often as they reached the goal in the closed loop (docs/planner.md).
-    :class:`agninav.planner.dclp.DclpPlanner` turns it on behind a 360 deg scan (``default_shield``)."""
+    """Back a held robot up (see the module docstring). Off here; :class:`agninav.planner.dclp.DclpPlanner` turns
+    it on (``default_shield``), behind a forward camera with ``seen_only = "recovering"``: without that rule
+    freed robots went on to collide about as often as they reached the goal in the closed loop
+    (docs/planner.md)."""
     backup_mps: float = 0.1
     """Top speed of a back-up, m/s, and at most ``backup_share`` of v_max."""
     backup_share: float = 0.25
@@ -100,7 +104,8 @@ class ShieldConfig:
     (a held robot stands in clutter, and backing or turning out of it swings the footprint through what a
     forward camera never saw: the closed loop's back-up collisions, docs/planner.md); or ``always`` (too
     strict behind a forward camera: it holds the robot whenever a turn would swing a corner over floor
-    beside it that the 80 deg view never showed; 60 / 1 / 39 % in 2D against 80 / 2 / 18 % with ``never``)."""
+    beside it that the 80 deg view never showed; with the back-up 75 / 2 / 23 % in 2D against 86 / 2 / 12 %
+    with ``recovering``)."""
     recovering_s: float = 3.0
     """How long after a back-up ``seen_only = "recovering"`` holds, s."""
     held_mps: float = 0.01
