@@ -81,6 +81,7 @@ def test_sample_then_labels_with_pictures(tmp_path, capsys):
         (["labels", "NOWHERE", "--h-max", "0.5"], "no such dataset folder"),
         (["labels", "DATA", "--robot", "dmr9"], "not a built-in profile"),
         (["planner", "evaluate", "--backup"], "--backup is a rule of the shield: give --shield too"),
+        (["planner", "evaluate", "--seen-only"], "--seen-only is a rule of the shield: give --shield too"),
     ],
 )
 def test_bad_input_is_a_clear_error(tmp_path, capsys, argv, needle):

@@ -516,3 +516,26 @@ def test_training_checkpoints_resumes_and_moves_to_another_field_of_view(tmp_pat
     planner = DclpPlanner.load(tmp_path / "fov360" / "policy.zip", EnvConfig(fov_deg=360.0))
     extractor = planner.model.actor.features_extractor
     np.testing.assert_allclose(extractor.sin_a[:64].numpy(), np.sin(EnvConfig(fov_deg=360.0).bin_angles()), atol=1e-6)
+
+
+@pytest.mark.parametrize("seen_behind", [True, False])
+def test_the_training_world_backs_a_camera_robot_up_only_over_seen_floor(seen_behind):
+    config = EnvConfig(fov_deg=80.0, range_noise_m=0.0, shield=True, shield_backup=True, shield_seen_only="recovering")
+    env = BatchedNavEnv(1, config, seed=0)
+    env.reset([(1, 0, 0)])
+    env.world.set_world(0, [(0.358, 0.0, 0.05, 0.5, 0.0)], [])  # its face 8 mm ahead of the front edge
+    env.pose[0], env.goal[0], env.velocity[0] = (0.0, 0.0, 0.0), (3.0, 0.0), 0.0
+    env.footprint[0], env.limits[0] = (0.3, 0.3, 0.2), (1.0, 2.0, 0.5, 3.0)
+    env.memory.clear()
+    env.seen.clear()
+    env.seen.fresh[0] = seen_behind  # the start disc (the room a robot is started in) or nothing behind it
+    env.sense()
+    xs = []
+    for _ in range(30):
+        _, _, collision, _ = env.advance(np.array([[1.0, 0.5]], np.float32))
+        assert not collision[0]
+        xs.append(env.pose[0, 0])
+    if seen_behind:
+        assert min(xs) <= -0.14  # backs up 15 cm over its start disc
+    else:
+        assert min(xs) >= -1e-6  # nothing seen behind it: it waits
