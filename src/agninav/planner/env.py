@@ -20,7 +20,7 @@ Observation (float32, see :data:`OBS`): 64 ranges (m) | the scan memory, 64 rang
 :mod:`agninav.planner.memory`) | L1, L2, W/2 (m) | goal distance (m), sin and cos of its bearing |
 v (m/s), w (rad/s) | v_max, w_max, a_max, alpha_max. Action in [-1, 1]^2: forward speed
 (a0 + 1) / 2 * v_max (the camera sees only ahead, so the policy does not reverse; only the shield's
-optional back-up does, :mod:`agninav.planner.shield`) and yaw rate a1 * w_max.
+back-up does (``--backup`` in the training world), :mod:`agninav.planner.shield`) and yaw rate a1 * w_max.
 """
 
 from __future__ import annotations
