@@ -22,7 +22,8 @@ from agninav.planner.dwa import DWAPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
 from agninav.planner.evaluate import dwa_actions, fixed_episodes, run, sac_actions
 from agninav.planner.memory import MEMORY_ANGLES
-from agninav.planner.shield import SafetyShield
+from agninav.planner.seen import SeenSpace
+from agninav.planner.shield import SafetyShield, ShieldConfig
 
 
 def env_rate(n: int, seconds: float) -> float:
@@ -75,6 +76,9 @@ def main() -> None:
     planner = DclpPlanner(model, config)
     unshielded = DclpPlanner(model, config, shield=None)
     shield = SafetyShield(config.bin_angles(), config.range_max)
+    seen_shield = SafetyShield(config.bin_angles(), config.range_max, ShieldConfig(seen_only="always"))
+    seen = SeenSpace(1)
+    seen.add(np.full((1, 64), np.inf), config.bin_angles(), np.array([[0.3, 0.3, 0.3]]))  # an open view seen
     wall = np.full(64, 0.6)  # 0.6 m ahead: 1 m/s must be replaced
     remembered = 3.0 * np.stack([np.cos(MEMORY_ANGLES), np.sin(MEMORY_ANGLES)], -1)  # a full memory ring at 3 m
     fast = (np.array([1.0, 0.0]), np.array([0.3, 0.3, 0.3]), np.array([1.0, 2.0, 1.0, 4.0]))
@@ -97,9 +101,14 @@ def main() -> None:
         "DclpPlanner.act without the shield (checks + memory + forward), ms": lambda: latency_ms(
             lambda: unshielded.act(*call)
         ),
-        "DclpPlanner.act with the shield (command kept), ms": lambda: latency_ms(lambda: planner.act(*call)),
+        "DclpPlanner.act with the shield as deployed (command kept), ms": lambda: latency_ms(
+            lambda: planner.act(*call)
+        ),
         "shield replacing a command (7 x 15 window), ms": lambda: latency_ms(
             lambda: shield.filter((1.0, 0.0), wall, *fast, remembered), 100
+        ),
+        "the same, every rollout also over seen floor (seen_only always), ms": lambda: latency_ms(
+            lambda: seen_shield.filter((1.0, 0.0), wall, *fast, remembered, 0, seen), 100
         ),
         "DWA act, ms": lambda: latency_ms(lambda: dwa.act(*call), 100),
     }

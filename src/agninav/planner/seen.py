@@ -19,7 +19,9 @@ Free is:
   free with any tolerance (the grid's cells) lets a robot that creeps claim a little more each step;
 - at a start, the disc of the footprint's circumscribed radius plus ``start_clear_m`` around it: the robot
   must be started where it can turn in place (the closed-loop routes keep 0.5 m of room, the training world
-  0.1 m beyond that radius), or it could never turn before it has seen its sides.
+  0.1 m beyond that radius), or it could never turn before it has seen its sides. A planner reset (a new
+  start, or perception lost long enough that the planner stopped the robot and forgot its memory) starts
+  again from such a disc.
 
 A cell stays seen for ``keep_scans`` scans (20 s at 10 Hz), then reads unknown again: a person may have
 stepped in since, and the odometry (integrated from (v, w), as the scan memory's) drifts.
