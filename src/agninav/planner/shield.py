@@ -36,6 +36,7 @@ of ``recovering_s`` after it must also keep the footprint over floor the scans s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -97,7 +98,7 @@ class ShieldConfig:
     backup_m: float = 0.15
     """Distance a back-up reverses before the planner's commands count again, metres: a fixed distance, as
     Nav2's BackUp, not "until the planner's command is safe", which lets the robot rock in place."""
-    seen_only: str = "never"
+    seen_only: Literal["never", "recovering", "always"] = "never"
     """When a command must also keep the footprint's outline over floor the scans have shown free
     (:mod:`agninav.planner.seen`; the planner that owns the shield keeps that space and passes it to
     :meth:`SafetyShield.filter`): ``never``; ``recovering``, during a back-up and ``recovering_s`` after it
