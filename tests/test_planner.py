@@ -346,7 +346,7 @@ def test_scan_memory_of_a_robot_that_barely_moves_keeps_its_keyframes():
     assert memory.ring().min() == pytest.approx(3.0)
 
 
-def test_scan_memory_forgets_points_the_footprint_covers_and_gives_the_ring_points_where_they_are():
+def test_scan_memory_forgets_points_the_footprint_covers_and_gives_the_points_where_they_are():
     memory = ScanMemory(2, steps=2, beams=3)
     angles = np.array([-0.3, 0.0, 0.3], np.float32)
     ranges = np.array([[0.5, 1.0, 2.0], [0.5, 1.0, 2.0]])
@@ -354,7 +354,7 @@ def test_scan_memory_forgets_points_the_footprint_covers_and_gives_the_ring_poin
     memory.clear_footprint(np.array([[0.6, 0.2, 0.3], [0.2, 0.2, 0.2]]))  # robot 0 now covers the 0.5 m point
     ring = memory.ring()
     assert np.sort(ring[0])[:2] == pytest.approx([1.0, 2.0]) and ring[1].min() == pytest.approx(0.5)
-    points = memory.nearest_points()
+    points = [memory.points(i) for i in range(2)]
     # The points themselves, not the bins' centre angles (a bin is 5.6 deg wide; +-0.3 rad is off-centre).
     expected = np.array([[r * math.cos(a), r * math.sin(a)] for r, a in zip([1.0, 2.0], [0.0, 0.3], strict=True)])
     np.testing.assert_allclose(points[0][np.argsort(np.hypot(*points[0].T))], expected, atol=1e-6)

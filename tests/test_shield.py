@@ -60,7 +60,8 @@ def test_the_shield_brakes_hardest_when_nothing_is_safe_and_lets_a_close_robot_d
     angles = config.bin_angles()
     shield = SafetyShield(angles, config.range_max)
     boxed_in = np.full(64, 0.25)  # a ring 5 cm outside the footprint's front: no command can stop in time
-    assert shield.filter((1.0, 0.0), boxed_in, np.array([1.0, 0.5]), FOOTPRINT, LIMITS) == pytest.approx((0.9, 0.1))
+    v, w = shield.filter((1.0, 0.0), boxed_in, np.array([1.0, 0.5]), FOOTPRINT, LIMITS)
+    assert v == pytest.approx(0.9) and 0.1 - 1e-9 <= w <= 0.9 + 1e-9  # the hardest braking, inside the window
     # A point 1 cm beside the robot, nearer than the margin: driving straight past it stays allowed.
     side = np.full(64, np.inf)
     side[np.argmin(np.abs(angles - np.pi / 2))] = 0.16 / np.sin(angles[np.argmin(np.abs(angles - np.pi / 2))])
@@ -69,6 +70,28 @@ def test_the_shield_brakes_hardest_when_nothing_is_safe_and_lets_a_close_robot_d
     inside = np.full(64, np.inf)
     inside[np.argmin(np.abs(angles - 2.5))] = 0.1
     assert shield.filter((0.5, 0.3), inside, np.array([0.5, 0.2]), FOOTPRINT, LIMITS) == (0.5, 0.3)
+
+
+def test_braking_that_cannot_stop_in_time_turns_away_from_what_it_would_meet():
+    """A wall ahead, slanting nearer on the left, too near to stop before: braking straight on meets it."""
+    shield = SafetyShield(EnvConfig(fov_deg=80.0).bin_angles())
+    wall = np.array([[0.45 - 0.5 * y, y] for y in np.linspace(-1.0, 1.0, 81)])
+    v, w = shield.filter((1.0, 0.0), np.full(64, np.inf), np.array([1.0, 0.0]), FOOTPRINT, LIMITS, wall)
+    assert v == pytest.approx(0.9) and w < 0.0  # brakes hardest and turns right, away from the near side
+
+    def clearance(w):
+        x, y, yaw = hold_then_brake_rollout(np.array([0.9]), np.array([w]), 1.0, 4.0, 0.2, 0.05, 3.0)
+        return footprint_clearance(wall, x, y, yaw, tuple(FOOTPRINT)).min()
+
+    assert clearance(w) > clearance(0.0) + 0.01
+
+
+def test_the_shield_checks_the_whole_stopping_path_of_a_robot_that_brakes_gently():
+    """a_max 0.2 m/s^2 from 1 m/s: 2.5 m of braking over 5 s. A wall 2.6 m ahead leaves no room to hold the speed."""
+    limits = np.array([2.0, 2.0, 0.2, 4.0])
+    angles = EnvConfig(fov_deg=80.0).bin_angles()
+    v, _ = SafetyShield(angles).filter((1.02, 0.0), _wall_ahead(angles, 2.8), np.array([1.0, 0.0]), FOOTPRINT, limits)
+    assert v < 1.0
 
 
 def test_the_shield_honours_remembered_points_where_they_are():
@@ -84,22 +107,23 @@ def test_the_shield_honours_remembered_points_where_they_are():
     assert shield.filter((0.1, 0.0), nothing_seen, np.zeros(2), FOOTPRINT, LIMITS, ahead) != (0.1, 0.0)
 
 
-def test_a_point_within_the_hold_distance_comes_no_nearer():
-    """A robot 5 mm from a post may turn away from it but not creep into it (halving the gap each step would)."""
+def test_a_point_within_the_margin_comes_no_nearer():
+    """A robot 2 cm from a post may turn away from it but not creep into it: the post's true surface may lie
+    nearer than its samples (halving the gap, down to 1 cm, let robots touch walls' ends and posts)."""
     config = EnvConfig(fov_deg=80.0)
     shield = SafetyShield(config.bin_angles(), config.range_max)
     nothing_seen = np.full(64, np.inf)
-    post = np.array([[0.205, 0.10]])  # 5 mm ahead of the front edge, left of centre
-    towards, away = (0.0, -0.05), (0.0, 0.05)  # turning right swings the left front edge forward
+    post = np.array([[0.22, 0.10]])  # 2 cm ahead of the front edge, left of centre
+    towards, away = (0.02, 0.0), (0.0, 0.05)  # creeping ahead; turning left swings the left front edge back
 
     def gap(command):
         x, y, yaw = hold_then_brake_rollout(np.array([command[0]]), np.array([command[1]]), 1.0, 4.0, 0.2, 0.05, 3.0)
         return footprint_clearance(post, x, y, yaw, tuple(FOOTPRINT)).min()
 
-    assert 0.0025 < gap(towards) < 0.005  # the old half-distance margin (2.5 mm) let this command pass
+    assert 0.01 < gap(towards) < 0.02  # the old rule (half the gap, at least 1 cm) let this command pass
     assert shield.filter(away, nothing_seen, np.zeros(2), FOOTPRINT, LIMITS, post) == away
     replaced = shield.filter(towards, nothing_seen, np.zeros(2), FOOTPRINT, LIMITS, post)
-    assert replaced != towards and gap(replaced) >= 0.005 - 1e-6
+    assert replaced != towards and gap(replaced) >= 0.02 - 1e-6
 
 
 def test_the_shield_cuts_the_collisions_of_a_reckless_planner():

@@ -355,12 +355,11 @@ class BatchedNavEnv:
         a = np.where(np.isfinite(actions), np.clip(actions, -1.0, 1.0), np.array([-1.0, 0.0], np.float32))
         command = np.stack([(a[:, 0] + 1) / 2 * self.limits[:, 0], a[:, 1] * self.limits[:, 1]], -1)
         if self.shield is not None:
-            remembered = self.memory.nearest_points()
             for i in range(self.n):
                 limits, velocity = self.limits[i].astype(np.float64), self.velocity[i].astype(np.float64)
                 proposed = within_window(tuple(command[i]), velocity, limits, self.config.dt)
                 command[i] = self.shield.filter(
-                    proposed, self.ranges[i], velocity, self.footprint[i], limits, remembered[i], i, self.seen
+                    proposed, self.ranges[i], velocity, self.footprint[i], limits, self.memory.points(i), i, self.seen
                 )
         return command.astype(np.float32)
 

@@ -139,6 +139,6 @@ class LocalPlanner:
         v, w = within_window(self.command(obs, footprint, limits), velocity, limits, self.config.dt)
         if self.shield is not None:
             velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
-            remembered = self.memory.nearest_points()[0]
+            remembered = self.memory.points(0)
             v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen)
         return v, w

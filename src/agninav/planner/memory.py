@@ -48,10 +48,8 @@ def fast_atan2(y: float, x: float) -> float:
 
 
 @numba.njit(cache=True)
-def _bin_min(
-    x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, out: np.ndarray, nearest: np.ndarray
-) -> None:
-    # out: (N, bins) nearest range per bin; nearest: (N, bins) index of that point, -1 where none.
+def _bin_min(x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, out: np.ndarray) -> None:
+    # out: (N, bins) nearest range per bin.
     n, p = x.shape
     bins = out.shape[1]
     scale = bins / (2 * math.pi)
@@ -59,7 +57,6 @@ def _bin_min(
     for i in range(n):
         for b in range(bins):
             out[i, b] = r2_max
-            nearest[i, b] = -1
         for j in range(p):
             if not valid[i, j]:
                 continue
@@ -67,9 +64,7 @@ def _bin_min(
             if r2 >= r2_max:
                 continue
             b = min(int((fast_atan2(y[i, j], x[i, j]) + math.pi) * scale), bins - 1)
-            if r2 < out[i, b]:
-                out[i, b] = r2
-                nearest[i, b] = j
+            out[i, b] = min(out[i, b], r2)
         for b in range(bins):
             out[i, b] = math.sqrt(out[i, b])
 
@@ -292,30 +287,13 @@ class ScanMemory:
             np.arange(len(self.x)) if rows is None else np.asarray(rows, np.int64),
         )
 
-    def _binned(self) -> tuple[np.ndarray, np.ndarray]:
-        ranges = np.empty((len(self.x), PLANNER_BINS), np.float32)
-        nearest = np.empty((len(self.x), PLANNER_BINS), np.int64)
-        _bin_min(self.x, self.y, self.valid, float(self.range_max), ranges, nearest)
-        return ranges, nearest
-
     def ring(self) -> np.ndarray:
         """(N, 64) nearest remembered obstacle per 360 deg bin (:data:`MEMORY_ANGLES`), metres."""
-        return self._binned()[0]
+        ranges = np.empty((len(self.x), PLANNER_BINS), np.float32)
+        _bin_min(self.x, self.y, self.valid, float(self.range_max), ranges)
+        return ranges
 
     def points(self, i: int) -> np.ndarray:
         """(P, 2) every point robot ``i`` remembers, where it is (x forward, y left, metres)."""
         known = self.valid[i]
         return np.stack([self.x[i, known], self.y[i, known]], -1).astype(np.float64)
-
-    def nearest_points(self) -> list[np.ndarray]:
-        """Per robot, (P, 2) the points behind its ring, where they are (x forward, y left, metres).
-
-        The ring places each bin's nearest point at the bin's centre angle, up to half a bin (2.8 deg) from
-        where it was seen: beside a wide robot that is centimetres, enough to put a point outside the
-        footprint inside it. A check of the footprint against the memory (the safety shield) takes these.
-        """
-        points = []
-        for i, nearest in enumerate(self._binned()[1]):
-            nearest = nearest[nearest >= 0]
-            points.append(np.stack([self.x[i, nearest], self.y[i, nearest]], -1).astype(np.float64))
-        return points

@@ -63,8 +63,8 @@ def rollouts_clear(
 
     The same as ``(footprint_distances(points, x, y, yaw, footprint) > margins).all(axis=(1, 2))``, value for
     value, but a rollout is given up at its first point too near. The safety shield checks up to the 7 x 15
-    commands of its window, each a rollout of up to 60 poses (3 s at 50 ms), against every scan and memory
-    point, every control step; the dense form was 71 % of a shielded training step (cProfile, 8 robots).
+    commands of its window, each a rollout until the robot stands, against every scan and memory point it can
+    reach, every control step; the dense form was 71 % of a shielded training step (cProfile, 8 robots).
 
     Args:
         points: (P, 2) obstacle points.
@@ -75,18 +75,36 @@ def rollouts_clear(
     Returns:
         (S,) bool.
     """
+    return _clearances(points, x, y, yaw, footprint, margins, first_contact=True) > 0.0
+
+
+def rollouts_min_clearance(
+    points: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    yaw: np.ndarray,
+    footprint: tuple[float, float, float],
+    margins: np.ndarray,
+) -> np.ndarray:
+    """(S,) the least (distance - margin) of any point to the footprint over each rollout, metres: > 0 when
+    the rollout is clear (:func:`rollouts_clear`), the deepest intrusion into the margins otherwise; +inf
+    without points. Arguments as :func:`rollouts_clear`."""
+    return _clearances(points, x, y, yaw, footprint, margins, first_contact=False)
+
+
+def _clearances(points, x, y, yaw, footprint, margins, first_contact: bool) -> np.ndarray:
     l1, l2, half_w = (float(f) for f in footprint)
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
     margins = np.broadcast_to(np.asarray(margins, dtype=np.float64), (len(points),)).copy()
     x, y, yaw = (np.ascontiguousarray(a, dtype=np.float64) for a in np.broadcast_arrays(x, y, yaw))
-    return _rollouts_clear(points, x, y, np.cos(yaw), np.sin(yaw), l1, l2, half_w, margins)
+    return _rollout_clearances(points, x, y, np.cos(yaw), np.sin(yaw), l1, l2, half_w, margins, first_contact)
 
 
 @numba.njit(cache=True)
-def _rollouts_clear(points, x, y, c, s, l1, l2, half_w, margins):
+def _rollout_clearances(points, x, y, c, s, l1, l2, half_w, margins, first_contact):
     # The arithmetic of footprint_distances, element by element, so that the verdicts are identical.
     n_rollouts, n_poses = x.shape
-    clear = np.ones(n_rollouts, np.bool_)
+    least = np.full(n_rollouts, np.inf)
     for i in range(n_rollouts):
         for t in range(n_poses):
             for p in range(points.shape[0]):
@@ -100,12 +118,12 @@ def _rollouts_clear(points, x, y, c, s, l1, l2, half_w, margins):
                     distance = max(beyond_x, beyond_y)
                 else:
                     distance = math.hypot(max(beyond_x, 0.0), max(beyond_y, 0.0))
-                if not distance > margins[p]:
-                    clear[i] = False
+                least[i] = min(least[i], distance - margins[p])
+                if first_contact and not least[i] > 0.0:
                     break
-            if not clear[i]:
+            if first_contact and not least[i] > 0.0:
                 break
-    return clear
+    return least
 
 
 def footprint_clearance(

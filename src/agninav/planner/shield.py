@@ -3,18 +3,23 @@
 A command (v, w) is *safe* when holding it for the reaction time (two control periods) and then braking at
 the robot's own accelerations (a_max, alpha_max) keeps every obstacle point of the scan and the scan memory
 farther than ``margin_m`` from the footprint rectangle (:func:`agninav.planner.rollout.hold_then_brake_rollout`).
-The shield passes a safe command through unchanged; otherwise it returns the safe command of the acceleration
+The braking is followed until the robot stands: a robot that brakes gently (a_max 0.2 m/s^2 from 2 m/s takes 10 s and
+10 m) must see its whole stopping path clear, or it builds up speeds it cannot shed before what it saw. The
+shield passes a safe command through unchanged; otherwise it returns the safe command of the acceleration
 window nearest to it (speeds normalised by the limits), and when none is safe, the hardest braking the
-window allows. DRL-DCLP alone learns to avoid collisions only as well as its reward taught it; the shield
+window allows, turning at the window's yaw rate whose braking keeps the most clearance. DRL-DCLP alone learns to avoid collisions only as well as its reward taught it; the shield
 makes "never drive into what the scan shows" a rule, which is what a safety reviewer asks of a learned
 controller. It cannot see what perception missed.
 
-The memory's points are checked where they are (``remembered``), not at the centre angles of its ring.
-A point already nearer than the margin gets half its current distance as its margin, so a robot close to
-an obstacle may still turn or drive away from it instead of freezing, but never less than ``hold_m``: a
-point that near may not come any nearer. A scan point lies up to half a bin beside the surface it saw
-(millimetres at arm's length), so halving alone lets a robot that creeps, turning slowly beside a table
-leg, touch it. A point inside the footprint now cannot be an obstacle where it reads (the robot would have
+The memory's points are checked where they are (``remembered``: every remembered point, not the nearest per bin of
+its ring, which beside a wide robot leaves the 5.6 deg between two bins unchecked, enough to miss the corner
+of a wall it turns past), and only those the robot could reach before it stands.
+A point already nearer than the margin may come no nearer, so a robot close to an obstacle may still turn or
+drive away from it instead of freezing, but not creep into it. The points are samples of the surfaces, with
+range noise (2 cm in the training world) and gaps between the rays where a corner or the flank of a post seen
+at a slant lies unsampled: a rule that let a robot approach a point to half its distance, down to 1 cm, let
+robots turning past a wall's end or along a post touch it (2 of the 80 deg policy's 5 collisions on its two
+standard test sets; docs/planner.md). A point inside the footprint now cannot be an obstacle where it reads (the robot would have
 collided): range noise (the memory forgets such points itself). Honouring it would freeze the robot and
 ignoring it would let noise hide a real obstacle just outside, so a command may not take the footprint
 deeper over it than ``inside_tolerance_m``; one that is more than ``artefact_depth_m`` inside is ignored.
@@ -35,12 +40,19 @@ of ``recovering_s`` after it must also keep the footprint over floor the scans s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 
-from agninav.planner.rollout import footprint_distances, hold_then_brake_rollout, rollouts_clear, scan_points
+from agninav.planner.rollout import (
+    footprint_distances,
+    hold_then_brake_rollout,
+    rollouts_clear,
+    rollouts_min_clearance,
+    scan_points,
+)
 from agninav.planner.seen import SeenSpace
 
 _NUMERIC_M = 1e-6
@@ -67,9 +79,8 @@ class ShieldConfig:
     """Parameters of the check."""
 
     margin_m: float = 0.03
-    """Distance every point must keep from the footprint rectangle, metres."""
-    hold_m: float = 0.01
-    """A point nearer than this to the footprint may not come any nearer, metres."""
+    """Distance every point must keep from the footprint rectangle, metres; a point already nearer may come no
+    nearer."""
     inside_tolerance_m: float = 0.002
     """How much deeper over a point that is inside the footprint now a command may go, metres."""
     artefact_depth_m: float = 0.05
@@ -81,9 +92,10 @@ class ShieldConfig:
     """Control period (the acceleration window spans one), s."""
     step_s: float = 0.05
     """Time step of the braking rollout, s."""
-    horizon_s: float = 3.0
-    """Longest rollout, s; a robot that needs longer to stop is checked over this span only (beyond the scan's
-    5 m range a longer check would see nothing anyway)."""
+    horizon_s: float = 15.0
+    """Longest rollout, s: a cap on the work, beyond the stop of every robot the training world samples
+    (v_max 2 m/s at a_max 0.2 m/s^2: 10 s; w_max 2 pi rad/s at alpha_max pi/6 rad/s^2: 12 s). A robot that
+    needs longer is checked over this span only."""
     v_samples: int = 7
     w_samples: int = 15
     """Grid of the acceleration window searched for a replacement command."""
@@ -119,6 +131,8 @@ class ShieldConfig:
             raise ValueError(f"seen_only = {self.seen_only!r}: must be one of {', '.join(SEEN_RULES)}")
         if not self.recovering_s >= 0:
             raise ValueError(f"recovering_s = {self.recovering_s}: must be >= 0")
+        if not self.horizon_s >= self.reaction_s + self.step_s:
+            raise ValueError(f"horizon_s = {self.horizon_s}: must cover the reaction time and a step")
 
 
 class SafetyShield:
@@ -164,11 +178,26 @@ class SafetyShield:
         self.recovering[robot] = left - 1
         return seen, robot
 
-    def _safe(self, v, w, points, footprint, limits, margins, seen: tuple[SeenSpace, int] | None) -> np.ndarray:
+    def _rollouts(self, v: np.ndarray, w: np.ndarray, limits) -> tuple[np.ndarray, ...]:
+        """Poses (x, y, yaw), each (S, T), of holding each (v, w) for the reaction time and braking until the
+        slowest of them stands (at most ``horizon_s``)."""
         c = self.config
         a_max, alpha_max = float(limits[2]), float(limits[3])
-        stop_s = c.reaction_s + max(float(np.max(np.abs(v))) / a_max, float(np.max(np.abs(w))) / alpha_max)
-        x, y, yaw = hold_then_brake_rollout(v, w, a_max, alpha_max, c.reaction_s, c.step_s, min(stop_s, c.horizon_s))
+        stop_s = c.reaction_s + c.step_s + max(float(np.max(np.abs(v))) / a_max, float(np.max(np.abs(w))) / alpha_max)
+        return hold_then_brake_rollout(v, w, a_max, alpha_max, c.reaction_s, c.step_s, min(stop_s, c.horizon_s))
+
+    def _reach(self, velocity, footprint, limits) -> float:
+        """Farthest a point can be from the base origin and still come within ``margin_m`` of the footprint on
+        any rollout of this step's window, metres: the longest hold-then-brake path plus the footprint's
+        circumscribed radius."""
+        c = self.config
+        v_max, a_max = float(limits[0]), float(limits[2])
+        v = min(v_max, abs(float(velocity[0])) + a_max * c.dt)
+        path = v * (c.reaction_s + 2 * c.step_s) + v * v / (2 * a_max)
+        return path + math.hypot(max(footprint[0], footprint[1]), footprint[2]) + c.margin_m
+
+    def _safe(self, v, w, points, footprint, limits, margins, seen: tuple[SeenSpace, int] | None) -> np.ndarray:
+        x, y, yaw = self._rollouts(v, w, limits)
         safe = rollouts_clear(points, x, y, yaw, footprint, margins)
         if seen is not None and safe.any():
             space, robot = seen
@@ -194,8 +223,8 @@ class SafetyShield:
             velocity: (2,) current (v, w).
             footprint: (L1, L2, W/2), metres.
             limits: (v_max, w_max, a_max, alpha_max).
-            remembered: (P, 2) further obstacle points where they are, base frame, metres (the scan
-                memory's :meth:`~agninav.planner.memory.ScanMemory.nearest_points`).
+            remembered: (P, 2) further obstacle points where they are, base frame, metres (every point of the
+                scan memory, :meth:`~agninav.planner.memory.ScanMemory.points`).
             robot: which robot of a batch this is (a back-up in progress is kept per robot).
             seen: the robots' seen-free floor, which commands must keep the footprint over when
                 ``config.seen_only`` says so (required then).
@@ -205,14 +234,14 @@ class SafetyShield:
         points = scan_points(scan, self.angles, self.range_max)
         if remembered is not None:
             points = np.concatenate([points, np.asarray(remembered, dtype=np.float64).reshape(-1, 2)])
+        footprint = tuple(float(f) for f in footprint)
+        points = points[np.hypot(points[:, 0], points[:, 1]) <= self._reach(velocity, footprint, limits)]
         if len(points) == 0 and seen_of is None:
             return command
-        footprint = tuple(float(f) for f in footprint)
         now = footprint_distances(points, 0.0, 0.0, 0.0, footprint)  # (P,)
-        approach = np.where(now > c.hold_m, np.maximum(now / 2, c.hold_m), now - _NUMERIC_M)
         margins = np.where(
             now > 0.0,
-            np.minimum(c.margin_m, approach),
+            np.minimum(c.margin_m, now - _NUMERIC_M),
             np.where(now >= -c.artefact_depth_m, now - c.inside_tolerance_m, -np.inf),
         )
         v_c, w_c = command
@@ -228,7 +257,7 @@ class SafetyShield:
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
         safe = self._safe(v, w, points, footprint, limits, margins, seen_of)
         if not safe.any():
-            return float(vs[0]), float(np.clip(0.0, ws[0], ws[-1]))
+            return self._brake(vs[0], ws, points, footprint, limits, margins)
         gap = ((v - v_c) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
         best = int(np.argmin(np.where(safe, gap, np.inf)))
         held = v[best] < c.held_mps and abs(w[best]) < c.held_radps and (v_c >= c.held_mps or abs(w_c) >= c.held_radps)
@@ -236,6 +265,15 @@ class SafetyShield:
             self.backing_m[robot] = c.backup_m
             return self._back_up(robot, w_c, velocity, points, footprint, limits, margins, seen)
         return float(v[best]), float(w[best])
+
+    def _brake(self, v: float, ws: np.ndarray, points, footprint, limits, margins) -> tuple[float, float]:
+        """The hardest braking ``v`` at the yaw rate of ``ws`` whose rollout keeps the most clearance (the
+        least intrusion into the margins), for when no command is safe: braking straight on is no better
+        than turning away from what it is about to meet."""
+        v = np.full(len(ws), float(v))
+        x, y, yaw = self._rollouts(v, ws, limits)
+        clearance = rollouts_min_clearance(points, x, y, yaw, footprint, margins)
+        return float(v[0]), float(ws[int(np.argmax(clearance))])
 
     def _yaw_window(self, velocity, limits) -> np.ndarray:
         """The yaw rates sampled in the acceleration window of ``velocity``, rad/s."""
