@@ -3,24 +3,25 @@
 A command (v, w) is *safe* when holding it for the reaction time (two control periods) and then braking at
 the robot's own accelerations (a_max, alpha_max) keeps every obstacle point of the scan and the scan memory
 farther than ``margin_m`` from the footprint rectangle (:func:`agninav.planner.rollout.hold_then_brake_rollout`).
-The braking is followed until the robot stands: a robot that brakes gently (a_max 0.2 m/s^2 from 2 m/s takes 10 s and
-10 m) must see its whole stopping path clear, or it builds up speeds it cannot shed before what it saw. The
-shield passes a safe command through unchanged; otherwise it returns the safe command of the acceleration
-window nearest to it (speeds normalised by the limits), and when none is safe, the hardest braking the
-window allows, turning at the window's yaw rate whose braking keeps the most clearance. DRL-DCLP alone learns to avoid collisions only as well as its reward taught it; the shield
-makes "never drive into what the scan shows" a rule, which is what a safety reviewer asks of a learned
-controller. It cannot see what perception missed.
+The braking is followed until the robot stands: a robot that brakes gently (a_max 0.2 m/s^2 from 2 m/s takes
+10 s and 10 m) must see its whole stopping path clear, or it builds up speeds it cannot shed before what it
+saw. The shield passes a safe command through unchanged; otherwise it returns the safe command of the
+acceleration window nearest to it (speeds normalised by the limits), and when none is safe, the hardest
+braking the window allows, at the window's yaw rate whose braking keeps the most clearance. DRL-DCLP alone
+learns to avoid collisions only as well as its reward taught it; the shield makes "never drive into what the
+scan shows" a rule, which is what a safety reviewer asks of a learned controller. It cannot see what
+perception missed.
 
-The memory's points are checked where they are (``remembered``: every remembered point, not the nearest per bin of
-its ring, which beside a wide robot leaves the 5.6 deg between two bins unchecked, enough to miss the corner
-of a wall it turns past), and only those the robot could reach before it stands.
-A point already nearer than the margin may come no nearer, so a robot close to an obstacle may still turn or
-drive away from it instead of freezing, but not creep into it. The points are samples of the surfaces, with
-range noise (2 cm in the training world) and gaps between the rays where a corner or the flank of a post seen
-at a slant lies unsampled: a rule that let a robot approach a point to half its distance, down to 1 cm, let
-robots turning past a wall's end or along a post touch it (2 of the 80 deg policy's 5 collisions on its two
-standard test sets; docs/planner.md). A point inside the footprint now cannot be an obstacle where it reads (the robot would have
-collided): range noise (the memory forgets such points itself). Honouring it would freeze the robot and
+The memory's points are checked where they are (``remembered``): every remembered point the robot could reach
+before it stands, not the nearest per bin of its ring, which beside a wide robot leaves the 5.6 deg between
+two bins' points unchecked, enough to miss the corner of a wall it turns past. A point already nearer than
+the margin may come no nearer, so a robot close to an obstacle may still turn or drive away from it instead
+of freezing, but not creep into it. The points sample the surfaces, with range noise (2 cm in the training
+world) and gaps between the rays where a wall's end or the flank of a post seen at a slant lies unsampled: a
+rule that let a robot approach a point to half its distance, down to 1 cm, let robots turning past them
+touch them (with the margin kept, the 80 deg policy's collisions on its two standard test sets fell from 5 to
+2; docs/planner.md). A point inside the footprint now cannot be an obstacle where it reads (the robot would
+have collided): range noise (the memory forgets such points itself). Honouring it would freeze the robot and
 ignoring it would let noise hide a real obstacle just outside, so a command may not take the footprint
 deeper over it than ``inside_tolerance_m``; one that is more than ``artefact_depth_m`` inside is ignored.
 
