@@ -21,7 +21,6 @@ from agninav.planner.dclp import DclpPlanner, SB3BatchedEnv, make_sac
 from agninav.planner.dwa import DWAPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
 from agninav.planner.evaluate import dwa_actions, fixed_episodes, run, sac_actions
-from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.seen import SeenSpace
 from agninav.planner.shield import SafetyShield, ShieldConfig
 
@@ -80,7 +79,9 @@ def main() -> None:
     seen = SeenSpace(1)
     seen.add(np.full((1, 64), np.inf), config.bin_angles(), np.array([[0.3, 0.3, 0.3]]))  # an open view seen
     wall = np.full(64, 0.6)  # 0.6 m ahead: 1 m/s must be replaced
-    remembered = 3.0 * np.stack([np.cos(MEMORY_ANGLES), np.sin(MEMORY_ANGLES)], -1)  # a full memory ring at 3 m
+    # A full memory (50 keyframes x 64 points) of a corridor, its walls 0.8 m either side of the robot.
+    along = np.linspace(-2.5, 2.5, 1600)
+    remembered = np.concatenate([np.stack([along, np.full_like(along, side)], -1) for side in (0.8, -0.8)])
     fast = (np.array([1.0, 0.0]), np.array([0.3, 0.3, 0.3]), np.array([1.0, 2.0, 1.0, 4.0]))
     dwa = DWAPlanner(config.bin_angles(), config.range_max)
     obs = BatchedNavEnv(1, config, seed=1).reset()[0]
@@ -104,7 +105,7 @@ def main() -> None:
         "DclpPlanner.act with the shield as deployed (command kept), ms": lambda: latency_ms(
             lambda: planner.act(*call)
         ),
-        "shield replacing a command (7 x 15 window), ms": lambda: latency_ms(
+        "shield replacing a command (7 x 15 window, 3,200 memory points), ms": lambda: latency_ms(
             lambda: shield.filter((1.0, 0.0), wall, *fast, remembered), 100
         ),
         "the same, every rollout also over seen floor (seen_only always), ms": lambda: latency_ms(
