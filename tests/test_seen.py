@@ -122,6 +122,16 @@ def test_the_shield_keeps_the_footprint_over_seen_floor():
     assert _filter(shield, around, (0.0, 0.4)) == (0.0, 0.4)
 
 
+def test_braking_over_unseen_floor_keeps_straight():
+    """Nothing seen ahead (a blind scan), 1 m/s: no command is safe, and with no points to turn away from the
+    brake keeps the yaw rate nearest 0 rather than swinging the footprint through more unseen floor."""
+    shield = SafetyShield(ANGLES, 5.0, ShieldConfig(seen_only="always"))
+    space = SeenSpace(1, start_clear_m=0.0)
+    space.add(np.full((1, 64), np.nan), ANGLES, FOOTPRINT[None])
+    v, w = shield.filter((1.0, 0.3), np.full(64, np.nan), np.array([1.0, 0.0]), FOOTPRINT, LIMITS, None, 0, space)
+    assert v == pytest.approx(0.9) and w == 0.0
+
+
 def test_a_held_robot_backs_up_only_over_floor_it_has_seen():
     """Boxed in after driving in (the floor behind it was seen on the way): it backs up. Boxed in with
     nothing seen behind it: it stays."""

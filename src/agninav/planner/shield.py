@@ -270,11 +270,13 @@ class SafetyShield:
     def _brake(self, v: float, ws: np.ndarray, points, footprint, limits, margins) -> tuple[float, float]:
         """The hardest braking ``v`` at the yaw rate of ``ws`` whose rollout keeps the most clearance (the
         least intrusion into the margins), for when no command is safe: braking straight on is no better
-        than turning away from what it is about to meet."""
+        than turning away from what it is about to meet. Among equals (no points within reach: only the
+        seen-floor rule refused) the yaw rate nearest 0, which sweeps the least floor."""
         v = np.full(len(ws), float(v))
         x, y, yaw = self._rollouts(v, ws, limits)
         clearance = rollouts_min_clearance(points, x, y, yaw, footprint, margins)
-        return float(v[0]), float(ws[int(np.argmax(clearance))])
+        best = np.flatnonzero(clearance == clearance.max())
+        return float(v[0]), float(ws[best[np.argmin(np.abs(ws[best]))]])
 
     def _yaw_window(self, velocity, limits) -> np.ndarray:
         """The yaw rates sampled in the acceleration window of ``velocity``, rad/s."""
