@@ -83,6 +83,30 @@ def test_ray_cast_distances():
     np.testing.assert_allclose(ranges[1], [5.0 - math.sqrt(2), 1.5, 6.0], atol=1e-5)
 
 
+@given(
+    rect=st.tuples(coords, coords, sizes, sizes, angles),
+    circle=st.tuples(coords, coords, sizes),
+    origin=st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)),
+    angle=angles,
+)
+def test_ray_cast_matches_shapely(rect, circle, origin, angle):
+    world = WorldBatch.empty(1)
+    world.set_world(0, [rect], [circle])
+    got = ray_cast(world, np.array([origin], np.float32), np.array([[angle]], np.float32), 6.0)[0, 0]
+    o = shapely.Point(origin)
+    obstacles = [_rect_polygon(*rect), shapely.Point(circle[:2]).buffer(circle[2], quad_segs=256)]
+    if any(o.distance(shape.exterior) < 1e-3 for shape in obstacles):
+        return  # the origin on an outline within float32 precision
+    ray = shapely.LineString([origin, (origin[0] + 6.0 * math.cos(angle), origin[1] + 6.0 * math.sin(angle))])
+    expected = 6.0
+    for shape in obstacles:
+        if shape.contains(o):
+            expected = 0.0
+        elif ray.intersects(shape):
+            expected = min(expected, o.distance(ray.intersection(shape)))
+    assert got == pytest.approx(expected, abs=2e-3)
+
+
 def test_low_lying_obstacles_vanish_from_the_scan_inside_the_blind_range_but_still_collide():
     world = WorldBatch.empty(2)
     for i in range(2):  # a cable 1 m ahead, a wall 3 m ahead

@@ -334,16 +334,24 @@ class BatchedNavEnv:
                 self.ranges, self.angles, blind, c.memory_see_through_m, c.memory_see_through_scans, rows=rows
             )
 
-    def goal_in_robot_frame(self) -> np.ndarray:
-        """(N, 3) distance (m), sin and cos of the goal bearing relative to the heading."""
-        delta = self.goal - self.pose[:, :2]
-        bearing = np.arctan2(delta[:, 1], delta[:, 0]) - self.pose[:, 2]
+    def goal_in_robot_frame(self, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """(N, 3) distance (m), sin and cos of the goal bearing relative to the heading (of ``rows`` only)."""
+        delta = self.goal[rows] - self.pose[rows, :2]
+        bearing = np.arctan2(delta[:, 1], delta[:, 0]) - self.pose[rows, 2]
         return np.stack([np.linalg.norm(delta, axis=1), np.sin(bearing), np.cos(bearing)], -1).astype(np.float32)
 
-    def observe(self) -> np.ndarray:
-        """(N, 140) float32 observations of the latest scan (see :meth:`sense`)."""
+    def observe(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """(N, 140) float32 observations of the latest scan (see :meth:`sense`); with ``rows``, of those only."""
+        index = slice(None) if rows is None else rows
         return np.concatenate(
-            [self.ranges, self.memory.ring(), self.footprint, self.goal_in_robot_frame(), self.velocity, self.limits],
+            [
+                self.ranges[index],
+                self.memory.ring(rows),
+                self.footprint[index],
+                self.goal_in_robot_frame(index),
+                self.velocity[index],
+                self.limits[index],
+            ],
             axis=1,
         )
 
@@ -412,7 +420,7 @@ class BatchedNavEnv:
             self._new_episode(i)
         if len(ended):
             self.sense(ended)
-            obs = self.observe()
+            obs[ended] = self.observe(ended)
         return obs, reward, terminated, timeout, infos
 
 

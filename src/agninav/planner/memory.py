@@ -48,15 +48,17 @@ def fast_atan2(y: float, x: float) -> float:
 
 
 @numba.njit(cache=True)
-def _bin_min(x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, out: np.ndarray) -> None:
-    # out: (N, bins) nearest range per bin.
-    n, p = x.shape
+def _bin_min(
+    x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, rows: np.ndarray, out: np.ndarray
+) -> None:
+    # out: (len(rows), bins) nearest range per bin of the robots ``rows``.
+    p = x.shape[1]
     bins = out.shape[1]
     scale = bins / (2 * math.pi)
     r2_max = range_max * range_max
-    for i in range(n):
+    for k, i in enumerate(rows):
         for b in range(bins):
-            out[i, b] = r2_max
+            out[k, b] = r2_max
         for j in range(p):
             if not valid[i, j]:
                 continue
@@ -64,9 +66,9 @@ def _bin_min(x: np.ndarray, y: np.ndarray, valid: np.ndarray, range_max: float, 
             if r2 >= r2_max:
                 continue
             b = min(int((fast_atan2(y[i, j], x[i, j]) + math.pi) * scale), bins - 1)
-            out[i, b] = min(out[i, b], r2)
+            out[k, b] = min(out[k, b], r2)
         for b in range(bins):
-            out[i, b] = math.sqrt(out[i, b])
+            out[k, b] = math.sqrt(out[k, b])
 
 
 @numba.njit(cache=True)
@@ -287,10 +289,12 @@ class ScanMemory:
             np.arange(len(self.x)) if rows is None else np.asarray(rows, np.int64),
         )
 
-    def ring(self) -> np.ndarray:
-        """(N, 64) nearest remembered obstacle per 360 deg bin (:data:`MEMORY_ANGLES`), metres."""
-        ranges = np.empty((len(self.x), PLANNER_BINS), np.float32)
-        _bin_min(self.x, self.y, self.valid, float(self.range_max), ranges)
+    def ring(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """(N, 64) nearest remembered obstacle per 360 deg bin (:data:`MEMORY_ANGLES`), metres; with ``rows``,
+        (len(rows), 64) of those robots only."""
+        rows = np.arange(len(self.x)) if rows is None else np.asarray(rows, np.int64)
+        ranges = np.empty((len(rows), PLANNER_BINS), np.float32)
+        _bin_min(self.x, self.y, self.valid, float(self.range_max), rows, ranges)
         return ranges
 
     def points(self, i: int) -> np.ndarray:

@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 MAX_RECTS = 28
@@ -87,6 +88,53 @@ class WorldBatch:
             self.circle_valid[i, : len(circles)] = True
 
 
+@numba.njit(cache=True)
+def _ray_cast_kernel(d, o, rects, rect_cos, rect_sin, rect_valid, rect_low, circles, circle_valid, blind, out):
+    # float32 throughout, in the order of the vectorised form this replaced (the same ranges bit for bit):
+    # slab test per rectangle in its own frame, the quadratic's nearer root per circle.
+    n, rays = out.shape
+    tiny, zero, far_t = np.float32(1e-9), np.float32(0.0), np.float32(_FAR)
+    for i in range(n):
+        for k in range(rays):
+            d0, d1 = d[i, k, 0], d[i, k, 1]
+            best = far_t
+            for m in range(rects.shape[1]):
+                if not rect_valid[i, m]:
+                    continue
+                c, s = rect_cos[i, m], rect_sin[i, m]
+                rx, ry = o[i, 0] - rects[i, m, 0], o[i, 1] - rects[i, m, 1]
+                ox = rx * c + ry * s
+                oy = -rx * s + ry * c
+                dx = d0 * c + d1 * s
+                dy = -d0 * s + d1 * c
+                if abs(dx) < tiny:
+                    dx = tiny
+                if abs(dy) < tiny:
+                    dy = tiny
+                hx, hy = rects[i, m, 2], rects[i, m, 3]
+                tx1, tx2 = (-hx - ox) / dx, (hx - ox) / dx
+                ty1, ty2 = (-hy - oy) / dy, (hy - oy) / dy
+                near = max(min(tx1, tx2), min(ty1, ty2))
+                far = min(max(tx1, tx2), max(ty1, ty2))
+                if near > far or far < zero or (rect_low[i, m] and near < blind[i]):
+                    continue
+                best = min(best, max(near, zero))
+            for m in range(circles.shape[1]):
+                if not circle_valid[i, m]:
+                    continue
+                rx, ry = o[i, 0] - circles[i, m, 0], o[i, 1] - circles[i, m, 1]
+                b = rx * d0 + ry * d1
+                q = (rx * rx + ry * ry) - circles[i, m, 2] * circles[i, m, 2]
+                disc = b * b - q
+                if disc < zero:
+                    continue
+                root = np.sqrt(disc)
+                if -b + root < zero:
+                    continue
+                best = min(best, max(-b - root, zero))
+            out[i, k] = best
+
+
 def ray_cast(
     world: WorldBatch, origins: np.ndarray, angles: np.ndarray, max_range: float, blind: np.ndarray | None = None
 ) -> np.ndarray:
@@ -101,36 +149,74 @@ def ray_cast(
     Returns:
         (N, R) float32 ranges in [0, max_range] (an origin inside an obstacle gives 0).
     """
+    angles = np.asarray(angles)
     d = np.stack([np.cos(angles), np.sin(angles)], -1).astype(np.float32)  # (N, R, 2)
-    o = origins.astype(np.float32)[:, None, :]  # (N, 1, 2)
-    r = world.rects
-    c, s = np.cos(r[..., 4]), np.sin(r[..., 4])  # (N, M)
-    rel = o[:, :, None, :] - r[:, None, :, :2]  # (N, 1, M, 2)
-    ox = rel[..., 0] * c[:, None] + rel[..., 1] * s[:, None]
-    oy = -rel[..., 0] * s[:, None] + rel[..., 1] * c[:, None]
-    dx = d[..., 0:1] * c[:, None] + d[..., 1:2] * s[:, None]  # (N, R, M)
-    dy = -d[..., 0:1] * s[:, None] + d[..., 1:2] * c[:, None]
-    dx = np.where(np.abs(dx) < 1e-9, 1e-9, dx)
-    dy = np.where(np.abs(dy) < 1e-9, 1e-9, dy)
-    hx, hy = r[..., 2][:, None], r[..., 3][:, None]
-    tx1, tx2 = (-hx - ox) / dx, (hx - ox) / dx
-    ty1, ty2 = (-hy - oy) / dy, (hy - oy) / dy
-    near = np.maximum(np.minimum(tx1, tx2), np.minimum(ty1, ty2))
-    far = np.minimum(np.maximum(tx1, tx2), np.maximum(ty1, ty2))
-    hit = (near <= far) & (far >= 0) & world.rect_valid[:, None, :]
-    if blind is not None:
-        hit &= ~(world.rect_low[:, None, :] & (near < np.asarray(blind, np.float32)[:, None, None]))
-    t_rect = np.where(hit, np.maximum(near, 0.0), _FAR).min(-1)
-    cc = world.circles
-    rel_c = o[:, :, None, :] - cc[:, None, :, :2]  # (N, 1, C, 2)
-    b = (rel_c * d[:, :, None, :]).sum(-1)  # (N, R, C)
-    q = (rel_c**2).sum(-1) - cc[..., 2][:, None] ** 2
-    disc = b * b - q
-    root = np.sqrt(np.maximum(disc, 0.0))
-    t_far, t_near = -b + root, -b - root
-    hit_c = (disc >= 0) & (t_far >= 0) & world.circle_valid[:, None, :]
-    t_circle = np.where(hit_c, np.maximum(t_near, 0.0), _FAR).min(-1)
-    return np.minimum(np.minimum(t_rect, t_circle), max_range).astype(np.float32)
+    n = len(d)
+    blind = np.full(n, -np.inf, np.float32) if blind is None else np.broadcast_to(np.float32(blind), (n,))
+    yaw = world.rects[..., 4]
+    out = np.empty(d.shape[:2], np.float32)
+    _ray_cast_kernel(
+        d,
+        np.ascontiguousarray(origins, np.float32),
+        world.rects,
+        np.cos(yaw),
+        np.sin(yaw),
+        world.rect_valid,
+        world.rect_low,
+        world.circles,
+        world.circle_valid,
+        np.ascontiguousarray(blind, np.float32),
+        out,
+    )
+    return np.minimum(out, np.float32(max_range))
+
+
+@numba.njit(cache=True)
+def _footprint_kernel(centre, ca, sa, half, rects, rect_cos, rect_sin, rect_valid, circles, circle_valid, out):
+    # float32, the separating-axis test over the robot's and the rectangle's axes; circles by the closest point.
+    for i in range(len(out)):
+        ux, uy, vx, vy = ca[i], sa[i], -sa[i], ca[i]
+        h0, h1 = half[i, 0], half[i, 1]
+        hit = False
+        for m in range(rects.shape[1]):
+            if not rect_valid[i, m]:
+                continue
+            cb, sb = rect_cos[i, m], rect_sin[i, m]
+            bx, by, wx, wy = cb, sb, -sb, cb
+            ddx, ddy = rects[i, m, 0] - centre[i, 0], rects[i, m, 1] - centre[i, 1]
+            hx, hy = rects[i, m, 2], rects[i, m, 3]
+            separated = False
+            for axis in range(4):
+                if axis == 0:
+                    ax, ay = ux, uy
+                elif axis == 1:
+                    ax, ay = vx, vy
+                elif axis == 2:
+                    ax, ay = bx, by
+                else:
+                    ax, ay = wx, wy
+                dist = abs(ddx * ax + ddy * ay)
+                ra = h0 * abs(ux * ax + uy * ay) + h1 * abs(vx * ax + vy * ay)
+                rb = hx * abs(bx * ax + by * ay) + hy * abs(wx * ax + wy * ay)
+                if dist > ra + rb:
+                    separated = True
+                    break
+            if not separated:
+                hit = True
+                break
+        if not hit:
+            for m in range(circles.shape[1]):
+                if not circle_valid[i, m]:
+                    continue
+                rx, ry = circles[i, m, 0] - centre[i, 0], circles[i, m, 1] - centre[i, 1]
+                lx = rx * ux + ry * uy
+                ly = rx * vx + ry * vy
+                px = min(max(lx, -h0), h0)
+                py = min(max(ly, -h1), h1)
+                if (lx - px) * (lx - px) + (ly - py) * (ly - py) < circles[i, m, 2] * circles[i, m, 2]:
+                    hit = True
+                    break
+        out[i] = hit
 
 
 def footprint_collides(world: WorldBatch, poses: np.ndarray, footprints: np.ndarray) -> np.ndarray:
@@ -140,34 +226,29 @@ def footprint_collides(world: WorldBatch, poses: np.ndarray, footprints: np.ndar
         poses: (N, 3) x, y, yaw.
         footprints: (N, 3) L1, L2, W/2 (the rectangle x in [-L2, L1], y in [-W/2, W/2] of the base frame).
     """
+    poses = np.asarray(poses, np.float32)
+    footprints = np.asarray(footprints, np.float32)
     yaw = poses[:, 2]
     ca, sa = np.cos(yaw), np.sin(yaw)
     half = np.stack([(footprints[:, 0] + footprints[:, 1]) / 2, footprints[:, 2]], -1)  # (N, 2)
     shift = (footprints[:, 0] - footprints[:, 1]) / 2
     centre = poses[:, :2] + np.stack([ca * shift, sa * shift], -1)
-    ua, va = np.stack([ca, sa], -1), np.stack([-sa, ca], -1)  # robot axes (N, 2)
-    r = world.rects
-    cb, sb = np.cos(r[..., 4]), np.sin(r[..., 4])
-    ub, vb = np.stack([cb, sb], -1), np.stack([-sb, cb], -1)  # (N, M, 2)
-    delta = r[..., :2] - centre[:, None, :]
-    separated = np.zeros(r.shape[:2], bool)
-    for axis in (ua[:, None, :], va[:, None, :], ub, vb):
-        axis = np.broadcast_to(axis, delta.shape)
-        dist = np.abs((delta * axis).sum(-1))
-        ra = half[:, None, 0] * np.abs((ua[:, None, :] * axis).sum(-1)) + half[:, None, 1] * np.abs(
-            (va[:, None, :] * axis).sum(-1)
-        )
-        rb = r[..., 2] * np.abs((ub * axis).sum(-1)) + r[..., 3] * np.abs((vb * axis).sum(-1))
-        separated |= dist > ra + rb
-    rect_hit = (~separated & world.rect_valid).any(-1)
-    cc = world.circles
-    rel = cc[..., :2] - centre[:, None, :]
-    lx = (rel * ua[:, None, :]).sum(-1)
-    ly = (rel * va[:, None, :]).sum(-1)
-    px = np.clip(lx, -half[:, None, 0], half[:, None, 0])
-    py = np.clip(ly, -half[:, None, 1], half[:, None, 1])
-    circle_hit = (((lx - px) ** 2 + (ly - py) ** 2 < cc[..., 2] ** 2) & world.circle_valid).any(-1)
-    return rect_hit | circle_hit
+    rect_yaw = world.rects[..., 4]
+    out = np.empty(len(poses), bool)
+    _footprint_kernel(
+        centre,
+        ca,
+        sa,
+        half,
+        world.rects,
+        np.cos(rect_yaw),
+        np.sin(rect_yaw),
+        world.rect_valid,
+        world.circles,
+        world.circle_valid,
+        out,
+    )
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------------
