@@ -405,6 +405,22 @@ def test_scan_memory_sees_through_what_a_new_scan_reads_farther_but_not_inside_t
     assert sorted(np.round(points, 2)) == pytest.approx([0.3, 0.9, 1.0, 2.0, 2.0])
 
 
+def test_scan_memory_blind_range_is_a_distance_ahead_not_a_radius():
+    # A camera blind to 0.67 m ahead: a cable 0.78 m off at 35 deg lies 0.64 m ahead, out of the image, and a
+    # scan that reads farther there says nothing about it; the same cable at 10 deg (0.77 m ahead) is in view.
+    angles = np.radians(np.linspace(-38.75, 38.75, 32)).astype(np.float32)  # 2.5 deg bins over 80 deg
+    kept = {}
+    for bearing in (-35.0, -10.0):
+        memory = ScanMemory(1, steps=2, beams=32)
+        cable = np.full((1, 32), np.inf)
+        cable[0, np.argmin(np.abs(angles - math.radians(bearing)))] = 0.78
+        memory.add(cable, angles)
+        for _ in range(3):
+            memory.clear_seen_through(np.full((1, 32), 3.0), angles, blind=0.67, margin=0.1, scans=3)
+        kept[bearing] = memory.valid.sum()
+    assert kept == {-35.0: 1, -10.0: 0}
+
+
 def test_scan_memory_forgets_only_after_scans_in_a_row_see_through_a_point():
     memory = ScanMemory(1, steps=4, beams=1)
     angle, far, at = np.array([0.0], np.float32), np.array([[3.0]]), np.array([[1.05]])

@@ -108,9 +108,10 @@ class EnvConfig:
     """Scans in a row that must see through a remembered point before it is forgotten; a reading at the point
     starts the count again, so an obstacle that perception misses now and then stays."""
     view_blind_m: float = 0.0
-    """Range from the base origin inside which the scan may miss low obstacles (a forward camera does not see
-    the floor there: :func:`agninav.scan.floor_blind_range`), metres; the memory never sees through a point
-    nearer. With ``low_lying`` the training world uses each episode's blind range instead."""
+    """Distance ahead of the base origin (x) nearer than which the scan may miss low obstacles (a forward
+    camera does not see the floor there: :func:`agninav.scan.floor_blind_range`), metres; the memory never sees
+    through a point nearer ahead. With ``low_lying`` the training world uses each episode's blind range
+    instead."""
     low_lying: bool = False
     """Worlds also hold low-lying obstacles, unseen nearer than the episode's blind range."""
     doorway_share: float = 0.0

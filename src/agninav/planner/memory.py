@@ -6,8 +6,8 @@ forward, y left, metres), moves them by the inverse of each control step's motio
 deployed robot needs no odometry topic), and summarises them as 64 range bins over 360 deg: the nearest
 remembered point per bin, ``range_max`` where none. A point the robot's footprint comes to cover is
 forgotten (:meth:`ScanMemory.clear_footprint`), and, where the caller asks (a deployed planner), one that
-new scans see through (:meth:`ScanMemory.clear_seen_through`: inside the scan's view, beyond its blind range,
-nearer than the new readings). A scan becomes a new keyframe only after the robot has
+new scans see through (:meth:`ScanMemory.clear_seen_through`: inside the scan's view, farther ahead than its
+blind range, nearer than the new readings). A scan becomes a new keyframe only after the robot has
 moved ``keyframe_m`` or turned ``keyframe_rad`` since the last one; otherwise it replaces the last one. At
 cruising speed every scan is a keyframe; a robot that creeps or waits keeps what it saw on the way in
 rather than forgetting it after ``steps`` control periods (a wide robot turning slowly beside a table leg
@@ -86,24 +86,26 @@ def _see_through(
     scans: int,
     rows: np.ndarray,
 ) -> None:
-    # Per robot i and point j beyond blind[i] in scan bin b's sector: a reading within ``margin`` of the point
-    # confirms it (misses = 0), one more than ``margin`` farther is a miss; ``scans`` misses in a row forget it.
+    # Per robot i and point j farther ahead than blind[i] in scan bin b's sector: a reading within ``margin`` of
+    # the point confirms it (misses = 0), one more than ``margin`` farther is a miss; ``scans`` misses in a row
+    # forget it.
     p = x.shape[1]
     bins = ranges.shape[1]
     half = max(-angle_min, angle_min + bins * increment)  # widest side of the view
     narrow = half < math.pi / 2
     tan_half = math.tan(half) if narrow else 0.0
     for i in rows:
-        b2 = blind[i] * blind[i]
         for j in range(p):
             if not valid[i, j]:
                 continue
             px, py = x[i, j], y[i, j]
             if narrow and (px <= 0.0 or abs(py) > px * tan_half):
                 continue  # out of view; cheaper than the angle, and most remembered points are
-            r2 = px * px + py * py
-            if r2 <= b2:
+            # The bottom image row of a level camera meets the floor along the line x = blind, not on a circle:
+            # a cable 0.78 m off at 35 deg lies 0.64 m ahead, out of the image of a camera blind to 0.67 m.
+            if px <= blind[i]:
                 continue
+            r2 = px * px + py * py
             b = math.floor((fast_atan2(py, px) - angle_min) / increment)
             if b < 0 or b >= bins or not seen[i, b]:
                 continue
@@ -247,18 +249,20 @@ class ScanMemory:
         """Forget the points that ``scans`` new scans in a row see through.
 
         A point inside the sector of a scan bin (each bin the nearest return over its sector, as
-        :func:`agninav.scan.planner_scan` makes them) that is farther than the blind range but more than
+        :func:`agninav.scan.planner_scan` makes them) that lies farther ahead than the blind range but more than
         ``margin`` nearer than the bin's reading is not there any more, or never was: a perception network's
         under-estimate, kept because every bin of the ring is the nearest of up to 50 scans. A reading within
         ``margin`` of the point confirms it and starts its count again, so a real obstacle that the network
-        misses now and then stays. Nearer than the blind range the camera does not see the floor, so a
-        low-lying obstacle it saw earlier must stay.
+        misses now and then stays. Nearer ahead than the blind range (the forward distance x, since the
+        bottom image row of a level camera meets the floor along a line across the view, not on a circle) the
+        camera does not see the floor, so a low-lying obstacle it saw earlier must stay.
 
         Args:
             ranges: (N, beams) the new scan, metres; ``range_max`` and +inf read as free to the end of the
                 range, -inf (too close) and NaN (unknown) see through nothing.
             angles: (beams,) uniformly spaced bin-centre angles in the base frame, radians.
-            blind: (N,) or scalar blind range of each robot's scan from the base origin, metres.
+            blind: (N,) or scalar blind range of each robot's scan: the distance ahead of the base origin (x)
+                nearer than which it does not see the floor (:func:`agninav.scan.floor_blind_range`), metres.
             margin: how much nearer than the reading a point must be to be forgotten, metres (the scan's
                 noise: a real obstacle read a little farther now must stay).
             scans: scans in a row that must see through a point before it is forgotten (1: the first).
