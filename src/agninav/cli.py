@@ -425,6 +425,26 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from agninav.atomic import atomic_write_bytes
+    from agninav.evaluate.compare import compare_runs
+
+    pairs = None
+    if args.pair:
+        pairs = []
+        for item in args.pair:
+            method_a, sep, method_b = item.partition(":")
+            if not (sep and method_a and method_b):
+                raise AgniNavError(f"--pair {item!r}: expected METHOD_A:METHOD_B, e.g. agninav:agninav-subgoal")
+            pairs.append((method_a, method_b))
+    report = compare_runs(args.run_a, args.run_b, pairs)
+    print(report)
+    if args.out:
+        atomic_write_bytes(Path(args.out), report.encode())
+        print(f"report: {args.out}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from agninav.demo import run_demo
 
@@ -861,6 +881,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the benchmark in --out")
     p.add_argument("--out", default="runs/benchmark", metavar="DIR", help="output folder (default runs/benchmark)")
     p.set_defaults(func=_cmd_benchmark)
+
+    p = sub.add_parser(
+        "compare",
+        help="two benchmark runs of one seed, trial by trial (what changed, and is it more than chance?)",
+        description="Pair the trials of two `agninav benchmark` output folders by robot, route and method and "
+        "print, per robot, both runs' success / collision / other, the successes and collisions gained and "
+        "lost with an exact McNemar p-value, the outcome transitions, and every changed trial with what it "
+        "ended at and the step at which its two paths part (docs/benchmark.md).",
+    )
+    p.add_argument("run_a", metavar="RUN_A", help="benchmark output folder (the reference)")
+    p.add_argument("run_b", metavar="RUN_B", help="benchmark output folder to compare with it (may be RUN_A)")
+    p.add_argument(
+        "--pair",
+        action="append",
+        metavar="METHOD_A:METHOD_B",
+        help="compare METHOD_A of RUN_A with METHOD_B of RUN_B (repeatable; default every common method)",
+    )
+    p.add_argument("--out", metavar="FILE", help="also write the markdown report to FILE")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
         "demo",
