@@ -112,9 +112,19 @@ def test_low_lying_obstacles_vanish_from_the_scan_inside_the_blind_range_but_sti
     for i in range(2):  # a cable 1 m ahead, a wall 3 m ahead
         world.set_world(i, [(1.0, 0.0, 0.015, 1.0, 0.0), (3.0, 0.0, 0.1, 2.0, 0.0)], [], low=[True, False])
     angles = np.zeros((2, 1), np.float32)
-    ranges = ray_cast(world, np.zeros((2, 2), np.float32), angles, 5.0, blind=np.array([0.5, 1.2]))
+    origins, headings = np.zeros((2, 2), np.float32), np.zeros(2)
+    ranges = ray_cast(world, origins, angles, 5.0, blind=np.array([0.5, 1.2]), headings=headings)
     np.testing.assert_allclose(ranges[:, 0], [0.985, 2.9], atol=1e-5)  # seen from afar; passed over when near
     np.testing.assert_allclose(ray_cast(world, np.zeros((2, 2)), angles, 5.0)[:, 0], 0.985, atol=1e-5)
+    # The blind range is a distance ahead: at 30 deg off the heading the cable's face lies 0.985 / cos 30 deg =
+    # 1.14 m away but 0.985 m ahead, inside a blind range of 1.1 m (a radius would have shown it).
+    slanted = np.full((2, 1), math.radians(30.0), np.float32)
+    ranges = ray_cast(world, origins, slanted, 5.0, blind=np.array([1.1, 0.9]), headings=headings)
+    np.testing.assert_allclose(ranges[:, 0], [2.9 / math.cos(math.radians(30.0)), 1.137], atol=1e-3)
+    turned = ray_cast(world, origins, slanted, 5.0, blind=np.array([1.1, 1.1]), headings=np.radians([30.0, 0.0]))
+    np.testing.assert_allclose(turned[:, 0], [1.137, 3.349], atol=1e-3)  # facing along the ray: 1.14 m ahead
+    with pytest.raises(ValueError, match="headings"):
+        ray_cast(world, origins, angles, 5.0, blind=np.array([0.5, 1.2]))
     on_cable = np.array([[1.0, 0.0, 0.0]] * 2, np.float32)
     assert footprint_collides(world, on_cable, np.full((2, 3), 0.2, np.float32)).all()
     with pytest.raises(ValueError, match="low-lying flags"):

@@ -686,7 +686,7 @@ def build_parser() -> argparse.ArgumentParser:
         world_options.add_argument(
             "--low-lying",
             action="store_true",
-            help="worlds also hold cables and low boxes that the scan loses nearer than a blind range drawn "
+            help="worlds also hold cables and low boxes that the scan loses nearer ahead than a blind range drawn "
             "per episode (0.3-1.5 m; a forward camera does not see the floor just ahead)",
         )
         world_options.add_argument(

@@ -5,7 +5,7 @@ Per episode a robot gets a random footprint (L1, L2, W/2) and limits (v_max, w_m
 with unicycle kinematics; commanded speeds are limited by the accelerations as a real base would. The
 robot sees K = 64 range bins over the camera's horizontal field of view (default 80 deg, the built-in
 profiles' cameras; 360 deg optional) from its base origin, with range noise, clipped to [r_min, r_max].
-With ``low_lying`` the worlds also hold cables and low boxes that the scan loses nearer than a blind range
+With ``low_lying`` the worlds also hold cables and low boxes that the scan loses nearer ahead than a blind range
 drawn per episode (a forward camera does not see the floor right in front of it; see
 :mod:`agninav.planner.world`): the policy learns to trust its scan memory for them. With ``doorway_share``
 that share of the worlds also gets a wall across the start-goal line with an opening barely wider than the
@@ -113,7 +113,8 @@ class EnvConfig:
     through a point nearer ahead. With ``low_lying`` the training world uses each episode's blind range
     instead."""
     low_lying: bool = False
-    """Worlds also hold low-lying obstacles, unseen nearer than the episode's blind range."""
+    """Worlds also hold low-lying obstacles, unseen nearer ahead than the episode's blind range (a distance
+    along the robot's heading, as a forward camera's: :func:`agninav.planner.world.ray_cast`)."""
     doorway_share: float = 0.0
     """Share of the episodes whose world also gets a doorway across the start-goal line, an opening 15-40 cm
     wider than the robot (:func:`agninav.planner.world.doorway`): threading a gap barely wider than itself."""
@@ -312,7 +313,8 @@ class BatchedNavEnv:
         world_angles = self.pose[index, 2:3] + self.angles[None, :]
         blind = self.blind[index] if c.low_lying else None
         ranges = np.full((self.n, c.bins), c.range_max, np.float32)
-        ranges[index] = ray_cast(world, self.pose[index, :2], world_angles, c.range_max, blind)
+        headings = self.pose[index, 2]
+        ranges[index] = ray_cast(world, self.pose[index, :2], world_angles, c.range_max, blind, headings)
         if c.range_noise_m > 0:  # drawn for every row, so the noise stream does not depend on who resets
             ranges = ranges + self.rng.normal(0.0, c.range_noise_m, ranges.shape).astype(np.float32)
         return np.clip(ranges, c.range_min, c.range_max)

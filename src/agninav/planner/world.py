@@ -5,8 +5,8 @@ A batch holds N worlds, each with up to M oriented rectangles (cx, cy, half_x, h
 0 open arena with a few boxes, 1 more boxes and circles, 2 clutter and wall segments, 3 corridors with
 openings plus clutter. Optionally a world also holds low-lying rectangles (cables, low boxes): a robot
 collides with them like with any obstacle, but a forward camera loses them from view once they are nearer
-than its blind range (the floor closer than z_cam / tan(vertical half-FOV) is outside the image; DMR1's
-camera at 0.42 m and 32 deg loses a cable 0.67 m ahead), so only the scan memory still knows them. A
+ahead than its blind range (the floor closer ahead than z_cam / tan(vertical half-FOV) is outside the image;
+DMR1's camera at 0.42 m and 32 deg loses a cable 0.67 m ahead), so only the scan memory still knows them. A
 doorway (:func:`doorway`) is a wall across the start-goal line with one opening 15-40 cm wider than the
 episode's robot: the tight passages between cabinets and walls that a wide robot meets indoors. A table
 (:func:`table_legs`) is four thin posts on the start-goal line, seen as a robot shorter than its top sees it;
@@ -89,7 +89,7 @@ class WorldBatch:
 
 
 @numba.njit(cache=True)
-def _ray_cast_kernel(d, o, rects, rect_cos, rect_sin, rect_valid, rect_low, circles, circle_valid, blind, out):
+def _ray_cast_kernel(d, o, rects, rect_cos, rect_sin, rect_valid, rect_low, circles, circle_valid, blind, heading, out):
     # float32 throughout, in the order of the vectorised form this replaced (the same ranges bit for bit):
     # slab test per rectangle in its own frame, the quadratic's nearer root per circle.
     n, rays = out.shape
@@ -97,6 +97,7 @@ def _ray_cast_kernel(d, o, rects, rect_cos, rect_sin, rect_valid, rect_low, circ
     for i in range(n):
         for k in range(rays):
             d0, d1 = d[i, k, 0], d[i, k, 1]
+            ahead = d0 * heading[i, 0] + d1 * heading[i, 1]  # metres ahead per metre along the ray
             best = far_t
             for m in range(rects.shape[1]):
                 if not rect_valid[i, m]:
@@ -116,7 +117,7 @@ def _ray_cast_kernel(d, o, rects, rect_cos, rect_sin, rect_valid, rect_low, circ
                 ty1, ty2 = (-hy - oy) / dy, (hy - oy) / dy
                 near = max(min(tx1, tx2), min(ty1, ty2))
                 far = min(max(tx1, tx2), max(ty1, ty2))
-                if near > far or far < zero or (rect_low[i, m] and near < blind[i]):
+                if near > far or far < zero or (rect_low[i, m] and near * ahead < blind[i]):
                     continue
                 best = min(best, max(near, zero))
             for m in range(circles.shape[1]):
@@ -136,15 +137,24 @@ def _ray_cast_kernel(d, o, rects, rect_cos, rect_sin, rect_valid, rect_low, circ
 
 
 def ray_cast(
-    world: WorldBatch, origins: np.ndarray, angles: np.ndarray, max_range: float, blind: np.ndarray | None = None
+    world: WorldBatch,
+    origins: np.ndarray,
+    angles: np.ndarray,
+    max_range: float,
+    blind: np.ndarray | None = None,
+    headings: np.ndarray | None = None,
 ) -> np.ndarray:
     """Distance along each ray to the first obstacle, capped at ``max_range``.
 
     Args:
         origins: (N, 2) ray origins, metres.
         angles: (N, R) world-frame ray directions, radians.
-        blind: (N,) blind range per world, metres: a low-lying rectangle entered nearer than this is not
-            seen (the ray passes over it); default none.
+        blind: (N,) blind range per world, metres ahead of the origin along ``headings``: a low-lying
+            rectangle entered nearer ahead than this is not seen (the ray passes over it). A forward camera's
+            blind floor ends at a line across its view, not at a circle: the image's lowest row meets the
+            floor at one distance ahead, so at 40 deg off its axis a cable is lost 1/cos(40 deg) = 1.3 times
+            as far away. Default none.
+        headings: (N,) world-frame heading of each origin, radians; needed with ``blind``.
 
     Returns:
         (N, R) float32 ranges in [0, max_range] (an origin inside an obstacle gives 0).
@@ -152,7 +162,12 @@ def ray_cast(
     angles = np.asarray(angles)
     d = np.stack([np.cos(angles), np.sin(angles)], -1).astype(np.float32)  # (N, R, 2)
     n = len(d)
-    blind = np.full(n, -np.inf, np.float32) if blind is None else np.broadcast_to(np.float32(blind), (n,))
+    if blind is None:
+        blind, headings = np.full(n, -np.inf, np.float32), np.zeros(n)
+    elif headings is None:
+        raise ValueError("ray_cast: a blind range is a distance ahead: give the headings too")
+    blind = np.broadcast_to(np.float32(blind), (n,))
+    heading = np.stack([np.cos(headings), np.sin(headings)], -1).astype(np.float32).reshape(n, 2)
     yaw = world.rects[..., 4]
     out = np.empty(d.shape[:2], np.float32)
     _ray_cast_kernel(
@@ -166,6 +181,7 @@ def ray_cast(
         world.circles,
         world.circle_valid,
         np.ascontiguousarray(blind, np.float32),
+        heading,
         out,
     )
     return np.minimum(out, np.float32(max_range))
