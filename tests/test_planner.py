@@ -14,7 +14,16 @@ from hypothesis import strategies as st
 from agninav.errors import InputError
 from agninav.planner.dwa import DWAPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
-from agninav.planner.evaluate import dwa_actions, fixed_episodes, run
+from agninav.planner.evaluate import (
+    EpisodeResult,
+    Evaluation,
+    dwa_actions,
+    failed_episodes,
+    fixed_episodes,
+    plot_trajectories,
+    run,
+    write_episodes,
+)
 from agninav.planner.local import LocalPlanner
 from agninav.planner.memory import MEMORY_ANGLES, ScanMemory
 from agninav.planner.sampling import (
@@ -472,6 +481,30 @@ def test_dwa_reaches_open_goals_and_refuses_to_drive_into_a_wall():
     wall = np.where(np.abs(angles) < 0.6, 0.35 / np.cos(angles), 5.0)  # a wall 0.35 m ahead
     v, _ = dwa.act(wall, np.array([3.0, 0.0]), np.array([0.5, 0.0]), (0.3, 0.3, 0.2), (1.0, 2.0, 1.0, 3.0))
     assert v < 0.5  # brakes rather than keeps going into the wall
+
+
+def test_evaluation_lists_every_episode_and_draws_the_failures_collisions_first(tmp_path):
+    episodes = fixed_episodes(1, seed=5, max_group=1, max_difficulty=1)  # 4 episodes
+    outcomes = ["timeout", "success", "collision", "timeout"]
+    evaluation = Evaluation(
+        [
+            EpisodeResult(o, g, d, 0.5 + i, 10 * i + 1, np.zeros((2, 3)), np.array([0.3, 0.2, 0.25]), np.ones(2))
+            for i, (o, (_, g, d)) in enumerate(zip(outcomes, episodes, strict=True))
+        ]
+    )
+    assert failed_episodes(evaluation) == [2, 0, 3]
+    assert failed_episodes(evaluation, count=2) == [2, 0]
+    write_episodes(tmp_path / "e.csv", evaluation, episodes)
+    lines = (tmp_path / "e.csv").read_text().splitlines()
+    assert lines[0].split(",")[0] == "index" and len(lines) == 5
+    row = lines[3].split(",")
+    assert row[:4] == ["2", str(episodes[2][0]), str(episodes[2][1]), str(episodes[2][2])]
+    assert row[-2:] == ["collision", "21"] and float(row[-3]) == 2.5
+    plot_trajectories(tmp_path / "f.png", evaluation, episodes, EnvConfig(), failed_episodes(evaluation))
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="no episodes"):
+        plot_trajectories(tmp_path / "g.png", evaluation, episodes, EnvConfig(), [])
+    assert not (tmp_path / "g.png").exists()
 
 
 @pytest.mark.parametrize("kind", ["dclp", "dwa"])

@@ -199,8 +199,17 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         )
         print(f"policy: {run_dir / 'policy.zip'}; TensorBoard: tensorboard --logdir {run_dir / 'tb'}")
         return 0
+    from agninav.atomic import atomic_write_bytes
     from agninav.planner.env import EnvConfig
-    from agninav.planner.evaluate import dwa_actions, fixed_episodes, plot_trajectories, run, sac_actions
+    from agninav.planner.evaluate import (
+        dwa_actions,
+        failed_episodes,
+        fixed_episodes,
+        plot_trajectories,
+        run,
+        sac_actions,
+        write_episodes,
+    )
     from agninav.planner.subgoal import SubgoalConfig
 
     config = EnvConfig(
@@ -237,9 +246,14 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         world += f", tables in {args.table_share:.0%} of episodes" if args.table_share else ""
         world += ", memory subgoals" if args.subgoal else ""
         print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg{world}, seed {args.seed})\n\n{table}\n")
-        (out / f"{name.lower()}.md").write_text(table + "\n")
-        plot_trajectories(out / f"{name.lower()}_trajectories.png", result, episodes, config, title=name)
-    print(f"tables and trajectory pictures in {out}/")
+        stem = out / name.lower()
+        atomic_write_bytes(stem.with_suffix(".md"), (table + "\n").encode())
+        write_episodes(f"{stem}_episodes.csv", result, episodes)
+        plot_trajectories(f"{stem}_trajectories.png", result, episodes, config, title=name)
+        failed = failed_episodes(result)
+        if failed:
+            plot_trajectories(f"{stem}_failures.png", result, episodes, config, failed, title=f"{name}: failures")
+    print(f"tables, episode lists (*_episodes.csv) and trajectory pictures (first episodes, failures) in {out}/")
     return 0
 
 

@@ -150,26 +150,50 @@ def dwa_actions(config: EnvConfig, dwa_config: DWAConfig | None = None) -> Plann
     return planner
 
 
+def failed_episodes(evaluation: Evaluation, count: int = 6) -> list[int]:
+    """Indices of up to ``count`` failed episodes, collisions first, then timeouts, each in test-set order."""
+    order = [i for o in ("collision", "timeout") for i, r in enumerate(evaluation.results) if r.outcome == o]
+    return order[:count]
+
+
+def write_episodes(path: str | os.PathLike, evaluation: Evaluation, episodes: list[tuple[int, int, int]]) -> None:
+    """One CSV row per episode: its index and world seed in the test set, size group, difficulty, footprint
+    (L1, L2, W/2, m), v_max (m/s), outcome and steps, so that two planners can be compared episode by episode."""
+    header = "index,seed,group,difficulty,l1_m,l2_m,half_width_m,v_max_mps,outcome,steps"
+    rows = [
+        f"{i},{seed},{r.group},{r.difficulty},{r.footprint[0]:.4f},{r.footprint[1]:.4f},{r.footprint[2]:.4f},"
+        f"{r.v_max:.4f},{r.outcome},{r.steps}"
+        for i, ((seed, _, _), r) in enumerate(zip(episodes, evaluation.results, strict=True))
+    ]
+    with atomic_output(path) as tmp:
+        tmp.write_text("\n".join([header, *rows]) + "\n")
+
+
 def plot_trajectories(
     path: str | os.PathLike,
     evaluation: Evaluation,
     episodes: list[tuple[int, int, int]],
     config: EnvConfig,
-    count: int = 6,
+    indices: list[int] | None = None,
     title: str = "",
 ) -> None:
-    """Top-down pictures of the first ``count`` episodes: obstacles, path, footprints, start, end, collisions."""
+    """Top-down pictures of the episodes at ``indices`` of the test set (default: the first six): obstacles,
+    path, footprints, start, goal, collisions; each titled with its index, outcome, size group and difficulty."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Polygon
 
+    if indices is None:
+        indices = list(range(min(6, len(evaluation.results))))
+    if not indices:
+        raise ValueError("plot_trajectories: no episodes to draw")
     env = BatchedNavEnv(1, config)
-    n = min(count, len(evaluation.results))
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 3.4), squeeze=False)
-    for ax, result, spec in zip(axes[0], evaluation.results[:n], episodes[:n], strict=True):
-        env.reset([spec])
+    fig, axes = plt.subplots(1, len(indices), figsize=(3.2 * len(indices), 3.4), squeeze=False)
+    for ax, index in zip(axes[0], indices, strict=True):
+        result = evaluation.results[index]
+        env.reset([episodes[index]])
         w = env.world
         for cx, cy, hx, hy, yaw in w.rects[0][w.rect_valid[0]]:
             c, s = np.cos(yaw), np.sin(yaw)
@@ -188,7 +212,7 @@ def plot_trajectories(
         ax.plot(*result.goal, "r*", ms=8, label="E")
         if result.outcome == "collision":
             ax.plot(*p[-1, :2], "rx", ms=9, mew=2)
-        ax.set_title(f"{result.outcome}, group {result.group}, level {result.difficulty}", fontsize=8)
+        ax.set_title(f"#{index} {result.outcome}, group {result.group}, level {result.difficulty}", fontsize=8)
         ax.set_aspect("equal")
         ax.autoscale_view()
         ax.set_xticks([])
