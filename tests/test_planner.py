@@ -556,7 +556,7 @@ def test_training_improves_success_over_the_untrained_policy():
     assert after.rate("success") >= max(0.5, before + 0.3), (before, after.table())
 
 
-@pytest.mark.parametrize("fov", [80.0, 360.0])
+@pytest.mark.parametrize("fov", [80.0, 90.0, 360.0])
 def test_the_built_in_policies_load_and_command_within_the_limits(fov):
     from agninav.planner.dclp import DclpPlanner, default_policy_path
 
