@@ -247,7 +247,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         world += ", memory subgoals" if args.subgoal else ""
         print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg{world}, seed {args.seed})\n\n{table}\n")
         stem = out / name.lower()
-        atomic_write_bytes(stem.with_suffix(".md"), (table + "\n").encode())
+        atomic_write_bytes(f"{stem}.md", (table + "\n").encode())
         write_episodes(f"{stem}_episodes.csv", result, episodes)
         plot_trajectories(f"{stem}_trajectories.png", result, episodes, config, title=name)
         failed = failed_episodes(result)
