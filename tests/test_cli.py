@@ -82,6 +82,7 @@ def test_sample_then_labels_with_pictures(tmp_path, capsys):
         (["labels", "DATA", "--robot", "dmr9"], "not a built-in profile"),
         (["planner", "evaluate", "--backup"], "--backup is a rule of the shield: give --shield too"),
         (["planner", "evaluate", "--seen-only"], "--seen-only is a rule of the shield: give --shield too"),
+        (["planner", "evaluate", "--policy", "NOWHERE"], "NOWHERE: no such policy file"),
     ],
 )
 def test_bad_input_is_a_clear_error(tmp_path, capsys, argv, needle):
@@ -90,6 +91,31 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys, argv, needle):
     argv = [str(data) if a == "DATA" else str(tmp_path / a) if a == "NOWHERE" else a for a in argv]
     assert main(argv) == 2
     assert needle in capsys.readouterr().err
+
+
+def test_planner_evaluate_writes_the_table_the_episode_list_and_the_pictures(tmp_path, capsys):
+    import csv
+
+    from agninav.planner.dclp import default_policy_path
+
+    out = tmp_path / "eval"
+    argv = ["planner", "evaluate", "--policy", str(default_policy_path(80)), "--per-cell", "1", "--seed", "7"]
+    assert main([*argv, "--shield", "--backup", "--seen-only", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    world = "FOV 80 deg, safety shield with back-up, over seen floor (recovering), seed 7"
+    assert f"DRL-DCLP (20 episodes, {world})" in printed
+    with open(out / "drl-dclp_episodes.csv", newline="") as f:
+        episodes = list(csv.DictReader(f))
+    assert [int(e["index"]) for e in episodes] == list(range(20))  # 5 size groups x 4 difficulties x 1
+    assert sorted({int(e["group"]) for e in episodes}) == [0, 1, 2, 3, 4]
+    outcomes = [e["outcome"] for e in episodes]
+    assert set(outcomes) <= {"success", "collision", "timeout"}
+    table = (out / "drl-dclp.md").read_text()
+    counts = [outcomes.count(o) for o in ("success", "collision", "timeout")]
+    assert f"| all | 20 | {counts[0]} ({counts[0] / 20:.0%}) | {counts[1]} ({counts[1] / 20:.0%}) |" in table
+    assert table in printed.replace("\n\n\n", "\n\n")  # the file holds what was printed
+    assert (out / "drl-dclp_trajectories.png").stat().st_size > 10_000
+    assert (out / "drl-dclp_failures.png").exists() == (counts[0] < 20)
 
 
 def test_demo_writes_labels_pictures_and_closed_loop_bags(tmp_path, capsys):
