@@ -1,8 +1,8 @@
 data: runs/synth-8k-168
-out: runs/i2s-tiny-depth
+out: runs/i2s-depth12
 preset: tiny-depth
 config_file: ''
-epochs: 4
+epochs: 12
 batch_size: 32
 seed: 0
 curriculum: progressive
@@ -12,6 +12,8 @@ weight_decay: 0.05
 heights: auto
 fixed_h_max: 0.6
 labels: colmin
+height_weight: 1.0
 limit_frames: 0
 workers: 0
 resume: false
+init_from: ''
