@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import subprocess
 import sys
 
@@ -14,6 +15,7 @@ from agninav.cli import build_parser, main
 from agninav.config import to_dict
 from agninav.data.format import Dataset, depth_to_millimetres
 from agninav.data.labelfile import load_labels
+from agninav.planner.dclp import default_policy_path
 
 COMMANDS = (
     "robots",
@@ -94,10 +96,6 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys, argv, needle):
 
 
 def test_planner_evaluate_writes_the_table_the_episode_list_and_the_pictures(tmp_path, capsys):
-    import csv
-
-    from agninav.planner.dclp import default_policy_path
-
     out = tmp_path / "eval"
     argv = ["planner", "evaluate", "--policy", str(default_policy_path(80)), "--per-cell", "1", "--seed", "7"]
     assert main([*argv, "--shield", "--backup", "--seen-only", "--out", str(out)]) == 0
@@ -113,7 +111,7 @@ def test_planner_evaluate_writes_the_table_the_episode_list_and_the_pictures(tmp
     table = (out / "drl-dclp.md").read_text()
     counts = [outcomes.count(o) for o in ("success", "collision", "timeout")]
     assert f"| all | 20 | {counts[0]} ({counts[0] / 20:.0%}) | {counts[1]} ({counts[1] / 20:.0%}) |" in table
-    assert table in printed.replace("\n\n\n", "\n\n")  # the file holds what was printed
+    assert table in printed  # the file holds what was printed
     assert (out / "drl-dclp_trajectories.png").stat().st_size > 10_000
     assert (out / "drl-dclp_failures.png").exists() == (counts[0] < 20)
 
