@@ -249,8 +249,8 @@ def test_curriculum_advances_only_past_the_threshold():
     assert all(c.sample(rng)[0] <= 4 for _ in range(20))
 
 
-def _open_env(fov=360.0, shield=False):
-    env = BatchedNavEnv(1, EnvConfig(fov_deg=fov, range_noise_m=0.0, shield=shield), seed=0)
+def _open_env(fov=360.0, shield=False, **config):
+    env = BatchedNavEnv(1, EnvConfig(fov_deg=fov, range_noise_m=0.0, shield=shield, **config), seed=0)
     env.reset([(1, 0, 0)])
     env.world.set_world(0, [(0.0, 20.0, 20.0, 0.1, 0.0)], [])  # one far wall
     env.pose[0] = (0.0, 0.0, 0.0)
@@ -279,6 +279,25 @@ def test_reward_kinematics_and_outcomes():
     env.steps[0] = env.config.max_steps - 1
     *_, timeout = env.advance(np.array([[-1.0, 0.0]]))
     assert timeout[0]
+
+
+@pytest.mark.parametrize(("margin", "penalised"), [(0.0, False), (0.03, False), (0.08, True)])
+def test_near_miss_costs_a_step_with_an_obstacle_inside_the_margin(margin, penalised):
+    rewards = []
+    for near_miss_m in (0.0, margin):
+        env = _open_env(near_miss_m=near_miss_m)
+        env.world.set_world(0, [(0.0, 0.26, 2.0, 0.01, 0.0)], [])  # a wall beside the robot, 5 cm off its side
+        reward, success, collision, _ = env.advance(np.array([[1.0, 0.0]]))
+        assert not (success[0] or collision[0])
+        rewards.append(reward[0])
+    assert rewards[1] - rewards[0] == pytest.approx(-0.2 if penalised else 0.0)
+
+
+def test_near_miss_options_are_checked():
+    with pytest.raises(ValueError, match="near_miss_m = 0.8"):
+        EnvConfig(near_miss_m=0.8)
+    with pytest.raises(ValueError, match="near_miss_reward = 1.0"):
+        EnvConfig(near_miss_reward=1.0)
 
 
 @given(

@@ -192,6 +192,8 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 shield=args.shield,
                 shield_backup=args.backup,
                 shield_seen_only=args.seen_only,
+                near_miss_m=args.near_miss,
+                near_miss_reward=args.near_miss_reward,
                 eval_every=args.eval_every,
                 resume=args.resume,
                 init_from=args.init_from or "",
@@ -673,6 +675,17 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view, degrees: 80 or 360 (default 80)")
     pt.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations (default 20000)")
     pt.add_argument("--resume", action="store_true", help="continue the run in --out")
+    pt.add_argument(
+        "--near-miss",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="margin around the footprint, m: a step ending with an obstacle inside it costs --near-miss-reward "
+        "(the true geometry, seen or not; default 0: the paper's reward only)",
+    )
+    pt.add_argument(
+        "--near-miss-reward", type=float, default=-0.2, metavar="R", help="reward of a near-miss step (default -0.2)"
+    )
     pt.add_argument(
         "--init-from",
         metavar="ZIP",

@@ -141,6 +141,12 @@ class EnvConfig:
     progress_weight: float = 2.0
     success_reward: float = 10.0
     collision_reward: float = -10.0
+    near_miss_m: float = 0.0
+    """Margin around the footprint rectangle, metres: a step that ends with an obstacle inside it (but not
+    touching the footprint) earns ``near_miss_reward``. 0 (the paper's reward) turns it off. A training-world
+    term on the true geometry, seen or not: it teaches keeping room from what the camera no longer sees."""
+    near_miss_reward: float = -0.2
+    """Reward of a near-miss step (see ``near_miss_m``); progress earns at most 2 x v_max x dt per step."""
 
     def __post_init__(self) -> None:
         if not 10.0 <= self.fov_deg <= 360.0:
@@ -163,6 +169,10 @@ class EnvConfig:
         for name in ("doorway_share", "table_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} = {getattr(self, name)}: must be in [0, 1]")
+        if not 0.0 <= self.near_miss_m <= 0.5:
+            raise ValueError(f"near_miss_m = {self.near_miss_m}: must be in [0, 0.5]")
+        if self.near_miss_reward > 0:
+            raise ValueError(f"near_miss_reward = {self.near_miss_reward}: must be <= 0 (a penalty)")
         lo, hi = self.blind_range_m
         if not 0.0 <= lo <= hi <= self.range_max:
             raise ValueError(f"blind_range_m = {self.blind_range_m}: must satisfy 0 <= low <= high <= range_max")
@@ -402,6 +412,9 @@ class BatchedNavEnv:
         timeout = (self.steps >= c.max_steps) & ~success & ~collision
         self.sense()
         reward = c.progress_weight * (before - after) + c.success_reward * success + c.collision_reward * collision
+        if c.near_miss_m > 0:
+            near = footprint_collides(self.world, self.pose, self.footprint + np.float32(c.near_miss_m))
+            reward += c.near_miss_reward * (near & ~collision & ~success)
         return reward.astype(np.float32), success, collision, timeout
 
     def step(self, actions: np.ndarray):

@@ -59,6 +59,10 @@ class TrainArgs:
     shield_seen_only: str = "never"
     """With ``shield``: when commands must keep the footprint over seen-free floor
     (:attr:`agninav.planner.shield.ShieldConfig.seen_only`)."""
+    near_miss_m: float = 0.0
+    """Margin around the footprint whose intrusion costs ``near_miss_reward`` per step (0: the paper's reward;
+    :class:`agninav.planner.env.EnvConfig`)."""
+    near_miss_reward: float = -0.2
     eval_every: int = 20_000
     eval_per_cell: int = 4
     """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
@@ -149,6 +153,8 @@ def train(args: TrainArgs) -> Path:
         shield=args.shield,
         shield_backup=args.shield_backup,
         shield_seen_only=args.shield_seen_only,
+        near_miss_m=args.near_miss_m,
+        near_miss_reward=args.near_miss_reward,
     )
     curriculum = Curriculum()
     if args.resume:
