@@ -1,10 +1,10 @@
-data: runs/synth-8k-168
-out: runs/i2s-depth12
-preset: tiny-depth
+data: runs/synth-32k-168-c
+out: runs/i2s-depth-s2
+preset: tiny-geo
 config_file: ''
-epochs: 12
+epochs: 2
 batch_size: 32
-seed: 0
+seed: 1
 curriculum: progressive
 backbone_lr: 0.0001
 head_lr: 0.0005
@@ -16,4 +16,4 @@ height_weight: 1.0
 limit_frames: 0
 workers: 0
 resume: false
-init_from: ''
+init_from: src/agninav/perception/models/i2s-tiny-depth
