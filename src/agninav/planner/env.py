@@ -142,9 +142,10 @@ class EnvConfig:
     success_reward: float = 10.0
     collision_reward: float = -10.0
     near_miss_m: float = 0.0
-    """Margin around the footprint rectangle, metres: a step that ends with an obstacle inside it (but not
-    touching the footprint) earns ``near_miss_reward``. 0 (the paper's reward) turns it off. A training-world
-    term on the true geometry, seen or not: it teaches keeping room from what the camera no longer sees."""
+    """Margin around the footprint rectangle, metres: a step that ends with an obstacle inside the rectangle
+    grown by it on every side (but not touching the footprint) earns ``near_miss_reward``. 0 (the paper's
+    reward) turns it off. A training-world term on the true geometry, seen or not, meant to teach keeping room
+    from what the camera no longer sees (tried in docs/planner.md, not adopted)."""
     near_miss_reward: float = -0.2
     """Reward of a near-miss step (see ``near_miss_m``); progress earns at most 2 x v_max x dt per step."""
 
