@@ -63,6 +63,7 @@ class TrainArgs:
     """Margin around the footprint whose intrusion costs ``near_miss_reward`` per step (0: the paper's reward;
     :class:`agninav.planner.env.EnvConfig`)."""
     near_miss_reward: float = -0.2
+    """Reward of a near-miss step (:class:`agninav.planner.env.EnvConfig`)."""
     eval_every: int = 20_000
     eval_per_cell: int = 4
     """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
