@@ -249,6 +249,19 @@ def test_curriculum_advances_only_past_the_threshold():
     assert all(c.sample(rng)[0] <= 4 for _ in range(20))
 
 
+def test_standard_first_adds_a_deployed_world_stage_after_the_last_standard_one():
+    c = Curriculum(threshold=0.8, standard_first=True)
+    for _ in range(len(c.stages) - 1):
+        assert not c.deployed_world
+        c.update(1.0)
+    assert c.stage == len(c.stages) - 1 and not c.final and not c.deployed_world
+    assert not c.update(0.5) and not c.deployed_world  # the last standard stage must pass too
+    assert c.update(0.9) and c.final and c.deployed_world
+    assert (c.max_group, c.max_difficulty) == c.stages[-1]
+    assert not c.update(1.0) and c.stage == len(c.stages)
+    assert Curriculum().deployed_world  # without standard_first the run's world is used from the start
+
+
 def _open_env(fov=360.0, shield=False, **config):
     env = BatchedNavEnv(1, EnvConfig(fov_deg=fov, range_noise_m=0.0, shield=shield, **config), seed=0)
     env.reset([(1, 0, 0)])
@@ -618,6 +631,39 @@ def test_training_checkpoints_resumes_and_moves_to_another_field_of_view(tmp_pat
     planner = DclpPlanner.load(tmp_path / "fov360" / "policy.zip", EnvConfig(fov_deg=360.0))
     extractor = planner.model.actor.features_extractor
     np.testing.assert_allclose(extractor.sin_a[:64].numpy(), np.sin(EnvConfig(fov_deg=360.0).bin_angles()), atol=1e-6)
+
+
+def test_standard_first_trains_in_the_standard_worlds_then_in_the_deployed_one(tmp_path, monkeypatch, caplog):
+    pytest.importorskip("torch")
+    import functools
+    import json
+    import logging
+
+    from agninav.errors import ConfigError
+    from agninav.planner import train as train_module
+    from agninav.planner.train import TrainArgs, train
+
+    worlds = []  # (stage, low-lying obstacles in the episodes' worlds) at every evaluation
+    evaluate = train_module.run
+
+    def run_and_record(actions, episodes, config):
+        worlds.append((len(worlds), config.low_lying, config.doorway_share))
+        return evaluate(actions, episodes, config)
+
+    monkeypatch.setattr(train_module, "run", run_and_record)
+    monkeypatch.setattr(train_module, "Curriculum", functools.partial(Curriculum, threshold=0.0))  # pass each
+    args = TrainArgs(
+        out=str(tmp_path / "run"), steps=700, n_envs=4, eval_every=100, eval_per_cell=1, low_lying=True,
+        doorway_share=0.5, standard_first=True,
+    )  # fmt: skip
+    with caplog.at_level(logging.INFO, logger="agninav.planner.train"):
+        train(args)
+    # Stages 0-4 evaluated in the standard worlds; the fifth evaluation passes stage 4 and switches.
+    assert [w[1:] for w in worlds] == [(False, 0.0)] * 5 + [(True, 0.5)] * 2
+    assert sum("(deployed world)" in r.getMessage() for r in caplog.records) == 1
+    assert json.loads((tmp_path / "run" / "curriculum.json").read_text())["stage"] == len(Curriculum().stages)
+    with pytest.raises(ConfigError, match="standard_first"):
+        train(TrainArgs(out=str(tmp_path / "bad"), steps=100, standard_first=True))
 
 
 @pytest.mark.parametrize("seen_behind", [True, False])

@@ -189,6 +189,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 low_lying=args.low_lying,
                 doorway_share=args.doorway_share,
                 table_share=args.table_share,
+                standard_first=args.standard_first,
                 shield=args.shield,
                 shield_backup=args.backup,
                 shield_seen_only=args.seen_only,
@@ -675,6 +676,12 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view, degrees: 80 or 360 (default 80)")
     pt.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations (default 20000)")
     pt.add_argument("--resume", action="store_true", help="continue the run in --out")
+    pt.add_argument(
+        "--standard-first",
+        action="store_true",
+        help="with --low-lying / --doorway-share / --table-share: train through the curriculum in the standard "
+        "worlds first, then, once its last stage passes, in the world with those obstacles (one more stage)",
+    )
     pt.add_argument(
         "--near-miss",
         type=float,

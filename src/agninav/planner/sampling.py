@@ -60,25 +60,35 @@ class Curriculum:
     """Stages over size groups and world difficulty; advance when evaluation success passes a threshold.
 
     Stage s allows size groups 0..stages[s][0] and world difficulty up to stages[s][1]. The last stage is
-    the full task.
+    the full task. With ``standard_first`` one more stage follows the last: the full task again, in the
+    deployed world (the run's extra obstacles: low-lying ones, doorways, tables), entered when the last
+    standard stage passes the threshold; before it the worlds are the standard ones
+    (:attr:`deployed_world`).
     """
 
     stages: tuple[tuple[int, int], ...] = ((1, 0), (2, 1), (3, 1), (4, 2), (4, 3))
     threshold: float = 0.8
     stage: int = 0
     history: list[tuple[int, float]] = field(default_factory=list)
+    standard_first: bool = False
 
     @property
     def max_group(self) -> int:
-        return self.stages[self.stage][0]
+        return self.stages[min(self.stage, len(self.stages) - 1)][0]
 
     @property
     def max_difficulty(self) -> int:
-        return self.stages[self.stage][1]
+        return self.stages[min(self.stage, len(self.stages) - 1)][1]
 
     @property
     def final(self) -> bool:
-        return self.stage == len(self.stages) - 1
+        return self.stage == len(self.stages) - 1 + self.standard_first
+
+    @property
+    def deployed_world(self) -> bool:
+        """Whether episodes get the run's extra obstacles now: always, unless ``standard_first`` holds them
+        back to the stage after the last standard one."""
+        return not self.standard_first or self.stage == len(self.stages)
 
     def sample(self, rng: np.random.Generator) -> tuple[int, int]:
         """(size group, world difficulty) of a new episode."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
 from agninav.atomic import atomic_output, atomic_write_bytes
+from agninav.errors import ConfigError
 from agninav.planner.dclp import SB3BatchedEnv, make_sac
 from agninav.planner.env import BatchedNavEnv, EnvConfig
 from agninav.planner.evaluate import fixed_episodes, run, sac_actions
@@ -52,6 +53,11 @@ class TrainArgs:
     """Share of episodes with a doorway barely wider than the robot (:class:`agninav.planner.env.EnvConfig`)."""
     table_share: float = 0.0
     """Share of episodes with a table's legs on the start-goal line (:class:`agninav.planner.env.EnvConfig`)."""
+    standard_first: bool = False
+    """With ``low_lying``, ``doorway_share`` or ``table_share``: train in the standard worlds through the
+    curriculum, then, once its last stage passes the threshold, in the world with those obstacles for the
+    remaining steps (one more stage: :attr:`agninav.planner.sampling.Curriculum.standard_first`). From
+    scratch the deployed world's first stage can hold a run for long (docs/planner.md)."""
     shield: bool = False
     """Train with the safety shield between the policy and the world, as it is deployed."""
     shield_backup: bool = False
@@ -76,9 +82,12 @@ class TrainArgs:
 class _Progress(BaseCallback):
     """Progress bar, periodic evaluation with curriculum advancement, TensorBoard scalars, checkpoints."""
 
-    def __init__(self, args: TrainArgs, run_dir: Path, env: BatchedNavEnv, curriculum: Curriculum) -> None:
+    def __init__(
+        self, args: TrainArgs, run_dir: Path, env: BatchedNavEnv, curriculum: Curriculum, deployed: EnvConfig
+    ) -> None:
         super().__init__()
         self.args, self.run_dir, self.env, self.curriculum = args, run_dir, env, curriculum
+        self.deployed = deployed
         self.bar = None
         self.next_eval = 0
         self.started = time.perf_counter()
@@ -109,6 +118,10 @@ class _Progress(BaseCallback):
         rate = (self.num_timesteps - self.start_steps) / (time.perf_counter() - self.started)
         self.logger.record("charts/steps_per_second", rate)
         advanced = c.update(success)
+        # Episodes under way keep their worlds; those that start from now on get the deployed world's obstacles.
+        entered_deployed = c.deployed_world and self.env.config is not self.deployed
+        if entered_deployed:
+            self.env.config = self.deployed
         self.bar.set_postfix(stage=c.stage, success=f"{success:.2f}", collision=f"{collision:.2f}")
         log.info(
             "step %d: stage %d success %.2f collision %.2f%s",
@@ -116,7 +129,7 @@ class _Progress(BaseCallback):
             c.stage,
             success,
             collision,
-            " -> next stage" if advanced else "",
+            (" -> next stage" if advanced else "") + (" (deployed world)" if entered_deployed else ""),
         )
         save_checkpoint(self.model, self.run_dir, c)
 
@@ -146,7 +159,11 @@ def train(args: TrainArgs) -> Path:
     """Train (or resume) a DRL-DCLP policy; returns the run folder."""
     run_dir = Path(args.out)
     run_dir.mkdir(parents=True, exist_ok=True)
-    config = EnvConfig(
+    if args.standard_first and not (args.low_lying or args.doorway_share or args.table_share):
+        raise ConfigError(
+            "standard_first: give low_lying, doorway_share or table_share (the deployed world's extra obstacles)"
+        )
+    deployed = EnvConfig(
         fov_deg=args.fov_deg,
         low_lying=args.low_lying,
         doorway_share=args.doorway_share,
@@ -157,12 +174,14 @@ def train(args: TrainArgs) -> Path:
         near_miss_m=args.near_miss_m,
         near_miss_reward=args.near_miss_reward,
     )
-    curriculum = Curriculum()
+    standard = replace(deployed, low_lying=False, doorway_share=0.0, table_share=0.0)
+    curriculum = Curriculum(standard_first=args.standard_first)
     if args.resume:
         state = json.loads((run_dir / "curriculum.json").read_text())
         curriculum.stage, curriculum.history = state["stage"], [tuple(h) for h in state["history"]]
     else:
         atomic_write_bytes(run_dir / "args.json", json.dumps(asdict(args), indent=1).encode())
+    config = deployed if curriculum.deployed_world else standard
     env = BatchedNavEnv(args.n_envs, config, seed=args.seed, curriculum=curriculum)
     vec = SB3BatchedEnv(env)
     if args.resume:
@@ -173,7 +192,7 @@ def train(args: TrainArgs) -> Path:
         model.num_timesteps = 0
     else:
         model = make_sac(vec, config, seed=args.seed, tensorboard_log=str(run_dir / "tb"))
-    callback = _Progress(args, run_dir, env, curriculum)
+    callback = _Progress(args, run_dir, env, curriculum, deployed)
     remaining = max(0, args.steps - model.num_timesteps)
     model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=not args.resume, tb_log_name="sac")
     save_checkpoint(model, run_dir, curriculum)
