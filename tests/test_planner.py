@@ -643,11 +643,11 @@ def test_standard_first_trains_in_the_standard_worlds_then_in_the_deployed_one(t
     from agninav.planner import train as train_module
     from agninav.planner.train import TrainArgs, train
 
-    worlds = []  # (stage, low-lying obstacles in the episodes' worlds) at every evaluation
+    worlds = []  # (low-lying obstacles, doorway share) of the world each evaluation ran in
     evaluate = train_module.run
 
     def run_and_record(actions, episodes, config):
-        worlds.append((len(worlds), config.low_lying, config.doorway_share))
+        worlds.append((config.low_lying, config.doorway_share))
         return evaluate(actions, episodes, config)
 
     monkeypatch.setattr(train_module, "run", run_and_record)
@@ -659,11 +659,12 @@ def test_standard_first_trains_in_the_standard_worlds_then_in_the_deployed_one(t
     with caplog.at_level(logging.INFO, logger="agninav.planner.train"):
         train(args)
     # Stages 0-4 evaluated in the standard worlds; the fifth evaluation passes stage 4 and switches.
-    assert [w[1:] for w in worlds] == [(False, 0.0)] * 5 + [(True, 0.5)] * 2
+    assert worlds == [(False, 0.0)] * 5 + [(True, 0.5)] * 2
     assert sum("(deployed world)" in r.getMessage() for r in caplog.records) == 1
     assert json.loads((tmp_path / "run" / "curriculum.json").read_text())["stage"] == len(Curriculum().stages)
     with pytest.raises(ConfigError, match="standard_first"):
         train(TrainArgs(out=str(tmp_path / "bad"), steps=100, standard_first=True))
+    assert not (tmp_path / "bad").exists()
 
 
 @pytest.mark.parametrize("seen_behind", [True, False])

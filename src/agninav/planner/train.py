@@ -157,12 +157,12 @@ def set_scan_angles(model: SAC, config: EnvConfig) -> None:
 
 def train(args: TrainArgs) -> Path:
     """Train (or resume) a DRL-DCLP policy; returns the run folder."""
-    run_dir = Path(args.out)
-    run_dir.mkdir(parents=True, exist_ok=True)
     if args.standard_first and not (args.low_lying or args.doorway_share or args.table_share):
         raise ConfigError(
             "standard_first: give low_lying, doorway_share or table_share (the deployed world's extra obstacles)"
         )
+    run_dir = Path(args.out)
+    run_dir.mkdir(parents=True, exist_ok=True)
     deployed = EnvConfig(
         fov_deg=args.fov_deg,
         low_lying=args.low_lying,
