@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from agninav.planner.dclp import DclpPlanner, SB3BatchedEnv, make_sac
+from agninav.planner.dclp import DclpPlanner, DclpSACPolicy, SB3BatchedEnv, load_sac, make_sac
 from agninav.planner.dwa import DWAPlanner
 from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
 from agninav.planner.evaluate import dwa_actions, fixed_episodes, run, sac_actions
@@ -48,6 +48,15 @@ def gym_rate(seconds: float) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def sac_with_replay(policy, config: EnvConfig):
+    """A DRL-DCLP SAC model of ``policy`` class whose replay buffer holds 400 steps of random actions."""
+    model = make_sac(
+        SB3BatchedEnv(BatchedNavEnv(8, config, seed=0)), config, seed=0, policy=policy, learning_starts=400
+    )
+    model.learn(400)
+    return model
+
+
 def latency_ms(fn, calls: int = 300) -> float:
     fn()
     start = time.perf_counter()
@@ -69,9 +78,7 @@ def main() -> None:
     config = EnvConfig(fov_deg=args.fov_deg, low_lying=args.low_lying)
     model = make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0)
     if args.policy:
-        from stable_baselines3 import SAC
-
-        model = SAC.load(args.policy, device="cpu")
+        model = load_sac(args.policy)
     planner = DclpPlanner(model, config)
     unshielded = DclpPlanner(model, config, shield=None)
     shield = SafetyShield(config.bin_angles(), config.range_max)
@@ -88,6 +95,7 @@ def main() -> None:
     goal = np.array([obs[OBS["goal"]][0] * obs[OBS["goal"]][2], obs[OBS["goal"]][0] * obs[OBS["goal"]][1]])
     call = (obs[OBS["scan"]], goal, obs[OBS["velocity"]], obs[OBS["footprint"]], obs[OBS["limits"]])
     actor = model.policy.actor
+    sb3_sac, dclp_sac = sac_with_replay("MlpPolicy", config), sac_with_replay(DclpSACPolicy, config)
     batch = torch.as_tensor(obs[None])
 
     def actor_forward():
@@ -112,6 +120,12 @@ def main() -> None:
             lambda: seen_shield.filter((1.0, 0.0), wall, *fast, remembered, 0, seen), 100
         ),
         "DWA act, ms": lambda: latency_ms(lambda: dwa.act(*call), 100),
+        "SAC gradient step (batch 128), SB3's MlpPolicy (baseline), ms": lambda: latency_ms(
+            lambda: sb3_sac.train(gradient_steps=1, batch_size=128), 50
+        ),
+        "SAC gradient step (batch 128), DclpSACPolicy (training), ms": lambda: latency_ms(
+            lambda: dclp_sac.train(gradient_steps=1, batch_size=128), 50
+        ),
     }
     print(f"commit {commit or 'unknown'}, {args.repeats} repeats, one torch thread\n")
     print("| measurement | value |\n|---|---|")

@@ -588,6 +588,31 @@ def test_training_improves_success_over_the_untrained_policy():
     assert after.rate("success") >= max(0.5, before + 0.3), (before, after.table())
 
 
+def test_the_dclp_critic_trains_exactly_as_sb3s_and_loads_sb3_checkpoints(tmp_path):
+    """DclpSACPolicy skips the critic extractor's graph in the actor loss and pools before the last ReLU: the
+    same seeded training must give the same parameters as SB3's own MlpPolicy."""
+    import torch
+
+    from agninav.planner.dclp import DclpSACPolicy, SB3BatchedEnv, load_sac, make_sac
+
+    config = EnvConfig()
+    models = {}
+    for policy in ("MlpPolicy", DclpSACPolicy):
+        env = SB3BatchedEnv(BatchedNavEnv(4, config, seed=5))
+        models[policy] = make_sac(env, config, seed=5, policy=policy, learning_starts=200)
+        models[policy].learn(400)  # 50 gradient steps after 200 random ones
+    sb3, ours = (models[p].policy.state_dict() for p in models)
+    assert type(models[DclpSACPolicy].critic).__name__ == "_DclpCritic"
+    start = make_sac(SB3BatchedEnv(BatchedNavEnv(4, config, seed=5)), config, seed=5).policy.state_dict()
+    assert not torch.equal(ours["actor.mu.weight"], start["actor.mu.weight"])  # it did train
+    for name, value in sb3.items():
+        torch.testing.assert_close(ours[name], value, rtol=1e-5, atol=1e-6, msg=name)
+    models["MlpPolicy"].save(tmp_path / "sb3.zip")
+    loaded = load_sac(tmp_path / "sb3.zip")
+    assert isinstance(loaded.policy, DclpSACPolicy)
+    torch.testing.assert_close(loaded.policy.state_dict()["critic.qf0.0.weight"], sb3["critic.qf0.0.weight"])
+
+
 @pytest.mark.parametrize("fov", [80.0, 90.0, 360.0])
 def test_the_built_in_policies_load_and_command_within_the_limits(fov):
     from agninav.planner.dclp import DclpPlanner, default_policy_path

@@ -227,13 +227,13 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     planners = {}
     if args.policy:
-        from stable_baselines3 import SAC
+        from agninav.planner.dclp import load_sac
 
         path = Path(args.policy)
         path = path / "policy.zip" if path.is_dir() else path
         if not path.is_file():
             raise AgniNavError(f"planner evaluate: {path}: no such policy file")
-        planners["DRL-DCLP"] = sac_actions(SAC.load(path, device="cpu"))
+        planners["DRL-DCLP"] = sac_actions(load_sac(path))
     if args.dwa or not planners:
         planners["DWA"] = dwa_actions(config)
     out = Path(args.out)

@@ -24,8 +24,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import SAC
+from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+from stable_baselines3.sac.policies import SACPolicy
 from torch import nn
 
 from agninav.errors import InputError
@@ -113,10 +115,39 @@ class DclpFeatures(BaseFeaturesExtractor):
             ],
             dim=2,
         )
-        obstacle = self.points(points).max(dim=1).values
+        # max(relu(x)) == relu(max(x)) exactly: the last ReLU after the pooling saves a pass (and its backward)
+        # over the largest tensor, batch x points x width, which dominated a gradient step.
+        obstacle = torch.relu(self.points[:-1](points).max(dim=1).values)
         goal_n = torch.cat([torch.log1p(goal[:, :1]), goal[:, 1:]], dim=1)
         velocity_n = velocity / limits[:, :2]
         return torch.cat([obstacle, goal_n, velocity_n, limits / self.limit_scale], dim=1)
+
+
+class _DclpCritic(ContinuousCritic):
+    """SB3's twin critic, less one wasted backward pass.
+
+    SAC's actor loss differentiates Q(s, pi(s)) through the actions; the gradients it leaves in the critic's
+    own parameters are discarded (zeroed before the next critic update). SB3 still builds the graph through the
+    critic's features extractor there, and its backward through the point-wise layers was a seventh of a
+    gradient step. So the features carry a graph only when the actions do not (the critic's own loss) and
+    gradients are on at all (not the target's no-grad pass). The values, and so the training, are the same.
+    """
+
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        own_loss = torch.is_grad_enabled() and not actions.requires_grad
+        with torch.set_grad_enabled(own_loss and not self.share_features_extractor):
+            features = self.extract_features(obs, self.features_extractor)
+        q_input = torch.cat([features, actions], dim=1)
+        return tuple(q_net(q_input) for q_net in self.q_networks)
+
+
+class DclpSACPolicy(SACPolicy):
+    """SB3's SAC policy with :class:`_DclpCritic`; parameters and saved state are SB3's own, so a policy saved
+    with plain ``MlpPolicy`` loads into it (:func:`load_sac`)."""
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+        critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return _DclpCritic(**critic_kwargs).to(self.device)
 
 
 class SB3BatchedEnv(VecEnv):
@@ -158,8 +189,19 @@ class SB3BatchedEnv(VecEnv):
         return [False] * self.num_envs
 
 
-def make_sac(env: VecEnv, config: EnvConfig, *, seed: int, tensorboard_log: str | None = None, **sac_kwargs) -> SAC:
-    """SAC with the DRL-DCLP extractor (separate extractors for actor and critics, SB3's default)."""
+def make_sac(
+    env: VecEnv,
+    config: EnvConfig,
+    *,
+    seed: int,
+    tensorboard_log: str | None = None,
+    policy: type[SACPolicy] | str = DclpSACPolicy,
+    **sac_kwargs,
+) -> SAC:
+    """SAC with the DRL-DCLP extractor (separate extractors for actor and critics, SB3's default).
+
+    ``policy``: :class:`DclpSACPolicy`, or SB3's ``"MlpPolicy"`` (the same network and training, a slower
+    gradient step: the baseline of ``benchmarks/bench_planner.py``)."""
     policy_kwargs = {
         "features_extractor_class": DclpFeatures,
         "features_extractor_kwargs": {
@@ -180,7 +222,7 @@ def make_sac(env: VecEnv, config: EnvConfig, *, seed: int, tensorboard_log: str 
         "gradient_steps": 1,
     }
     return SAC(
-        "MlpPolicy",
+        policy,
         env,
         policy_kwargs=policy_kwargs,
         seed=seed,
@@ -189,6 +231,12 @@ def make_sac(env: VecEnv, config: EnvConfig, *, seed: int, tensorboard_log: str 
         verbose=0,
         **{**defaults, **sac_kwargs},
     )
+
+
+def load_sac(path: str | Path, **kwargs) -> SAC:
+    """A saved DRL-DCLP SAC model (``policy.zip``) on the CPU, with :class:`DclpSACPolicy` whatever policy class
+    it was saved with (the built-in policies were saved with ``MlpPolicy``); ``kwargs`` go to ``SAC.load``."""
+    return SAC.load(path, device="cpu", custom_objects={"policy_class": DclpSACPolicy}, **kwargs)
 
 
 class DclpPlanner(LocalPlanner):
@@ -237,7 +285,7 @@ class DclpPlanner(LocalPlanner):
         path = Path(path)
         if not path.is_file():
             raise InputError(f"{path}: no such policy file")
-        return cls(SAC.load(path, device="cpu"), config, shield, subgoal)
+        return cls(load_sac(path), config, shield, subgoal)
 
     def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
         action, _ = self.model.predict(obs[None], deterministic=True)

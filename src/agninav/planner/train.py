@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from agninav.atomic import atomic_output, atomic_write_bytes
 from agninav.errors import ConfigError
-from agninav.planner.dclp import SB3BatchedEnv, make_sac
+from agninav.planner.dclp import SB3BatchedEnv, load_sac, make_sac
 from agninav.planner.env import BatchedNavEnv, EnvConfig
 from agninav.planner.evaluate import fixed_episodes, run, sac_actions
 from agninav.planner.memory import MEMORY_ANGLES
@@ -185,9 +185,9 @@ def train(args: TrainArgs) -> Path:
     env = BatchedNavEnv(args.n_envs, config, seed=args.seed, curriculum=curriculum)
     vec = SB3BatchedEnv(env)
     if args.resume:
-        model = SAC.load(run_dir / "policy.zip", env=vec, device="cpu", tensorboard_log=str(run_dir / "tb"))
+        model = load_sac(run_dir / "policy.zip", env=vec, tensorboard_log=str(run_dir / "tb"))
     elif args.init_from:
-        model = SAC.load(args.init_from, env=vec, device="cpu", tensorboard_log=str(run_dir / "tb"))
+        model = load_sac(args.init_from, env=vec, tensorboard_log=str(run_dir / "tb"))
         set_scan_angles(model, config)
         model.num_timesteps = 0
     else:
