@@ -16,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 import torch
+from stable_baselines3 import SAC
 
 from agninav.planner.dclp import DclpPlanner, DclpSACPolicy, SB3BatchedEnv, load_sac, make_sac
 from agninav.planner.dwa import DWAPlanner
@@ -48,7 +49,7 @@ def gym_rate(seconds: float) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def sac_with_replay(policy, config: EnvConfig):
+def sac_with_replay(policy: type | str, config: EnvConfig) -> SAC:
     """A DRL-DCLP SAC model of ``policy`` class whose replay buffer holds 400 steps of random actions."""
     model = make_sac(
         SB3BatchedEnv(BatchedNavEnv(8, config, seed=0)), config, seed=0, policy=policy, learning_starts=400

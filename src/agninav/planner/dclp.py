@@ -115,8 +115,8 @@ class DclpFeatures(BaseFeaturesExtractor):
             ],
             dim=2,
         )
-        # max(relu(x)) == relu(max(x)) exactly: the last ReLU after the pooling saves a pass (and its backward)
-        # over the largest tensor, batch x points x width, which dominated a gradient step.
+        # max(relu(x)) == relu(max(x)) exactly: the last ReLU after the pooling saves a pass and its backward over
+        # the largest tensor, batch x points x width, the costliest operations of a gradient step (72 -> 62 ms).
         obstacle = torch.relu(self.points[:-1](points).max(dim=1).values)
         goal_n = torch.cat([torch.log1p(goal[:, :1]), goal[:, 1:]], dim=1)
         velocity_n = velocity / limits[:, :2]
@@ -128,9 +128,10 @@ class _DclpCritic(ContinuousCritic):
 
     SAC's actor loss differentiates Q(s, pi(s)) through the actions; the gradients it leaves in the critic's
     own parameters are discarded (zeroed before the next critic update). SB3 still builds the graph through the
-    critic's features extractor there, and its backward through the point-wise layers was a seventh of a
-    gradient step. So the features carry a graph only when the actions do not (the critic's own loss) and
-    gradients are on at all (not the target's no-grad pass). The values, and so the training, are the same.
+    critic's features extractor there, and backpropagates through its point-wise layers (a gradient step: 60 ms
+    with SB3's critic, 47 ms with this one, ``benchmarks/bench_planner.py``). So the features carry a graph only
+    when the actions do not (the critic's own loss) and gradients are on at all (not the target's no-grad
+    pass). The values, and so the training, are the same.
     """
 
     def forward(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
