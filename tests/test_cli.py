@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -16,6 +17,7 @@ from agninav.config import to_dict
 from agninav.data.format import Dataset, depth_to_millimetres
 from agninav.data.labelfile import load_labels
 from agninav.planner.dclp import default_policy_path
+from agninav.planner.evaluate import OUTCOMES
 
 COMMANDS = (
     "robots",
@@ -114,6 +116,21 @@ def test_planner_evaluate_writes_the_table_the_episode_list_and_the_pictures(tmp
     assert table in printed  # the file holds what was printed
     assert (out / "drl-dclp_trajectories.png").stat().st_size > 10_000
     assert (out / "drl-dclp_failures.png").exists() == (counts[0] < 20)
+
+
+def test_planner_evaluate_compares_several_policies_on_the_same_episodes(tmp_path, capsys):
+    out = tmp_path / "eval"
+    policies = [str(default_policy_path(80)), str(default_policy_path(90))]
+    assert main(["planner", "evaluate", "--policy", *policies, "--per-cell", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    rows = (out / "summary.md").read_text().splitlines()[2:]
+    assert [r.split(" | ")[0] for r in rows] == [f"| DRL-DCLP {p.removesuffix('.zip')}" for p in policies]
+    assert "\n".join(rows) in printed
+    for row, policy in zip(rows, policies, strict=True):  # each row is its own table's "all" row, in per cent
+        (episodes,) = out.glob(f"drl-dclp_*{Path(policy).stem}_episodes.csv")
+        with open(episodes, newline="") as f:
+            outcomes = [e["outcome"] for e in csv.DictReader(f)]
+        assert row.endswith(" | 20 | " + " | ".join(f"{outcomes.count(o) / 20:.0%}" for o in OUTCOMES) + " |")
 
 
 def test_demo_writes_labels_pictures_and_closed_loop_bags(tmp_path, capsys):

@@ -641,15 +641,23 @@ def test_training_checkpoints_resumes_and_moves_to_another_field_of_view(tmp_pat
     pytest.importorskip("torch")
     import json
 
-    from agninav.planner.dclp import DclpPlanner
+    from agninav.errors import ConfigError
+    from agninav.planner.dclp import DclpPlanner, load_sac
     from agninav.planner.train import TrainArgs, train
 
     args = {"steps": 400, "n_envs": 4, "eval_every": 200, "eval_per_cell": 1}
-    train(TrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, **args))
+    train(TrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, keep_every=400, **args))
     state = json.loads((tmp_path / "fov80" / "curriculum.json").read_text())
     assert state["num_timesteps"] == 400 and len(state["history"]) == 2
-    train(TrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, resume=True, **{**args, "steps": 600}))
-    assert json.loads((tmp_path / "fov80" / "curriculum.json").read_text())["num_timesteps"] == 600
+    kept = tmp_path / "fov80" / "checkpoints"
+    train(TrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, resume=True, keep_every=400, **{**args, "steps": 1000}))
+    assert json.loads((tmp_path / "fov80" / "curriculum.json").read_text())["num_timesteps"] == 1000
+    # The resumed run keeps the first checkpoint at or past each multiple of 400: 800, not 600 or 1000.
+    assert sorted(p.name for p in kept.iterdir()) == ["policy_400.zip", "policy_800.zip"]
+    assert [load_sac(kept / f"policy_{n}.zip").num_timesteps for n in (400, 800)] == [400, 800]
+    with pytest.raises(ConfigError, match="keep_every = -1"):
+        train(TrainArgs(out=str(tmp_path / "bad"), keep_every=-1))
+    assert not (tmp_path / "bad").exists()
     train(
         TrainArgs(out=str(tmp_path / "fov360"), fov_deg=360.0, init_from=str(tmp_path / "fov80" / "policy.zip"), **args)
     )

@@ -6,6 +6,7 @@ import argparse
 import logging
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -196,6 +197,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 near_miss_m=args.near_miss,
                 near_miss_reward=args.near_miss_reward,
                 eval_every=args.eval_every,
+                keep_every=args.keep_every,
                 resume=args.resume,
                 init_from=args.init_from or "",
             )
@@ -205,6 +207,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     from agninav.atomic import atomic_write_bytes
     from agninav.planner.env import EnvConfig
     from agninav.planner.evaluate import (
+        OUTCOMES,
         dwa_actions,
         failed_episodes,
         fixed_episodes,
@@ -225,22 +228,31 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         shield_seen_only=args.seen_only,
     )
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
-    planners = {}
-    if args.policy:
-        from agninav.planner.dclp import load_sac
-
-        path = Path(args.policy)
+    policies = []
+    for given in args.policy or []:
+        path = Path(given)
         path = path / "policy.zip" if path.is_dir() else path
         if not path.is_file():
             raise AgniNavError(f"planner evaluate: {path}: no such policy file")
-        planners["DRL-DCLP"] = sac_actions(load_sac(path))
+        policies.append(path)
+    planners = {}
+    if policies:
+        from agninav.planner.dclp import load_sac
+
+        for path in policies:
+            # One policy keeps the plain name; several are told apart (and their files named) by their paths.
+            name = "DRL-DCLP" if len(policies) == 1 else f"DRL-DCLP {path.with_suffix('')}"
+            planners[name] = sac_actions(load_sac(path))
     if args.dwa or not planners:
         planners["DWA"] = dwa_actions(config)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     subgoal = SubgoalConfig() if args.subgoal else None
+    summary = ["| planner | episodes | success | collision | timeout |", "|---|---|---|---|---|"]
     for name, planner in planners.items():
         result = run(planner, episodes, config, subgoal)
+        rates = " | ".join(f"{result.rate(o):.0%}" for o in OUTCOMES)
+        summary.append(f"| {name} | {len(episodes)} | {rates} |")
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
         world += " with back-up" if args.backup else ""
@@ -249,14 +261,17 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         world += f", tables in {args.table_share:.0%} of episodes" if args.table_share else ""
         world += ", memory subgoals" if args.subgoal else ""
         print(f"{name} ({len(episodes)} episodes, FOV {args.fov_deg:g} deg{world}, seed {args.seed})\n\n{table}\n")
-        stem = out / name.lower()
+        stem = out / re.sub(r"[^\w.-]+", "_", name.lower())
         atomic_write_bytes(f"{stem}.md", (table + "\n").encode())
         write_episodes(f"{stem}_episodes.csv", result, episodes)
         plot_trajectories(f"{stem}_trajectories.png", result, episodes, config, title=name)
         failed = failed_episodes(result)
         if failed:
             plot_trajectories(f"{stem}_failures.png", result, episodes, config, failed, title=f"{name}: failures")
-    print(f"tables, episode lists (*_episodes.csv) and trajectory pictures (first episodes, failures) in {out}/")
+    if len(planners) > 1:
+        print("\n".join(summary))
+    atomic_write_bytes(out / "summary.md", ("\n".join(summary) + "\n").encode())
+    print(f"tables, summary.md, episode lists (*_episodes.csv) and trajectories (first episodes, failures) in {out}/")
     return 0
 
 
@@ -675,6 +690,14 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--n-envs", type=int, default=8, help="parallel environments (default 8)")
     pt.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view, degrees: 80 or 360 (default 80)")
     pt.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations (default 20000)")
+    pt.add_argument(
+        "--keep-every",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also keep the checkpoint every N steps as RUN/checkpoints/policy_<steps>.zip, to choose among on a "
+        "validation set (evaluate --policy RUN/checkpoints/*.zip --seed S; default 0: only the latest)",
+    )
     pt.add_argument("--resume", action="store_true", help="continue the run in --out")
     pt.add_argument(
         "--standard-first",
@@ -704,7 +727,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Evaluate a policy (and/or DWA) on the same seeded episodes: tables per size group, v_max "
         "band and world difficulty, and trajectory pictures.",
     )
-    pe.add_argument("--policy", metavar="RUN|ZIP", help="run folder or policy.zip (default: DWA only)")
+    pe.add_argument(
+        "--policy",
+        nargs="+",
+        metavar="RUN|ZIP",
+        help="run folder or policy.zip; several (e.g. RUN/checkpoints/*.zip) are compared on the same episodes in "
+        "summary.md, to choose a checkpoint on a validation --seed other than the test sets' (default: DWA only)",
+    )
     pe.add_argument("--dwa", action="store_true", help="also evaluate the DWA baseline")
     pe.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view the policy was trained with")
     pe.add_argument("--per-cell", type=int, default=10, help="episodes per (size group, difficulty) (default 10)")

@@ -3,7 +3,9 @@
 Reads top to bottom: options, run folder, environment, model, the callback that evaluates, advances the
 curriculum, logs and checkpoints, then the training loop. A run folder holds ``args.json``, ``policy.zip``
 (the latest checkpoint, SB3's format), ``curriculum.json`` and TensorBoard logs under ``tb/``;
-``--resume`` continues from them (the replay buffer is not saved: it refills after a resume).
+``--resume`` continues from them (the replay buffer is not saved: it refills after a resume). With
+``keep_every`` copies of the checkpoint stay under ``checkpoints/policy_<steps>.zip``: checkpoints of one run can
+differ by several points of success, so the one to deploy is best chosen on a validation set (docs/planner.md).
 
 TensorBoard metrics: ``eval/success``, ``eval/collision`` (deterministic policy on the current stage's
 fixed episodes), ``curriculum/stage``, ``charts/steps_per_second``, plus SB3's ``train/*`` losses.
@@ -73,6 +75,9 @@ class TrainArgs:
     eval_every: int = 20_000
     eval_per_cell: int = 4
     """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
+    keep_every: int = 0
+    """Keep a copy of the checkpoint every this many steps, ``checkpoints/policy_<steps>.zip``, taken at the
+    first evaluation at or past each multiple (0: keep only the latest, ``policy.zip``)."""
     resume: bool = False
     init_from: str = ""
     """Start from another run's policy.zip (e.g. trained with another field of view: the scan bins' angles
@@ -89,13 +94,15 @@ class _Progress(BaseCallback):
         self.args, self.run_dir, self.env, self.curriculum = args, run_dir, env, curriculum
         self.deployed = deployed
         self.bar = None
-        self.next_eval = 0
+        self.next_eval = self.next_keep = 0
         self.started = time.perf_counter()
         self.start_steps = 0
 
     def _on_training_start(self) -> None:
         self.start_steps = self.num_timesteps
         self.next_eval = self.num_timesteps + self.args.eval_every
+        if self.args.keep_every:
+            self.next_keep = (self.num_timesteps // self.args.keep_every + 1) * self.args.keep_every
         self.bar = tqdm(total=self.args.steps, initial=self.num_timesteps, desc="planner", unit="step")
 
     def _on_step(self) -> bool:
@@ -132,6 +139,11 @@ class _Progress(BaseCallback):
             (" -> next stage" if advanced else "") + (" (deployed world)" if entered_deployed else ""),
         )
         save_checkpoint(self.model, self.run_dir, c)
+        if self.args.keep_every and self.num_timesteps >= self.next_keep:
+            self.next_keep = (self.num_timesteps // self.args.keep_every + 1) * self.args.keep_every
+            kept = self.run_dir / "checkpoints" / f"policy_{self.num_timesteps}.zip"
+            kept.parent.mkdir(exist_ok=True)
+            atomic_write_bytes(kept, (self.run_dir / "policy.zip").read_bytes())
 
     def _on_training_end(self) -> None:
         self.bar.close()
@@ -161,6 +173,8 @@ def train(args: TrainArgs) -> Path:
         raise ConfigError(
             "standard_first: give low_lying, doorway_share or table_share (the deployed world's extra obstacles)"
         )
+    if args.keep_every < 0:
+        raise ConfigError(f"keep_every = {args.keep_every}: give a step count >= 0 (0 keeps only the latest)")
     run_dir = Path(args.out)
     run_dir.mkdir(parents=True, exist_ok=True)
     deployed = EnvConfig(
