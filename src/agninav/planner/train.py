@@ -102,7 +102,7 @@ class _Progress(BaseCallback):
         self.start_steps = self.num_timesteps
         self.next_eval = self.num_timesteps + self.args.eval_every
         if self.args.keep_every:
-            self.next_keep = (self.num_timesteps // self.args.keep_every + 1) * self.args.keep_every
+            self.next_keep = self._next_multiple_of_keep_every()
         self.bar = tqdm(total=self.args.steps, initial=self.num_timesteps, desc="planner", unit="step")
 
     def _on_step(self) -> bool:
@@ -140,10 +140,13 @@ class _Progress(BaseCallback):
         )
         save_checkpoint(self.model, self.run_dir, c)
         if self.args.keep_every and self.num_timesteps >= self.next_keep:
-            self.next_keep = (self.num_timesteps // self.args.keep_every + 1) * self.args.keep_every
+            self.next_keep = self._next_multiple_of_keep_every()
             kept = self.run_dir / "checkpoints" / f"policy_{self.num_timesteps}.zip"
             kept.parent.mkdir(exist_ok=True)
             atomic_write_bytes(kept, (self.run_dir / "policy.zip").read_bytes())
+
+    def _next_multiple_of_keep_every(self) -> int:
+        return (self.num_timesteps // self.args.keep_every + 1) * self.args.keep_every
 
     def _on_training_end(self) -> None:
         self.bar.close()
