@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from agninav.atomic import remove_stale_temporaries
 from agninav.config import CalibratedCamera, CameraMount, Embodiment, PinholeCamera
 from agninav.data.format import DatasetWriter, Frame
 from agninav.errors import ConfigError
@@ -189,6 +190,7 @@ def _work(args: tuple[SynthConfig, SceneTask]) -> int:
 def synthesize(config: SynthConfig, *, progress: bool = True) -> dict[str, int]:
     """Generate (or finish) the dataset of ``config``; returns counts of frames written and skipped."""
     writer = DatasetWriter(config.out, name=Path(config.out).name, description=f"agninav synth, seed {config.seed}")
+    remove_stale_temporaries(config.out)  # before any worker starts writing
     tasks = plan(config)
     pending = [t for t in tasks if not all(writer.has_frame(f) for f in t.frame_ids)]
     total = sum(len(t.frame_ids) for t in tasks)
