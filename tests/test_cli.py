@@ -16,6 +16,7 @@ from agninav.cli import build_parser, main
 from agninav.config import to_dict
 from agninav.data.format import Dataset, depth_to_millimetres
 from agninav.data.labelfile import load_labels
+from agninav.evaluate.stats import bootstrap_interval
 from agninav.planner.dclp import default_policy_path
 from agninav.planner.evaluate import OUTCOMES
 
@@ -130,7 +131,10 @@ def test_planner_evaluate_compares_several_policies_on_the_same_episodes(tmp_pat
         (episodes,) = out.glob(f"drl-dclp_*{Path(policy).stem}_episodes.csv")
         with open(episodes, newline="") as f:
             outcomes = [e["outcome"] for e in csv.DictReader(f)]
-        assert row.endswith(" | 20 | " + " | ".join(f"{outcomes.count(o) / 20:.0%}" for o in OUTCOMES) + " |")
+        rates = " | ".join(f"{outcomes.count(o) / 20:.0%}" for o in OUTCOMES)
+        lo, hi = bootstrap_interval([o == "success" for o in outcomes])
+        assert row.endswith(f" | 20 | {rates} | {lo:.0%}-{hi:.0%} |")
+        assert lo <= outcomes.count("success") / 20 <= hi
 
 
 def test_demo_writes_labels_pictures_and_closed_loop_bags(tmp_path, capsys):

@@ -205,6 +205,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         print(f"policy: {run_dir / 'policy.zip'}; TensorBoard: tensorboard --logdir {run_dir / 'tb'}")
         return 0
     from agninav.atomic import atomic_write_bytes
+    from agninav.evaluate.stats import bootstrap_interval
     from agninav.planner.env import EnvConfig
     from agninav.planner.evaluate import (
         OUTCOMES,
@@ -248,11 +249,15 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     subgoal = SubgoalConfig() if args.subgoal else None
-    summary = ["| planner | episodes | success | collision | timeout |", "|---|---|---|---|---|"]
+    summary = [
+        "| planner | episodes | success | collision | timeout | success, 95 % bootstrap interval |",
+        "|---|---|---|---|---|---|",
+    ]
     for name, planner in planners.items():
         result = run(planner, episodes, config, subgoal)
         rates = " | ".join(f"{result.rate(o):.0%}" for o in OUTCOMES)
-        summary.append(f"| {name} | {len(episodes)} | {rates} |")
+        lo, hi = bootstrap_interval([r.outcome == "success" for r in result.results])
+        summary.append(f"| {name} | {len(episodes)} | {rates} | {lo:.0%}-{hi:.0%} |")
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
         world += " with back-up" if args.backup else ""
