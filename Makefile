@@ -18,7 +18,7 @@ system-deps:
 env: system-deps $(STAMP)
 
 demo: env
-	$(BIN)/agninav demo --out runs/demo
+	$(BIN)/agninav demo --out runs/demo --overwrite
 
 lint: env
 	$(BIN)/ruff check src tests benchmarks

@@ -184,8 +184,12 @@ def test_synth_stats_and_import_from_the_command_line(tmp_path, capsys):
     ]
     assert main(argv) == 0
     assert "6 frames (6 written now" in capsys.readouterr().out
-    assert main(argv) == 0
+    assert main(argv) == 2  # an existing data set is not written into again
+    assert "give --resume to continue it" in capsys.readouterr().err
+    assert main([*argv, "--resume"]) == 0
     assert "(0 written now, 6 already there)" in capsys.readouterr().out
+    assert main([*argv[:-3], "--width", "64", "-q", "--resume"]) == 2
+    assert "width = 48 there, 64 now" in capsys.readouterr().err
     assert main(["synth", "stats", str(data), "-q", "--per-height", "1"]) == 0
     out = capsys.readouterr().out
     assert "| overhanging |" in out and "| 0.42 |" in out

@@ -196,9 +196,12 @@ def test_bag_errors_name_the_problem(tmp_path):
             mount=CameraMount(z_cam=0.6),
             progress=False,
         )
-    report = import_bag(tmp_path / "bag", tmp_path / "out", **BAG_TOPICS, mount=CameraMount(z_cam=0.6), progress=False)
-    assert report.written == 0 and list(report.skipped) == [
-        "unsupported colour encoding 'yuv422' (use one of ['bgr8', 'bgra8', 'mono8', 'rgb8', 'rgba8'])"
-    ]
+    reason = r"unsupported colour encoding 'yuv422' \(use one of \['bgr8', 'bgra8', 'mono8', 'rgb8', 'rgba8'\]\)"
+    with pytest.raises(DatasetError, match=rf"no frame could be imported \(2 x {reason}\)"):
+        import_bag(tmp_path / "bag", tmp_path / "out", **BAG_TOPICS, mount=CameraMount(z_cam=0.6), progress=False)
+    assert not (tmp_path / "out").exists()  # nothing usable: no empty data set left behind
+    with pytest.raises(DatasetError, match="the depth topic is the colour topic"):
+        topics = {**BAG_TOPICS, "depth_topic": BAG_TOPICS["rgb_topic"]}
+        import_bag(tmp_path / "bag", tmp_path / "out", **topics, mount=CameraMount(z_cam=0.6), progress=False)
     with pytest.raises(DatasetError, match="cannot read bag"):
         import_bag(tmp_path / "nowhere", tmp_path / "out", **BAG_TOPICS, mount=CameraMount(z_cam=0.6), progress=False)

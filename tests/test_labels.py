@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -19,6 +21,7 @@ from agninav.labels import (
     LabelStore,
     center_row,
     column_min,
+    column_min_rows,
     depth_to_metres,
 )
 from agninav.reference import column_min_reference
@@ -44,11 +47,36 @@ scenes = st.lists(boxes, min_size=0, max_size=5).map(lambda b: (*b, *far_room())
 z_cams = st.sampled_from([0.42, 0.6, 0.9])
 
 
-@given(scene=scenes, z_cam=z_cams, h_max=st.floats(0.05, 1.5))
-def test_kernel_matches_the_per_column_reference(scene, z_cam, h_max):
+label_params = st.builds(
+    lambda r_min, r_span, eta_d, eta_o: LabelParams(r_min=r_min, r_max=r_min + r_span, eta_d=eta_d, eta_o=eta_o),
+    r_min=st.floats(0.0, 2.5),  # up to beyond the nearest boxes (0.3 m): the r_min rule decides columns
+    r_span=st.floats(0.5, 12.0),
+    eta_d=st.floats(0.0, 1.0),
+    eta_o=st.floats(0.0, 1.0),
+)
+
+
+@given(scene=scenes, z_cam=z_cams, h_max=st.floats(0.05, 1.5), params=label_params)
+def test_kernel_matches_the_per_column_reference(scene, z_cam, h_max, params):
     cam = small_camera(z_cam)
     depth, ground = render(cam, scene)
-    assert_same_labels(column_min(depth, ground, cam, h_max), column_min_reference(depth, ground, cam, h_max))
+    labels = column_min(depth, ground, cam, h_max, **asdict(params))
+    assert_same_labels(labels, column_min_reference(depth, ground, cam, h_max, params))
+    # The attributed row is the kernel's: a pixel at the column's range wherever it is an obstacle, else -1.
+    rows = column_min_rows(depth, ground, cam, h_max, r_min=params.r_min, r_max=params.r_max)
+    obstacle = labels.state == OBSTACLE
+    np.testing.assert_array_equal(rows >= 0, obstacle)
+    cols = np.flatnonzero(obstacle)
+    np.testing.assert_allclose(depth[rows[cols], cols], labels.z[cols], rtol=1e-6)
+
+
+def test_a_missing_pixel_is_never_the_attributed_row_even_with_r_min_zero():
+    cam = small_camera(0.6)
+    depth, ground = render(cam, far_room(3.0))
+    depth[:, :5] = 0.0  # no measurement in five whole columns
+    labels = column_min(depth, ground, cam, 0.5, r_min=0.0)
+    rows = column_min_rows(depth, ground, cam, 0.5, r_min=0.0)
+    assert (labels.state[:5] != OBSTACLE).all() and (rows[:5] == -1).all()
 
 
 @given(scene=scenes, z_cam=z_cams, h1=st.floats(0.05, 1.5), h2=st.floats(0.05, 1.5))
@@ -90,6 +118,12 @@ def test_overhang_above_h_max_is_ignored_and_below_is_kept(bottom, h_max, z_cam)
         hits = labels.state == OBSTACLE
         assert hits.all()
         assert ((labels.z[hits] >= 1.5 - 1e-6) & (labels.z[hits] <= 3.0 + 1e-6)).all()
+    else:
+        # H_max inside the slab, or the slab level with the camera: what counts is only the slab's face in the
+        # band, as the independent per-column rule finds it, and never anything nearer or farther.
+        hits = labels.state == OBSTACLE
+        assert ((labels.z[hits] >= 1.5 - 1e-6) & (labels.z[hits] <= 3.0 + 1e-6)).all()
+        assert_same_labels(labels, column_min_reference(depth, ground, cam, h_max))
 
 
 def test_center_row_misses_the_low_box_that_column_min_catches(sample_frames, robots):

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from agninav.errors import InputError
 from agninav.planner.dwa import DWAPlanner
-from agninav.planner.env import OBS, BatchedNavEnv, EnvConfig, NavEnv
+from agninav.planner.env import OBS, SEE_THROUGH_M, BatchedNavEnv, EnvConfig, NavEnv
 from agninav.planner.evaluate import (
     EpisodeResult,
     Evaluation,
@@ -496,12 +496,42 @@ def test_deployed_memory_forgets_a_phantom_the_camera_sees_through_unless_told_n
     assert rings[None][in_view] == pytest.approx(0.7, abs=0.03)
 
 
-def test_gymnasium_and_sb3_env_checkers_pass():
+DEPLOYED_WORLDS = {
+    "default": EnvConfig(),
+    "360 deg, shield with back-up": EnvConfig(fov_deg=360.0, shield=True, shield_backup=True),
+    "camera, shield over seen floor, every obstacle kind": EnvConfig(
+        fov_deg=80.0,
+        shield=True,
+        shield_backup=True,
+        shield_seen_only="recovering",
+        low_lying=True,
+        doorway_share=0.5,
+        table_share=0.5,
+        memory_see_through_m=SEE_THROUGH_M,
+    ),
+}
+
+
+@pytest.mark.parametrize("name", DEPLOYED_WORLDS)
+def test_gymnasium_and_sb3_env_checkers_pass(name):
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
-    gym_check(NavEnv(), skip_render_check=True)
-    sb3_check(NavEnv(), warn=False)
+    gym_check(NavEnv(DEPLOYED_WORLDS[name]), skip_render_check=True)
+    sb3_check(NavEnv(DEPLOYED_WORLDS[name]), warn=False)
+
+
+def test_a_backing_up_robot_observes_a_velocity_inside_the_declared_bounds():
+    config = DEPLOYED_WORLDS["360 deg, shield with back-up"]
+    env = BatchedNavEnv(16, config, seed=4)
+    space = NavEnv(config).observation_space
+    obs = env.reset()
+    lowest = np.inf
+    for _ in range(300):  # full speed ahead: robots get held at obstacles and the shield backs them up
+        obs, *_ = env.step(np.tile([1.0, 0.0], (16, 1)).astype(np.float32))
+        assert all(space.contains(o) for o in obs)
+        lowest = min(lowest, float(obs[:, OBS["velocity"]][:, 0].min()))
+    assert lowest < 0.0  # a back-up was observed, and it stayed inside the bounds
 
 
 def test_dwa_reaches_open_goals_and_refuses_to_drive_into_a_wall():
@@ -721,3 +751,24 @@ def test_the_training_world_backs_a_camera_robot_up_only_over_seen_floor(seen_be
         assert min(xs) <= -0.14  # backs up 15 cm over its start disc
     else:
         assert min(xs) >= -1e-6  # nothing seen behind it: it waits
+
+
+def test_a_policy_knows_its_field_of_view_and_warns_when_used_at_another(caplog):
+    from agninav.planner.dclp import DclpPlanner, default_policy_path, load_sac, trained_fov_deg
+
+    for fov in (80.0, 360.0):
+        assert trained_fov_deg(load_sac(default_policy_path(fov))) == pytest.approx(fov, abs=0.5)
+    with caplog.at_level("WARNING", logger="agninav.planner.dclp"):
+        DclpPlanner.load(default_policy_path(80.0), EnvConfig(fov_deg=80.0))
+        assert not caplog.records
+        DclpPlanner.load(default_policy_path(80.0), EnvConfig(fov_deg=360.0))
+    assert "trained on a 80 deg scan and is used at 360 deg" in caplog.text
+
+
+def test_a_cut_policy_file_is_a_clear_error(tmp_path):
+    from agninav.planner.dclp import default_policy_path, load_sac
+
+    cut = tmp_path / "cut.zip"
+    cut.write_bytes(default_policy_path(80.0).read_bytes()[:5000])
+    with pytest.raises(InputError, match="cut.zip: not a readable DRL-DCLP policy"):
+        load_sac(cut)

@@ -115,6 +115,34 @@ def test_node_core_skips_what_it_cannot_use_and_stops_with_nan_scans():
     assert np.isnan(blind.ranges).all() and len(blind.ranges) == 168
 
 
+def test_a_frame_whose_inference_fails_gives_a_nan_scan_and_the_node_goes_on():
+    from agninav.errors import InputError
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.node import NodeParams, ScanNodeCore
+
+    class FailsOnce:
+        """The built-in predictor, but the first inference fails as a bad frame would make it."""
+
+        def __init__(self) -> None:
+            self.inner, self.calls = I2SPredictor.load("default"), 0
+            self.config = self.inner.config
+
+        def predict(self, *args, **kwargs):
+            self.calls += 1
+            if self.calls == 1:
+                raise InputError("images of shape (126, 168, 3) are not float32")
+            return self.inner.predict(*args, **kwargs)
+
+    clock = _FakeClock()
+    core = ScanNodeCore(NodeParams(), load_robot("dmr1"), FailsOnce(), clock=clock)
+    core.on_info(_info())
+    now_ns = int(clock.t * 1e9)
+    ((_, failed, _),) = core.on_image(_image(_frame_rgb(), now_ns))
+    assert np.isnan(failed.ranges).all() and any("inference failed" in r for r in core.skipped)
+    ((_, scan, _),) = core.on_image(_image(_frame_rgb(), now_ns))
+    assert np.isfinite(scan.ranges).any()
+
+
 def test_parameter_file_in_the_ros2_layout(tmp_path):
     from agninav.ros.node import NodeParams, load_params
 

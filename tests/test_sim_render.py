@@ -165,7 +165,7 @@ def test_resume_after_a_killed_run_gives_the_same_dataset(tmp_path):
     (tmp_path / "run" / "rgb" / "s00001-junk_f000.png").write_bytes(b"partial")
     # And the temporary file of a write the kill cut short, which it may leave at any moment.
     (tmp_path / "run" / "rgb" / ".s00001-junk_f001.png.x1y2z3.tmp").write_bytes(b"partial")
-    counts = synthesize(_synth(tmp_path / "run"), progress=False)
+    counts = synthesize(_synth(tmp_path / "run"), resume=True, progress=False)
     assert counts["frames"] == 6 and counts["written"] + counts["skipped"] == 6
     (tmp_path / "run" / "rgb" / "s00001-junk_f000.png").unlink()
     assert _same_dataset(tmp_path / "reference", tmp_path / "run")

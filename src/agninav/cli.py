@@ -3,17 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import os
 import re
+import shlex
+import shutil
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
+import yaml
 
 from agninav import __version__
 from agninav.errors import AgniNavError
+from agninav.output import check_output_path, claim_output_dir, output_dir
 
 
 def _cmd_robots(args: argparse.Namespace) -> int:
@@ -51,18 +57,23 @@ def _cmd_labels(args: argparse.Namespace) -> int:
         embodiment = load_robot(args.robot).embodiment
     h_max = args.h_max if args.h_max is not None else (embodiment.h_max if embodiment else None)
     if args.strategy == "colmin" and h_max is None:
-        raise AgniNavError("labels: give --robot NAME or --h-max METRES for the colmin strategy")
+        raise AgniNavError("give --robot NAME or --h-max METRES for the colmin strategy")
     dataset = Dataset(args.dataset)
     params = LabelParams(r_min=args.r_min, r_max=args.r_max, eta_d=args.eta_d, eta_o=args.eta_o)
     job = LabelJob(h_max=h_max, strategy=args.strategy, params=params, scan_height=args.scan_height, strict=args.strict)
     suffix = f"h{h_max:.2f}" if args.strategy == "colmin" else f"center_row{args.scan_height}"
     out = Path(args.out) if args.out else Path(args.dataset) / f"labels_{args.strategy}_{suffix}.npz"
+    check_output_path(out, overwrite=args.overwrite, inputs=[args.dataset])
     plot_dir = None
     if args.plot:
         plot_dir = Path(args.plot_dir) if args.plot_dir else out.with_suffix("").with_name(out.stem + "_plots")
+        check_output_path(plot_dir, folder=True, overwrite=args.overwrite, inputs=[args.dataset], inside_ok=True)
+        shutil.rmtree(plot_dir, ignore_errors=True)  # only there with --overwrite: no old picture stays beside
     counts = label_dataset(dataset, job, out, plot_dir=plot_dir, embodiment=embodiment, progress=not args.quiet)
     total = max(1, counts["obstacle"] + counts["free"] + counts["unknown"])
     print(f"wrote {out} ({counts['frames']} frames)")
+    for reason, n in counts["skipped"].items():
+        print(f"skipped {n} frames: {reason} (--strict stops at the first)")
     print("| obstacle | free | unknown | frames without depth |\n|---|---|---|---|")
     print(
         f"| {counts['obstacle'] / total:.1%} | {counts['free'] / total:.1%} | {counts['unknown'] / total:.1%} | "
@@ -90,7 +101,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     from agninav.sim.synth import SynthConfig, synthesize
 
     if not args.out:
-        raise AgniNavError("synth: give --out DIR (or use `agninav synth stats DIR`)")
+        raise AgniNavError("give --out DIR (or use `agninav synth stats DIR`)")
     options = {
         k: getattr(args, k)
         for k in (
@@ -113,7 +124,9 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         options["layouts"] = args.layouts
     if args.workers:
         options["workers"] = args.workers
-    counts = synthesize(SynthConfig(out=args.out, **options), progress=not args.quiet)
+    counts = synthesize(
+        SynthConfig(out=args.out, **options), resume=args.resume, overwrite=args.overwrite, progress=not args.quiet
+    )
     print(f"{args.out}: {counts['frames']} frames ({counts['written']} written now, {counts['skipped']} already there)")
     return 0
 
@@ -148,17 +161,29 @@ def _cmd_import(args: argparse.Namespace) -> int:
         "sync_tolerance_s": args.sync_tolerance,
         "progress": not args.quiet,
     }
+    job = {k: v for k, v in vars(args).items() if k not in ("func", "out", "overwrite", "quiet", "verbose")}
     if args.source_kind == "folder":
-        report = import_folder(args.source, args.out, args.calibration, **common)
-    else:
-        from agninav.config import CameraMount, load_robot
+        from agninav.config import load_yaml
+        from agninav.data.importers import RecordingCalibration
 
-        if args.robot:
-            mount = load_robot(args.robot).camera.mount
-        elif args.z_cam is not None:
-            mount = CameraMount(z_cam=args.z_cam, x_cam=args.x_cam, pitch=args.pitch, roll=args.roll)
-        else:
-            raise AgniNavError("import bag: give --robot NAME|FILE or --z-cam METRES for the camera mounting")
+        if not Path(args.source).exists():
+            raise AgniNavError(f"{args.source}: no such recording")
+        load_yaml(RecordingCalibration, args.calibration)  # a bad calibration is reported before --out is made
+        with output_dir(args.out, "import", job, overwrite=args.overwrite, inputs=[args.source], resumable=False):
+            report = import_folder(args.source, args.out, args.calibration, **common)
+        print(report.summary())
+        return 0
+    from agninav.config import CameraMount, load_robot
+
+    if args.robot:
+        mount = load_robot(args.robot).camera.mount
+    elif args.z_cam is not None:
+        mount = CameraMount(z_cam=args.z_cam, x_cam=args.x_cam, pitch=args.pitch, roll=args.roll)
+    else:
+        raise AgniNavError("give --robot NAME|FILE or --z-cam METRES for the camera mounting")
+    if not Path(args.source).exists():
+        raise AgniNavError(f"{args.source}: no such recording")
+    with output_dir(args.out, "import", job, overwrite=args.overwrite, inputs=[args.source], resumable=False):
         report = import_bag(
             args.source,
             args.out,
@@ -170,13 +195,13 @@ def _cmd_import(args: argparse.Namespace) -> int:
             **common,
         )
     print(report.summary())
-    return 0 if report.written else 1
+    return 0
 
 
 def _cmd_planner(args: argparse.Namespace) -> int:
     for option, given in (("--backup", args.backup), ("--seen-only", args.seen_only != "never")):
         if given and not args.shield:
-            raise AgniNavError(f"planner {args.planner_command}: {option} is a rule of the shield: give --shield too")
+            raise AgniNavError(f"{option} is a rule of the shield: give --shield too")
     if args.planner_command == "train":
         from agninav.planner.train import TrainArgs, train
 
@@ -199,6 +224,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 eval_every=args.eval_every,
                 keep_every=args.keep_every,
                 resume=args.resume,
+                overwrite=args.overwrite,
                 init_from=args.init_from or "",
             )
         )
@@ -228,26 +254,31 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         shield_backup=args.backup,
         shield_seen_only=args.seen_only,
     )
+    if args.per_cell < 1:
+        raise AgniNavError(f"--per-cell {args.per_cell}: give at least 1 episode per cell")
     episodes = fixed_episodes(args.per_cell, seed=args.seed)
     policies = []
     for given in args.policy or []:
         path = Path(given)
         path = path / "policy.zip" if path.is_dir() else path
         if not path.is_file():
-            raise AgniNavError(f"planner evaluate: {path}: no such policy file")
+            raise AgniNavError(f"{path}: no such policy file")
         policies.append(path)
     planners = {}
     if policies:
-        from agninav.planner.dclp import load_sac
+        from agninav.planner.dclp import load_sac, warn_on_fov_mismatch
 
         for path in policies:
             # One policy keeps the plain name; several are told apart (and their files named) by their paths.
             name = "DRL-DCLP" if len(policies) == 1 else f"DRL-DCLP {path.with_suffix('')}"
-            planners[name] = sac_actions(load_sac(path))
+            model = load_sac(path)
+            warn_on_fov_mismatch(model, args.fov_deg, path)
+            planners[name] = sac_actions(model)
     if args.dwa or not planners:
         planners["DWA"] = dwa_actions(config)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    job = {k: v for k, v in vars(args).items() if k not in ("func", "out", "overwrite", "verbose")}
+    claim_output_dir(out, "planner evaluate", job, overwrite=args.overwrite, inputs=policies, resumable=False)
     subgoal = SubgoalConfig() if args.subgoal else None
     summary = [
         "| planner | episodes | success | collision | timeout | success, 95 % bootstrap interval |",
@@ -301,6 +332,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             limit_frames=args.limit_frames,
             workers=args.workers,
             resume=args.resume,
+            overwrite=args.overwrite,
             init_from=str(default_model_path()) if args.init_from == "default" else args.init_from or "",
         )
     )
@@ -312,20 +344,25 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from agninav.atomic import atomic_write_bytes
+    from agninav.data.format import Dataset
     from agninav.perception.evaluate import evaluate, plot_sweep
     from agninav.perception.predict import I2SPredictor
 
     predictor = I2SPredictor.load(args.model, rule=args.rule)
-    heights = tuple(float(h) for h in args.h_max.split(","))
+    Dataset(args.data)  # a bad dataset is reported before --out is made
+    out = Path(args.out)
+    job = {k: v for k, v in vars(args).items() if k not in ("func", "out", "overwrite", "quiet", "verbose")}
+    claim_output_dir(
+        out, "evaluate perception", job, overwrite=args.overwrite, inputs=[args.data, args.model], resumable=False
+    )
     report = evaluate(
-        predictor, args.data, split=args.split, heights=heights, limit=args.limit, progress=not args.quiet
+        predictor, args.data, split=args.split, heights=args.h_max, limit=args.limit, progress=not args.quiet
     )
     name = Path(args.model).name + (f" ({args.rule})" if predictor.config.head == "depth" else "")
     table = report.table(name)
     print(table)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "perception.md").write_text(table + "\n")
+    atomic_write_bytes(out / "perception.md", (table + "\n").encode())
     plot_sweep(out / "sweep.png", predictor, args.data, split=args.split)
     print(f"\ntable and H_max sweep picture in {out}/")
     return 0
@@ -335,16 +372,23 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from agninav.perception.predict import export_onnx
 
     out = Path(args.out) if args.out else Path(args.model) / ("model-fp16.onnx" if args.fp16 else "model.onnx")
+    check_output_path(out, overwrite=args.overwrite, inputs=[args.model])
     export_onnx(args.model, out, fp16=args.fp16)
     print(f"wrote {out} and {out.with_suffix('.yaml')}")
     return 0
 
 
 def _cmd_sample(args: argparse.Namespace) -> int:
+    from agninav.config import load_robot
     from agninav.demo import write_sample_dataset
 
     robots = tuple(r.strip() for r in args.robots.split(",") if r.strip())
-    dataset = write_sample_dataset(args.out, robots, seed=args.seed)
+    for robot in robots:
+        load_robot(robot)  # a bad profile is reported before --out is made
+    with output_dir(
+        args.out, "sample", {"robots": robots, "seed": args.seed}, overwrite=args.overwrite, resumable=False
+    ):
+        dataset = write_sample_dataset(args.out, robots, seed=args.seed)
     print(f"wrote {len(dataset)} frames to {args.out}")
     return 0
 
@@ -370,6 +414,7 @@ def _cmd_robot_from_urdf(args: argparse.Namespace) -> int:
     from agninav.urdf import embodiment_from_urdf, profile_from_urdf
 
     joints = _key_values(args.joint, "--joint", "hip_fl=0.3", float)
+    check_output_path(args.out, overwrite=args.overwrite, inputs=[args.urdf])
     result = embodiment_from_urdf(
         args.urdf, args.base_link, args.camera_link, margin_m=args.margin, joints=joints or None
     )
@@ -406,6 +451,7 @@ def _cmd_ros_bag(args: argparse.Namespace) -> int:
         info_topic=args.info_topic or "",
         imu_topic=args.imu_topic or "",
         debug=not args.no_debug,
+        overwrite=args.overwrite,
     )
     print(report.summary())
     print(f"bag: {args.out} (MCAP; open in Foxglove, or `ros2 bag play {args.out}`)")
@@ -431,8 +477,10 @@ def _cmd_ros_node(args: argparse.Namespace) -> int:
     logging.getLogger(__name__).info(
         "scan node on CycloneDDS (domain %d): %s -> %s", args.domain_id, params.image_topic, params.scan_topic
     )
-    DdsTransport(core, domain_id=args.domain_id).spin(args.duration)
-    print(f"published {core.published} scans; skipped {dict(core.skipped)}")
+    try:
+        DdsTransport(core, domain_id=args.domain_id).spin(args.duration)
+    finally:  # also on Ctrl-C: what the node did before it stopped
+        print(f"published {core.published} scans; skipped {dict(core.skipped)}")
     return 0
 
 
@@ -455,6 +503,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         policy=args.policy or "",
         runtime=args.runtime,
         resume=args.resume,
+        overwrite=args.overwrite,
     )
     tables = run_benchmark(config)
     print(tables.read_text())
@@ -474,6 +523,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             if not (sep and method_a and method_b):
                 raise AgniNavError(f"--pair {item!r}: expected METHOD_A:METHOD_B, e.g. agninav:agninav-subgoal")
             pairs.append((method_a, method_b))
+    if args.out:
+        check_output_path(args.out, overwrite=args.overwrite, inputs=[args.run_a, args.run_b])
     report = compare_runs(args.run_a, args.run_b, pairs)
     print(report)
     if args.out:
@@ -485,17 +536,31 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from agninav.demo import run_demo
 
-    lines = run_demo(args.out, seed=args.seed, closed_loop_steps=args.steps)
+    lines = run_demo(args.out, seed=args.seed, closed_loop_steps=args.steps, overwrite=args.overwrite)
     print("\n".join(lines))
     print(f"\noutputs in {args.out}/ (dataset/, pictures/, labels_h0.42.npz, synth/, closed_loop/)")
     return 0
+
+
+def _add_overwrite(parser: argparse.ArgumentParser, what: str = "replace what an existing --out holds") -> None:
+    """The --overwrite flag of a command that writes an output (docs/cli.md)."""
+    parser.add_argument(
+        "--overwrite", action="store_true", help=f"{what}; without it an existing output is refused (docs/cli.md)"
+    )
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (with where to read more), exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``agninav`` and all its sub-commands."""
     from agninav.labels import LabelParams
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="agninav",
         description="AgniNav: monocular local navigation across robot bodies, configured by "
         "c_e = (H_max, L1, L2, W/2). Units: metres, radians, seconds.",
@@ -530,6 +595,7 @@ def build_parser() -> argparse.ArgumentParser:
     pu.add_argument("--name", help="profile name (default: the URDF's file name)")
     pu.add_argument("--like", default="dmr1", help="profile to copy limits and intrinsics from (default dmr1)")
     pu.add_argument("--out", required=True, metavar="PROFILE.yaml", help="the profile to write")
+    _add_overwrite(pu, "replace an existing output file")
     pu.set_defaults(func=_cmd_robot_from_urdf)
 
     p = sub.add_parser(
@@ -566,6 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
             help=f"{what} (default {default})",
         )
     p.add_argument("--out", metavar="FILE.npz", help="label file (default: inside the dataset folder)")
+    _add_overwrite(p, "replace an existing label file and its pictures")
     p.add_argument("--plot", action="store_true", help="also write one PNG per frame (scan over image, top-down)")
     p.add_argument("--plot-dir", metavar="DIR", help="where the PNGs go (default: beside the label file)")
     p.add_argument("--strict", action="store_true", help="fail on a frame without any valid depth")
@@ -578,6 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Write the built-in sample room (exact ray casting), one frame per robot camera.",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="dataset folder to create")
+    _add_overwrite(p)
     p.add_argument("--robots", default="dmr1,dmr2,dmr3,dmr4,dmr5", help="comma-separated profiles (default: all five)")
     p.add_argument("--seed", type=int, default=0, help="image-noise seed (default 0)")
     p.set_defaults(func=_cmd_sample)
@@ -590,7 +658,11 @@ def build_parser() -> argparse.ArgumentParser:
         "by scene. Uses worker processes, shows progress, and resumes an interrupted run. "
         "`agninav synth stats DIR` prints the dataset table and writes a contact sheet.",
     )
-    p.add_argument("--out", metavar="DIR", help="dataset folder to create or resume")
+    p.add_argument("--out", metavar="DIR", help="dataset folder to create (or --resume)")
+    p.add_argument(
+        "--resume", action="store_true", help="finish an interrupted run in --out (the same options it began with)"
+    )
+    _add_overwrite(p)
     p.add_argument("--scenes", type=int, default=20, help="number of scenes (default 20)")
     p.add_argument("--frames-per-scene", type=int, default=10, help="frames per scene (default 10)")
     p.add_argument(
@@ -664,6 +736,7 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--roll", type=float, default=0.0, metavar="RAD", help="nominal camera roll, rad (default 0)")
     for q in (pf, pb):
         q.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
+        _add_overwrite(q)
         q.add_argument("--scene-id", default="", help="scene id of every frame (default: the recording's name)")
         q.add_argument("--split", default="train", choices=("train", "val", "test"), help="split (default train)")
         q.add_argument(
@@ -703,7 +776,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="also keep the checkpoint every N steps as RUN/checkpoints/policy_<steps>.zip, to choose among on a "
         "validation set (evaluate --policy RUN/checkpoints/*.zip --seed S; default 0: only the latest)",
     )
-    pt.add_argument("--resume", action="store_true", help="continue the run in --out")
+    pt.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out: the same options it began with, but --steps may be raised",
+    )
+    _add_overwrite(pt)
     pt.add_argument(
         "--standard-first",
         action="store_true",
@@ -744,6 +822,7 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--per-cell", type=int, default=10, help="episodes per (size group, difficulty) (default 10)")
     pe.add_argument("--seed", type=int, default=12345, help="test-set seed (default 12345)")
     pe.add_argument("--out", default="runs/planner-eval", metavar="DIR", help="where tables and pictures go")
+    _add_overwrite(pe)
     pe.add_argument(
         "--subgoal",
         action="store_true",
@@ -837,7 +916,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out (the same options it began with)")
+    _add_overwrite(p)
     p.add_argument(
         "--init-from",
         metavar="MODEL",
@@ -858,7 +938,13 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--model", required=True, metavar="RUN|ONNX", help="run folder, model.safetensors or .onnx")
     ep.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
     ep.add_argument("--split", default="test", choices=("train", "val", "test"), help="split (default test)")
-    ep.add_argument("--h-max", default="0.30,0.45,0.60,0.75,0.85", metavar="M,M,...", help="heights to evaluate, m")
+    ep.add_argument(
+        "--h-max",
+        type=_floats,
+        default=(0.30, 0.45, 0.60, 0.75, 0.85),
+        metavar="M,M,...",
+        help="heights to evaluate, m (default 0.30,0.45,0.60,0.75,0.85)",
+    )
     ep.add_argument("--limit", type=int, default=0, help="evaluate only the first N frames")
     ep.add_argument(
         "--rule",
@@ -867,6 +953,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="for a depth-baseline model: depth -> scan rule (depth-colmin or depth-centerrow)",
     )
     ep.add_argument("--out", default="runs/perception-eval", metavar="DIR", help="where the table and picture go")
+    _add_overwrite(ep)
     ep.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_evaluate)
 
@@ -880,6 +967,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", default="onnx", choices=("onnx",), help="export format (onnx)")
     p.add_argument("--fp16", action="store_true", help="half-precision weights and image input")
     p.add_argument("--out", metavar="FILE", help="output file (default RUN/model.onnx)")
+    _add_overwrite(p, "replace an existing output file")
     p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("ros", help="ROS 2: perception on recorded bags", description="ROS 2 tools (docs/ros.md).")
@@ -894,6 +982,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pb.add_argument("bag", help="the input bag folder or file")
     pb.add_argument("--out", required=True, metavar="DIR", help="the output bag folder")
+    _add_overwrite(pb, "replace an existing output bag (never the input)")
     pb.add_argument("--robot", default="dmr1", metavar="NAME|FILE", help="robot profile (default dmr1)")
     pb.add_argument("--model", default="default", help="I2S model: run folder, .onnx or default (built-in)")
     pb.add_argument("--image-topic", required=True, help="sensor_msgs Image or CompressedImage topic")
@@ -946,7 +1035,10 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("onnxruntime", "pytorch"),
         help="perception runtime (default onnxruntime: models exported once into OUT/onnx/)",
     )
-    p.add_argument("--resume", action="store_true", help="continue the benchmark in --out")
+    p.add_argument(
+        "--resume", action="store_true", help="continue the benchmark in --out (the same options it began with)"
+    )
+    _add_overwrite(p)
     p.add_argument("--out", default="runs/benchmark", metavar="DIR", help="output folder (default runs/benchmark)")
     p.set_defaults(func=_cmd_benchmark)
 
@@ -967,6 +1059,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="compare METHOD_A of RUN_A with METHOD_B of RUN_B (repeatable; default every common method)",
     )
     p.add_argument("--out", metavar="FILE", help="also write the markdown report to FILE")
+    _add_overwrite(p, "replace an existing output file")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(
@@ -977,6 +1070,7 @@ def build_parser() -> argparse.ArgumentParser:
         "models (outcomes, trajectory gallery, one MCAP bag per robot).",
     )
     p.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder (default runs/demo)")
+    _add_overwrite(p)
     p.add_argument("--seed", type=int, default=0, help="image-noise seed (default 0)")
     p.add_argument("--steps", type=int, default=500, help="closed-loop steps per robot at 10 Hz (default 500)")
     p.set_defaults(func=_cmd_demo)
@@ -992,9 +1086,63 @@ def main(argv: list[str] | None = None) -> int:
     logging.getLogger("OpenGL").setLevel(logging.WARNING)  # PyOpenGL (under MuJoCo) logs accelerator hints
     try:
         return args.func(args)
-    except AgniNavError as exc:
-        print(f"agninav {args.command}: error: {exc}", file=sys.stderr)
+    except (AgniNavError, OSError) as exc:  # OSError: a refusal the checks could not foresee (disk full, ...)
+        print(f"agninav {_command_name(args)}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        from tqdm import tqdm
+
+        for bar in list(tqdm._instances):  # end the progress bars first, so that the last line is ours
+            bar.close()
+        print(f"agninav {_command_name(args)}: interrupted; {_progress_after_interrupt(args, argv)}", file=sys.stderr)
+        return 130
+
+
+def _command_name(args: argparse.Namespace) -> str:
+    """``planner evaluate``, ``ros bag``, ``synth``: the command and sub-command that ran."""
+    words = [args.command]
+    for attr in ("planner_command", "evaluate_command", "ros_command", "source_kind", "robot_command"):
+        if getattr(args, attr, None):
+            words.append(getattr(args, attr))
+    return " ".join(words)
+
+
+def _resume_command(argv: list[str] | None) -> str:
+    words = [w for w in (sys.argv[1:] if argv is None else argv) if w != "--overwrite"]
+    return shlex.join(["agninav", *words, *([] if "--resume" in words else ["--resume"])])
+
+
+def _progress_after_interrupt(args: argparse.Namespace, argv: list[str] | None) -> str:
+    """What an interrupted command had done, read from its output, and how to go on."""
+    out = Path(getattr(args, "out", None) or ".")
+    done = total = None
+    unit = ""
+    if args.command == "synth" and args.out:
+        done, total, unit = len(list((out / "frames").glob("*.json"))), args.scenes * args.frames_per_scene, "frames"
+    elif args.command == "train":
+        history = out / "history.yaml"
+        done, total, unit = (
+            len(yaml.safe_load(history.read_text()) or []) if history.is_file() else 0,
+            args.epochs,
+            "epochs",
+        )
+    elif args.command == "planner" and args.planner_command == "train":
+        state = out / "curriculum.json"
+        done = json.loads(state.read_text())["num_timesteps"] if state.is_file() else 0
+        total, unit = args.steps, "steps"
+    elif args.command == "benchmark":
+        from agninav.config import load_robot
+        from agninav.evaluate.benchmark import read_results
+        from agninav.evaluate.motion import gait_of
+
+        methods = len(args.methods.split(",")) if args.methods else None
+        done, unit = len(read_results(out / "results.jsonl")), "trials"
+        if methods and not args.quick:
+            total = methods * sum(args.trials or (20 if gait_of(load_robot(r)) else 40) for r in args.robots.split(","))
+    if done is None:
+        return "nothing to resume: run the command again"
+    of = f" of {total}" if total is not None else ""
+    return f"{done}{of} {unit} done; resume with: {_resume_command(argv)}"
 
 
 if __name__ == "__main__":

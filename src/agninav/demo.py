@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -22,16 +23,22 @@ import numpy as np
 from agninav.config import BUILTIN_ROBOTS, load_robot
 from agninav.data.format import Dataset, DatasetWriter
 from agninav.data.sample import render_sample_frame
+from agninav.errors import ConfigError
 from agninav.labeling import LabelJob, label_dataset, label_frame, plot_frame
 from agninav.labels import ScanLabels
+from agninav.output import claim_output_dir
 
 
 def write_sample_dataset(out: str | os.PathLike, robots: tuple[str, ...] = BUILTIN_ROBOTS, seed: int = 0) -> Dataset:
-    """A dataset with one sample-room frame per robot, seen from that robot's camera (frame id = robot)."""
+    """A dataset with one sample-room frame per robot, seen from that robot's camera (frame id = the profile's
+    name, e.g. ``dmr1``, with any character a frame id cannot hold replaced by ``_``)."""
+    profiles = [load_robot(name) for name in robots]  # every profile is checked before anything is written
+    frame_ids = [re.sub(r"[^\w.-]+", "_", robot.name) for robot in profiles]
+    if len(set(frame_ids)) != len(frame_ids):
+        raise ConfigError(f"robots {list(robots)}: two profiles share a name ({frame_ids}); each frame needs its own")
     writer = DatasetWriter(out, name="agninav-sample", description="Built-in sample room, one frame per robot camera")
-    for i, name in enumerate(robots):
-        robot = load_robot(name)
-        writer.write(render_sample_frame(robot.camera, frame_id=name, seed=seed + i))
+    for i, (robot, frame_id) in enumerate(zip(profiles, frame_ids, strict=True)):
+        writer.write(render_sample_frame(robot.camera, frame_id=frame_id, seed=seed + i))
     return Dataset(out)
 
 
@@ -44,12 +51,17 @@ def missed_by_baseline(labels: ScanLabels, baseline: ScanLabels, margin_m: float
     return obstacle & farther
 
 
-def run_demo(out: str | os.PathLike, seed: int = 0, closed_loop_steps: int = 500) -> list[str]:
-    """Write the sample dataset, per-robot labels and pictures under ``out``; return summary lines.
+def run_demo(
+    out: str | os.PathLike, seed: int = 0, closed_loop_steps: int = 500, *, overwrite: bool = False
+) -> list[str]:
+    """Write the sample dataset, per-robot labels and pictures under a new folder ``out`` (``overwrite``:
+    replace what it holds); return summary lines.
 
     ``closed_loop_steps`` bounds each robot's drive (500 = the trials' 50 s timeout).
     """
     out = Path(out)
+    job = {"seed": seed, "closed_loop_steps": closed_loop_steps}
+    claim_output_dir(out, "demo", job, overwrite=overwrite, resumable=False)
     dataset = write_sample_dataset(out / "dataset", seed=seed)
     lines = [
         "| robot | H_max (m) | z_cam (m) | obstacle | free | unknown | missed by center-row | picture |",

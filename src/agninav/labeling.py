@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -13,9 +15,9 @@ from tqdm import tqdm
 from agninav.config import Embodiment
 from agninav.data.format import Dataset, Frame
 from agninav.data.labelfile import save_labels
-from agninav.errors import InputError
+from agninav.errors import DatasetError, InputError
 from agninav.geometry import rectify_image
-from agninav.labels import EmptyDepthError, LabelParams, ScanLabels, center_row, column_min
+from agninav.labels import EmptyDepthError, LabelParams, ScanLabels, center_row, check_h_max, column_min
 from agninav.scan import LaserScan, labels_to_laser_scan
 from agninav.viz import plot_labels
 
@@ -34,7 +36,8 @@ class LabelJob:
     scan_height: int = 1
     """Rows of the center-row band."""
     strict: bool = False
-    """Fail on a frame without valid depth instead of labelling it all unknown."""
+    """Stop at the first frame that cannot be read or has no valid depth, instead of skipping it (unreadable)
+    or labelling it all unknown (no depth)."""
 
 
 def _colmin(frame: Frame, job: LabelJob) -> ScanLabels:
@@ -96,34 +99,58 @@ def label_dataset(
     plot_dir: str | os.PathLike | None = None,
     embodiment: Embodiment | None = None,
     progress: bool = True,
-) -> dict[str, int]:
+) -> dict[str, int | dict[str, int]]:
     """Label every frame of ``dataset`` into the label file ``out``; optionally one PNG per frame.
 
+    A frame that cannot be read or labelled is skipped, logged and counted by reason (``job.strict``: the
+    run stops at it instead, and the pictures of the run are removed again). No frame labelled is an error.
+
     Returns:
-        Counts of obstacle / free / unknown columns and of frames without valid depth.
+        Counts of frames, of obstacle / free / unknown columns, of frames without valid depth, and the
+        skipped frames per reason (``skipped``).
     """
+    if job.strategy == "colmin":
+        check_h_max(job.h_max)  # a wrong job is one error, not a skip per frame
     frame_ids, all_labels = [], []
     counts = {"frames": 0, "obstacle": 0, "free": 0, "unknown": 0, "empty_frames": 0}
-    if plot_dir is not None:
-        Path(plot_dir).mkdir(parents=True, exist_ok=True)
-    for frame in tqdm(dataset, total=len(dataset), desc="labels", unit="frame", disable=not progress):
-        try:
-            labels, scan = label_frame(frame, job)
-        except EmptyDepthError as exc:
-            raise EmptyDepthError(f"{dataset.root}: frame {frame.frame_id}: {exc}") from None
-        if not (frame.depth > 0).any():
-            counts["empty_frames"] += 1
-            log.warning("frame %s has no valid depth: labelled all unknown", frame.frame_id)
-        frame_ids.append(frame.frame_id)
-        all_labels.append(labels)
-        counts["frames"] += 1
-        for state, name in ((1, "obstacle"), (0, "free"), (-1, "unknown")):
-            counts[name] += int((labels.state == state).sum())
+    skipped: Counter[str] = Counter()
+    plot_dir = Path(plot_dir) if plot_dir is not None else None
+    made_plot_dir = plot_dir is not None and not plot_dir.exists()
+    try:
         if plot_dir is not None:
-            title = f"{frame.frame_id} ({job.strategy})"
-            plot_frame(Path(plot_dir) / f"{frame.frame_id}.png", frame, labels, scan, embodiment, title)
+            plot_dir.mkdir(parents=True, exist_ok=True)
+        for frame_id in tqdm(dataset.frame_ids, desc="labels", unit="frame", disable=not progress):
+            try:
+                frame = dataset.frame(frame_id)
+                labels, scan = label_frame(frame, job)
+            except (DatasetError, InputError) as exc:
+                if job.strict:
+                    raise type(exc)(f"{dataset.root}: frame {frame_id}: {exc}") from None
+                reason = "no valid depth" if isinstance(exc, EmptyDepthError) else type(exc).__name__
+                skipped[reason] += 1
+                log.warning("skipping frame %s: %s", frame_id, exc)
+                continue
+            if not (frame.depth > 0).any():
+                counts["empty_frames"] += 1
+                log.warning("frame %s has no valid depth: labelled all unknown", frame_id)
+            frame_ids.append(frame_id)
+            all_labels.append(labels)
+            counts["frames"] += 1
+            for state, name in ((1, "obstacle"), (0, "free"), (-1, "unknown")):
+                counts[name] += int((labels.state == state).sum())
+            if plot_dir is not None:
+                plot_frame(
+                    plot_dir / f"{frame_id}.png", frame, labels, scan, embodiment, f"{frame_id} ({job.strategy})"
+                )
+        if not frame_ids:
+            reasons = ", ".join(f"{n} {r}" for r, n in skipped.items()) or "the dataset has no frames"
+            raise DatasetError(f"{dataset.root}: no frame could be labelled ({reasons})")
+    except BaseException:
+        if made_plot_dir:
+            shutil.rmtree(plot_dir, ignore_errors=True)
+        raise
     meta = {"strategy": job.strategy, "h_max": job.h_max, "params": asdict(job.params), "dataset": str(dataset.root)}
     if job.strategy == "center-row":
         meta["scan_height"] = job.scan_height
     save_labels(out, frame_ids, all_labels, meta)
-    return counts
+    return {**counts, "skipped": dict(skipped)}

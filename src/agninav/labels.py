@@ -172,6 +172,7 @@ def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_
     open_stretch = np.ones(cols, np.bool_)
     n_valid = np.zeros(cols, np.int64)
     n_invalid_obstacle = np.zeros(cols, np.int64)
+    row = np.full(cols, -1, np.int64)
     above = z_cam > h_max
     entry_height = z_cam - h_max
     for v in range(rows - 1, -1, -1):
@@ -187,7 +188,10 @@ def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_
             # Obstacle candidate (Eq. 8): non-ground, depth in range, height in [0, H_max].
             h = z_cam - slope * d
             candidate = valid & (not g) & (d >= r_min) & (d <= r_max) & (h >= 0.0) & (h <= h_max[u])
-            z[u] = min(z[u], d if candidate else np.inf)
+            # Strictly nearer: of equal depths the lowest row (met first) sets z and is the attributed row.
+            nearer = candidate & (d < z[u])
+            z[u] = d if nearer else z[u]
+            row[u] = v if nearer else row[u]
             # Depth interval [enter, leave] over which this ray is inside the band.
             if slope > 0.0:
                 enter = entry_height[u] * inv_slope if above[u] else 0.0
@@ -201,7 +205,15 @@ def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_
             blind[u] = enter if first else blind[u]
             reach[u] = leave if first else (max(reach[u], leave) if joins else reach[u])
             open_stretch[u] = open_stretch[u] & ~(present & ~first & ~joins)
-    return z, blind, reach, n_valid, n_invalid_obstacle
+    return z, blind, reach, n_valid, n_invalid_obstacle, row
+
+
+def _kernel_at(depth, ground_mask, camera: CalibratedCamera, h_max: float, r_min: float, r_max: float):
+    """:func:`_column_min_kernel` over a level frame at one H_max for every column."""
+    k = camera.intrinsics
+    to_metres = 1.0 / depth_metres_divisor(depth)
+    h_columns = np.full(k.width, h_max)
+    return _column_min_kernel(depth, to_metres, ground_mask, k.fy, k.cy, camera.mount.z_cam, h_columns, r_min, r_max)
 
 
 def _classify(z, blind, reach, n_valid, n_invalid_obstacle, rows, params: LabelParams):
@@ -273,18 +285,7 @@ def column_min(
     _check_frame(depth, ground_mask, camera)
     depth, ground_mask, camera = _level_frame(depth, ground_mask, camera)
     k = camera.intrinsics
-    h_columns = np.full(k.width, h_max)
-    z, blind, reach, n_valid, n_inv = _column_min_kernel(
-        depth,
-        1.0 / depth_metres_divisor(depth),
-        ground_mask,
-        k.fy,
-        k.cy,
-        camera.mount.z_cam,
-        h_columns,
-        params.r_min,
-        params.r_max,
-    )
+    z, blind, reach, n_valid, n_inv, _ = _kernel_at(depth, ground_mask, camera, h_max, params.r_min, params.r_max)
     if strict and not n_valid.any():
         raise EmptyDepthError("depth has no valid measurement (all 0, NaN or inf)")
     state = _classify(z, blind, reach, n_valid, n_inv, k.height, params)
@@ -302,26 +303,20 @@ def column_min_rows(
 ) -> np.ndarray:
     """Row of the pixel that sets z_u in each column of a level frame, (W,) int, -1 where no candidate.
 
-    Used to attribute a label to the object seen there (segmentation, hazard class).
+    Used to attribute a label to the object seen there (segmentation, hazard class). The row comes from the
+    kernel of :func:`column_min` itself, so it is -1 exactly where that calls the column free or unknown.
 
     Raises:
         InputError: the same input errors as :func:`column_min`, or a camera that is not level (rectify
             the frame first with :func:`agninav.geometry.rectify_depth`).
     """
-    check_h_max(h_max)
+    h_max = check_h_max(h_max)
     check_range_limits(r_min, r_max)
     _check_frame(depth, ground_mask, camera)
     if not camera.mount.is_level:
         raise InputError("column_min_rows needs a level frame: rectify it first (geometry.rectify_depth)")
-    k = camera.intrinsics
-    d = depth_to_metres(depth).astype(np.float64)
-    rows = np.arange(k.height, dtype=np.float64)[:, None]
-    with np.errstate(invalid="ignore"):
-        h = camera.mount.z_cam - (rows - k.cy) / k.fy * d
-        candidate = ~ground_mask & (d >= r_min) & (d <= r_max) & (h >= 0) & (h <= h_max) & np.isfinite(d)
-    masked = np.where(candidate, d, np.inf)
-    best = np.argmin(masked, axis=0)
-    return np.where(candidate.any(axis=0), best, -1)
+    *_, rows = _kernel_at(depth, ground_mask, camera, h_max, r_min, r_max)
+    return rows
 
 
 def center_row(
@@ -558,7 +553,7 @@ class LabelStore:
         )
 
         def free_at(h_columns: np.ndarray) -> np.ndarray:
-            z, blind, reach, n_valid, n_inv = _column_min_kernel(
+            z, blind, reach, n_valid, n_inv, _ = _column_min_kernel(
                 depth, to_metres, ground_mask, k.fy, k.cy, z_cam, h_columns, params.r_min, params.r_max
             )
             observed = _classify(np.full_like(z, np.inf), blind, reach, n_valid, n_inv, k.height, params)

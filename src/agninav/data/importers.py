@@ -103,14 +103,19 @@ def _frame(rgb, depth_m, camera, distortion, frame_id, scene_id, split, source, 
 
 
 def _write_all(out, frames: Iterable[tuple[str, object]], report: ImportReport, name: str, progress: bool) -> None:
-    writer = DatasetWriter(out, name=name, description="imported recording")
+    """Write the usable frames; a recording with none is an error that names why each was skipped."""
+    writer = None  # made at the first usable frame: a recording with none leaves no dataset behind
     for frame_id, item in tqdm(frames, desc="import", unit="frame", disable=not progress):
         if isinstance(item, Frame):
+            writer = writer or DatasetWriter(out, name=name, description="imported recording")
             writer.write(item)
             report.written += 1
         else:
             report.skipped[str(item)] += 1
             log.info("skipped %s: %s", frame_id, item)
+    if not report.written:
+        reasons = "; ".join(f"{n} x {reason}" for reason, n in report.skipped.most_common()) or "no frames found"
+        raise DatasetError(f"{name}: no frame could be imported ({reasons})")
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -317,6 +322,8 @@ def import_bag(
         missing = [t for t in wanted if t not in topics]
         if missing:
             raise DatasetError(f"{bag}: no topic(s) {missing}; the bag has {sorted(topics)}")
+        if depth_topic == rgb_topic:
+            raise DatasetError(f"{bag}: the depth topic is the colour topic {rgb_topic}; give the depth Image topic")
         info = next((reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages([topics[info_topic]])), None)
         if info is None:
             raise DatasetError(f"{bag}: no CameraInfo message on {info_topic}")

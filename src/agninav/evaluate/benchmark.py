@@ -19,6 +19,7 @@ import logging
 import math
 import os
 import re
+import signal
 import zlib
 from collections import defaultdict
 from collections.abc import Iterator
@@ -45,12 +46,17 @@ from agninav.evaluate.closed_loop import (
 from agninav.evaluate.motion import gait_of
 from agninav.evaluate.routes import Route, held_out_scene, trial_routes
 from agninav.evaluate.stats import bootstrap_interval
+from agninav.output import claim_output_dir
 from agninav.perception.evaluate import HAZARDS
 
 if TYPE_CHECKING:
     from agninav.planner.env import EnvConfig
 
 log = logging.getLogger(__name__)
+
+
+SCAN_SOURCES = ("network", "gt", "lidar")
+PLANNERS = ("dclp", "dclp-no-backup", "dclp-blind-backup", "dclp-unshielded", "dwa")
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,12 @@ class MethodSpec:
     model: str = "default"
     """Perception model: a built-in name, or "" when the user must give one (``models``)."""
     rule: str = "colmin"
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (("scan", self.scan, SCAN_SOURCES), ("planner", self.planner, PLANNERS)):
+            if value not in allowed:
+                raise ConfigError(f"MethodSpec.{name} = {value!r}: unknown; choose from {list(allowed)}")
+
     """For a depth network: ``colmin`` or ``centerrow``."""
     mismatch: str = ""
     """Configuration-mismatch control: ``h_max`` or ``footprint`` of another robot given to a correct robot."""
@@ -135,6 +147,9 @@ class BenchmarkConfig:
     """Perception runtime: ``onnxruntime`` (each model exported once into ``out/onnx/``; ~1.7x faster on one
     core, the same outputs) or ``pytorch``."""
     resume: bool = False
+    """Continue the run in ``out``: its job record must hold this configuration (:mod:`agninav.output`)."""
+    overwrite: bool = False
+    """Replace whatever ``out`` holds."""
 
     def __post_init__(self) -> None:
         unknown = [m for m in self.methods if m not in METHODS]
@@ -201,11 +216,15 @@ def _planner(kind: str, policy: str, config: EnvConfig, subgoal: bool):
             from agninav.planner.dclp import DclpPlanner, default_policy_path, default_shield
 
             deployed = default_shield(config.fov_deg)
-            shield = {
+            shields = {
                 "dclp": deployed,
                 "dclp-no-backup": replace(deployed, backup=False, seen_only="never"),
                 "dclp-blind-backup": replace(deployed, backup=True, seen_only="never"),
-            }.get(kind)
+                "dclp-unshielded": None,
+            }
+            if kind not in shields:
+                raise ConfigError(f"planner = {kind!r}: unknown; choose from {sorted([*shields, 'dwa'])}")
+            shield = shields[kind]
             path = policy or default_policy_path(config.fov_deg)
             _CACHE[key] = DclpPlanner.load(path, config, shield, subgoals)
     return _CACHE[key]
@@ -295,6 +314,7 @@ def _run_packed(args: tuple[WorkItem, BenchmarkConfig]) -> dict:
 
 
 def _init_process() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent alone answers it
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -407,14 +427,22 @@ def read_results(path: Path) -> list[dict]:
 def run_benchmark(config: BenchmarkConfig, *, progress: bool = True) -> Path:
     """Run (or resume) the benchmark into ``config.out``; returns the path of ``tables.md``."""
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
+    for robot in config.robots:
+        load_robot(robot)  # a bad profile or model is reported before anything is written
+    for method in config.methods:
+        location = Path(_model_location(config.model_for(method)))
+        if METHODS[method].scan == "network" and not location.exists():
+            raise ConfigError(f"method {method}: model {config.model_for(method)!r}: no such run folder or file")
+    job = {k: v for k, v in asdict(config).items() if k not in ("out", "resume", "overwrite")}
+    claim_output_dir(
+        out, "benchmark", job, resume=config.resume, overwrite=config.overwrite, volatile=("workers", "backend")
+    )
     results_path = out / "results.jsonl"
     done = read_results(results_path) if config.resume else []
     if config.resume:  # rewrite without a torn last line before appending
         atomic_write_bytes(results_path, "".join(json.dumps(r) + "\n" for r in done).encode())
     else:
-        results_path.unlink(missing_ok=True)
-    atomic_write_bytes(out / "config.json", json.dumps(asdict(config), indent=1).encode())
+        atomic_write_bytes(out / "config.json", json.dumps(asdict(config), indent=1).encode())
     finished = {_key(r["robot"], r["method"], r["index"]) for r in done}
     runnable = exported(config)
     items = [i for i in plan_items(config) if _key(i.robot, i.method, i.route.scene_index) not in finished]

@@ -1,8 +1,9 @@
 """Training I2S: ``agninav train --data DIR --preset tiny-geo --epochs E --out RUN``.
 
 Reads top to bottom: options, losses, the curriculum weights, checkpoints, then the loop. A run folder
-holds ``config.yaml`` (the network), ``train.yaml`` (these options), ``model.safetensors`` (the latest
-weights), ``optimizer.safetensors`` + ``state.yaml`` (for ``--resume``), ``history.yaml`` (one line of
+holds ``job.yaml`` (the options, which ``--resume`` must repeat: :mod:`agninav.output`), ``config.yaml``
+(the network), ``train.yaml`` (all options, as the built-in models ship them), ``model.safetensors`` (the
+latest weights), ``optimizer.safetensors`` + ``state.yaml`` (for ``--resume``), ``history.yaml`` (one line of
 metrics per epoch) and TensorBoard logs under ``tb/``. Every file is written atomically, once per epoch;
 a resumed run starts at the next epoch and, as samples depend only on (seed, epoch, index), repeats the
 uninterrupted run exactly. Checkpoints are safetensors and YAML only: nothing is unpickled.
@@ -26,6 +27,7 @@ import math
 import os
 import time
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -36,6 +38,7 @@ from tqdm import tqdm
 from agninav.atomic import atomic_write_bytes
 from agninav.config import from_dict, load_yaml
 from agninav.errors import ConfigError
+from agninav.output import claim_output_dir
 from agninav.perception.checkpoint import load_model_state, model_files, save_model
 from agninav.perception.config import I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
@@ -77,6 +80,9 @@ class TrainArgs:
     workers: int = 0
     """DataLoader worker processes."""
     resume: bool = False
+    """Continue the run in ``out``, whose job record must hold these options (:mod:`agninav.output`)."""
+    overwrite: bool = False
+    """Replace whatever ``out`` holds."""
     init_from: str = ""
     """Start from the weights of a trained model (a run folder or model directory) whose configuration equals
     this run's, with a fresh optimizer and learning-rate schedule: to go on training on more data."""
@@ -211,10 +217,20 @@ def train(args: TrainArgs) -> Path:
         if device.type == "cuda":
             device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
     run = Path(args.out)
-    run.mkdir(parents=True, exist_ok=True)
+    job = {k: v for k, v in asdict(args).items() if k not in ("out", "resume", "overwrite")}
+    claim = partial(
+        claim_output_dir,
+        run,
+        "train",
+        job,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        inputs=[args.data],
+        volatile=("workers",),
+    )
     if args.resume:
-        saved = yaml.safe_load((run / "train.yaml").read_text())
-        args = from_dict(TrainArgs, {**saved, "resume": True}, str(run / "train.yaml"))
+        if rank == 0:
+            claim()  # the run must be this one: same options, same data
         config = from_dict(I2SConfig, yaml.safe_load((run / "config.yaml").read_text()), str(run / "config.yaml"))
     elif args.init_from:
         config = load_yaml(I2SConfig, model_files(args.init_from)[1])
@@ -227,6 +243,10 @@ def train(args: TrainArgs) -> Path:
     common = {"limit": args.limit_frames, "progress": rank == 0, "label_rule": args.labels}
     train_set = ScanSamples(args.data, "train", config, heights, augment=True, seed=args.seed, **common)
     val_set = ScanSamples(args.data, "val", config, heights, seed=args.seed + 1, **common)
+    if not args.resume and rank == 0:
+        claim()  # only now that the configuration and the data have been read: a mistake leaves no folder
+    if world > 1:
+        torch.distributed.barrier()
     model = build_model(config)
     if args.init_from:
         load_model_state(model, model_files(args.init_from)[0])

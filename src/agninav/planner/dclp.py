@@ -16,7 +16,10 @@ with the safety rules of ``docs/planner.md`` and, by default, the safety shield.
 
 from __future__ import annotations
 
+import logging
+import math
 import os
+import zipfile
 from pathlib import Path
 from typing import Literal
 
@@ -37,6 +40,8 @@ from agninav.planner.memory import MEMORY_ANGLES
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, V_RANGE, W_RANGE
 from agninav.planner.shield import ShieldConfig
 from agninav.planner.subgoal import SubgoalConfig
+
+log = logging.getLogger(__name__)
 
 CAMERA_SHIELD = ShieldConfig(backup=True, seen_only="recovering")
 """The shield behind a forward camera's scan: the back-up, over seen floor only while it recovers. What a
@@ -236,8 +241,42 @@ def make_sac(
 
 def load_sac(path: str | Path, **kwargs) -> SAC:
     """A saved DRL-DCLP SAC model (``policy.zip``) on the CPU, with :class:`DclpSACPolicy` whatever policy class
-    it was saved with (the built-in policies were saved with ``MlpPolicy``); ``kwargs`` go to ``SAC.load``."""
-    return SAC.load(path, device="cpu", custom_objects={"policy_class": DclpSACPolicy}, **kwargs)
+    it was saved with (the built-in policies were saved with ``MlpPolicy``); ``kwargs`` go to ``SAC.load``.
+
+    Raises:
+        InputError: no such file, or a file that is not a readable SB3 policy zip (cut, corrupt, other model).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such policy file")
+    custom = {"policy_class": DclpSACPolicy}
+    if kwargs.get("env") is not None:  # the bounds are not learned: a policy saved with others still fits
+        custom["observation_space"] = kwargs["env"].observation_space
+    try:
+        return SAC.load(path, device="cpu", custom_objects=custom, **kwargs)
+    except (zipfile.BadZipFile, KeyError, ValueError, RuntimeError, EOFError, TypeError, AttributeError) as exc:
+        raise InputError(f"{path}: not a readable DRL-DCLP policy ({type(exc).__name__}: {exc})") from None
+
+
+def trained_fov_deg(model: SAC) -> float:
+    """The scan field of view, degrees, whose bin angles the policy's extractor holds (what it was trained on)."""
+    extractor = model.actor.features_extractor
+    angles = torch.atan2(extractor.sin_a, extractor.cos_a)[: len(extractor.sin_a) - len(MEMORY_ANGLES)]
+    step = float(torch.diff(angles).median()) if len(angles) > 1 else 2 * math.pi
+    return math.degrees(step * len(angles))
+
+
+def warn_on_fov_mismatch(model: SAC, fov_deg: float, source: str | os.PathLike) -> None:
+    """Log a warning when a policy is used with a field of view other than the one it was trained on."""
+    trained = trained_fov_deg(model)
+    if abs(trained - fov_deg) > 1.0:
+        log.warning(
+            "%s was trained on a %.0f deg scan and is used at %.0f deg: its bins now point elsewhere (give the "
+            "policy's --fov-deg, or one trained for this field of view)",
+            source,
+            trained,
+            fov_deg,
+        )
 
 
 class DclpPlanner(LocalPlanner):
@@ -283,10 +322,9 @@ class DclpPlanner(LocalPlanner):
         subgoal: SubgoalConfig | None = None,
     ) -> DclpPlanner:
         """Load a policy saved by ``agninav planner train`` (SB3 zip)."""
-        path = Path(path)
-        if not path.is_file():
-            raise InputError(f"{path}: no such policy file")
-        return cls(load_sac(path), config, shield, subgoal)
+        model = load_sac(path)
+        warn_on_fov_mismatch(model, config.fov_deg, path)
+        return cls(model, config, shield, subgoal)
 
     def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
         action, _ = self.model.predict(obs[None], deterministic=True)

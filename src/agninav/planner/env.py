@@ -32,6 +32,7 @@ from typing import ClassVar
 import gymnasium as gym
 import numpy as np
 
+from agninav.errors import ConfigError
 from agninav.planner.memory import ScanMemory
 from agninav.planner.sampling import (
     A_RANGE,
@@ -151,32 +152,32 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         if not 10.0 <= self.fov_deg <= 360.0:
-            raise ValueError(f"fov_deg = {self.fov_deg}: must be in [10, 360]")
+            raise ConfigError(f"fov_deg = {self.fov_deg}: must be in [10, 360]")
         if not 0 <= self.memory_steps <= 100:
-            raise ValueError(f"memory_steps = {self.memory_steps}: must be in [0, 100]")
+            raise ConfigError(f"memory_steps = {self.memory_steps}: must be in [0, 100]")
         if self.bins != PLANNER_BINS:
-            raise ValueError(f"bins = {self.bins}: the planner scan has {PLANNER_BINS} bins")
+            raise ConfigError(f"bins = {self.bins}: the planner scan has {PLANNER_BINS} bins")
         if self.memory_keyframe_m < 0 or self.memory_keyframe_deg < 0:
-            raise ValueError(
+            raise ConfigError(
                 f"memory_keyframe_m = {self.memory_keyframe_m}, memory_keyframe_deg = {self.memory_keyframe_deg}: "
                 "must be >= 0"
             )
         if self.memory_see_through_m is not None and not self.memory_see_through_m >= 0:
-            raise ValueError(f"memory_see_through_m = {self.memory_see_through_m}: must be >= 0 or None")
+            raise ConfigError(f"memory_see_through_m = {self.memory_see_through_m}: must be >= 0 or None")
         if self.memory_see_through_scans < 1:
-            raise ValueError(f"memory_see_through_scans = {self.memory_see_through_scans}: must be >= 1")
+            raise ConfigError(f"memory_see_through_scans = {self.memory_see_through_scans}: must be >= 1")
         if not 0.0 <= self.view_blind_m <= self.range_max:
-            raise ValueError(f"view_blind_m = {self.view_blind_m}: must be in [0, range_max]")
+            raise ConfigError(f"view_blind_m = {self.view_blind_m}: must be in [0, range_max]")
         for name in ("doorway_share", "table_share"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ValueError(f"{name} = {getattr(self, name)}: must be in [0, 1]")
+                raise ConfigError(f"{name} = {getattr(self, name)}: must be in [0, 1]")
         if not 0.0 <= self.near_miss_m <= 0.5:
-            raise ValueError(f"near_miss_m = {self.near_miss_m}: must be in [0, 0.5]")
+            raise ConfigError(f"near_miss_m = {self.near_miss_m}: must be in [0, 0.5]")
         if self.near_miss_reward > 0:
-            raise ValueError(f"near_miss_reward = {self.near_miss_reward}: must be <= 0 (a penalty)")
+            raise ConfigError(f"near_miss_reward = {self.near_miss_reward}: must be <= 0 (a penalty)")
         lo, hi = self.blind_range_m
         if not 0.0 <= lo <= hi <= self.range_max:
-            raise ValueError(f"blind_range_m = {self.blind_range_m}: must satisfy 0 <= low <= high <= range_max")
+            raise ConfigError(f"blind_range_m = {self.blind_range_m}: must satisfy 0 <= low <= high <= range_max")
 
     def scan_memory(self, n: int) -> ScanMemory:
         """An empty scan memory of N robots with these options."""
@@ -200,13 +201,16 @@ class EnvConfig:
 
 
 def observation_bounds(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of every observation entry."""
+    """(low, high) of every observation entry (the velocity's forward part goes below 0 only when the shield
+    backs a held robot up)."""
+    # The back-up's top speed, and a millimetre per second for the float32 rounding of the commands near it.
+    v_low = -(ShieldConfig.backup_mps + 1e-3) if config.shield and config.shield_backup else 0.0
     low = np.concatenate(
         [
             np.full(128, config.range_min),
             [0.0, 0.0, 0.0],
             [0.0, -1.0, -1.0],
-            [0.0, -W_RANGE[1]],
+            [v_low, -W_RANGE[1]],
             [V_RANGE[0], W_RANGE[0], A_RANGE[0], ALPHA_RANGE[0]],
         ]
     )
@@ -308,7 +312,7 @@ class BatchedNavEnv:
     def reset(self, episodes: list[tuple] | None = None) -> np.ndarray:
         """Start N new episodes; with ``episodes`` (seed, group, difficulty) per slot, a fixed test set."""
         if episodes is not None and len(episodes) != self.n:
-            raise ValueError(f"{len(episodes)} episode specs for {self.n} environments")
+            raise ConfigError(f"{len(episodes)} episode specs for {self.n} environments")
         for i in range(self.n):
             self._new_episode(i, None if episodes is None else episodes[i])
         self.sense()

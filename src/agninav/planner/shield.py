@@ -47,6 +47,7 @@ from typing import Literal
 
 import numpy as np
 
+from agninav.errors import ConfigError
 from agninav.planner.rollout import (
     footprint_distances,
     hold_then_brake_rollout,
@@ -129,11 +130,11 @@ class ShieldConfig:
 
     def __post_init__(self) -> None:
         if self.seen_only not in SEEN_RULES:
-            raise ValueError(f"seen_only = {self.seen_only!r}: must be one of {', '.join(SEEN_RULES)}")
+            raise ConfigError(f"seen_only = {self.seen_only!r}: must be one of {', '.join(SEEN_RULES)}")
         if not self.recovering_s >= 0:
-            raise ValueError(f"recovering_s = {self.recovering_s}: must be >= 0")
+            raise ConfigError(f"recovering_s = {self.recovering_s}: must be >= 0")
         if not self.horizon_s >= self.reaction_s + self.step_s:
-            raise ValueError(f"horizon_s = {self.horizon_s}: must cover the reaction time and a step")
+            raise ConfigError(f"horizon_s = {self.horizon_s}: must cover the reaction time and a step")
 
 
 class SafetyShield:
@@ -170,7 +171,7 @@ class SafetyShield:
         if rule == "never":
             return None
         if seen is None:
-            raise ValueError(f"ShieldConfig.seen_only = {rule!r}: filter() needs the seen-free space (seen=)")
+            raise ConfigError(f"ShieldConfig.seen_only = {rule!r}: filter() needs the seen-free space (seen=)")
         if rule == "always" or self.backing_m.get(robot, 0.0) > 0.0:
             return seen, robot
         left = self.recovering.get(robot, 0)

@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from agninav.atomic import atomic_output, atomic_write_bytes
 from agninav.errors import ConfigError
+from agninav.output import claim_output_dir
 from agninav.planner.dclp import SB3BatchedEnv, load_sac, make_sac
 from agninav.planner.env import BatchedNavEnv, EnvConfig
 from agninav.planner.evaluate import fixed_episodes, run, sac_actions
@@ -79,6 +80,10 @@ class TrainArgs:
     """Keep a copy of the checkpoint every this many steps, ``checkpoints/policy_<steps>.zip``, taken at the
     first evaluation at or past each multiple (0: keep only the latest, ``policy.zip``)."""
     resume: bool = False
+    """Continue the run in ``out``, whose job record must hold these options but ``steps``
+    (:mod:`agninav.output`)."""
+    overwrite: bool = False
+    """Replace whatever ``out`` holds."""
     init_from: str = ""
     """Start from another run's policy.zip (e.g. trained with another field of view: the scan bins' angles
     are replaced by this run's), with a fresh replay buffer and curriculum."""
@@ -178,8 +183,12 @@ def train(args: TrainArgs) -> Path:
         )
     if args.keep_every < 0:
         raise ConfigError(f"keep_every = {args.keep_every}: give a step count >= 0 (0 keeps only the latest)")
+    for name in ("steps", "n_envs", "eval_every", "eval_per_cell"):
+        if getattr(args, name) < 1:
+            raise ConfigError(f"{name} = {getattr(args, name)}: must be >= 1")
+    if args.init_from and not Path(args.init_from).is_file():
+        raise ConfigError(f"init_from = {args.init_from!r}: no such policy file")
     run_dir = Path(args.out)
-    run_dir.mkdir(parents=True, exist_ok=True)
     deployed = EnvConfig(
         fov_deg=args.fov_deg,
         low_lying=args.low_lying,
@@ -193,6 +202,11 @@ def train(args: TrainArgs) -> Path:
     )
     standard = replace(deployed, low_lying=False, doorway_share=0.0, table_share=0.0)
     curriculum = Curriculum(standard_first=args.standard_first)
+    job = {k: v for k, v in asdict(args).items() if k not in ("out", "resume", "overwrite")}
+    # steps only says where to stop: a resumed run may go further than it first meant to
+    claim_output_dir(
+        run_dir, "planner train", job, resume=args.resume, overwrite=args.overwrite, volatile=("steps", "keep_every")
+    )
     if args.resume:
         state = json.loads((run_dir / "curriculum.json").read_text())
         curriculum.stage, curriculum.history = state["stage"], [tuple(h) for h in state["history"]]

@@ -27,6 +27,7 @@ from tqdm import tqdm
 from agninav.config import CalibratedCamera, PinholeCamera, RobotProfile
 from agninav.data.importers import UnusableMessage, decode_colour, quaternion_roll_pitch
 from agninav.errors import DatasetError, InputError
+from agninav.output import check_output_path
 from agninav.ros.messages import debug_image, image_message, laser_scan_message, typestore
 
 log = logging.getLogger(__name__)
@@ -63,19 +64,22 @@ def process_bag(
     imu_topic: str = "",
     debug: bool = True,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> BagReport:
     """Run ``predictor`` (an :class:`agninav.perception.predict.I2SPredictor`) on every image of ``bag``.
 
+    The new bag is written beside ``out`` and renamed into place only when complete.
+
     Raises:
         DatasetError: an unreadable bag, or a named topic it does not have (the message lists its topics).
-        InputError: ``out`` exists and is not a bag folder this command wrote.
+        OutputError: ``out`` is the input, or exists and ``overwrite`` is not given.
+        InputError: no image gave a scan (the message gives the reasons the images were skipped for).
     """
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     bag, out = Path(bag), Path(out)
-    if out.exists() and not (out / "metadata.yaml").is_file():
-        raise InputError(f"{out}: exists and is not a bag folder; choose another --out")
+    check_output_path(out, folder=True, overwrite=overwrite, inputs=[bag])
     ts = typestore()
     try:
         reader = AnyReader([bag], default_typestore=ts)
@@ -148,6 +152,10 @@ def process_bag(
                     drawn = debug_image(rgb, camera, pred, predictor.config, attitude)
                     picture = image_message(ts, drawn, stamp, "camera_optical")
                     writer.write(debug_conn, timestamp, ts.serialize_cdr(picture, "sensor_msgs/msg/Image"))
+        if not report.scans:
+            reasons = "; ".join(f"{n} x {reason}" for reason, n in report.skipped.most_common()) or "none on the topic"
+            hint = "" if info_topic else " (no --info-topic: the profile's intrinsics were used; give the CameraInfo)"
+            raise InputError(f"{bag}: no image on {image_topic} gave a scan, so nothing was written: {reasons}{hint}")
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise

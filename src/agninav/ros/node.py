@@ -30,7 +30,7 @@ import yaml
 
 from agninav.config import CalibratedCamera, PinholeCamera, RobotProfile, from_dict
 from agninav.data.importers import UnusableMessage, decode_colour, quaternion_roll_pitch
-from agninav.errors import ConfigError, InputError
+from agninav.errors import AgniNavError, ConfigError, InputError
 from agninav.ros.messages import debug_image
 from agninav.scan import LaserScan
 
@@ -183,9 +183,13 @@ class ScanNodeCore:
         if use_imu and self.attitude is None:
             self._skip(f"no Imu on {self.params.imu_topic} yet (the profile rectifies with the IMU)")
             return []
-        pred = self.predictor.predict(
-            rgb, self.robot.embodiment.h_max, camera, attitude=self.attitude if use_imu else None
-        )
+        try:
+            pred = self.predictor.predict(
+                rgb, self.robot.embodiment.h_max, camera, attitude=self.attitude if use_imu else None
+            )
+        except (AgniNavError, ValueError, RuntimeError) as exc:  # one bad frame must not stop the node
+            self._skip(f"inference failed ({exc}): NaN scan")
+            return [(self.params.scan_topic, self._nan(), stamp)]
         scan = replace(pred.laser_scan, frame_id=self.params.frame_id)
         self.last_scan = scan
         out = [(self.params.scan_topic, scan, stamp)]

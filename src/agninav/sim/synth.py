@@ -3,7 +3,8 @@
 ``synthesize(SynthConfig(...))`` writes a dataset in the project's format (``docs/dataset.md``): RGB,
 depth, traversability mask, segmentation, calibration, the scene description, and the split, assigned
 per scene so that no scene is in two splits. Work is spread over worker processes, one scene at a time;
-every frame is written atomically with its JSON last, so an interrupted run resumes where it stopped.
+every frame is written atomically with its JSON last, so an interrupted run resumes where it stopped
+(``resume``: only with the configuration it was started with).
 
 Everything is a function of the seed: scene i uses seed (seed, i) and frame j of it (seed, i, j), so the
 same configuration gives byte-identical frames whatever the number of workers.
@@ -14,8 +15,9 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,7 @@ from agninav.atomic import remove_stale_temporaries
 from agninav.config import CalibratedCamera, CameraMount, Embodiment, PinholeCamera
 from agninav.data.format import DatasetWriter, Frame
 from agninav.errors import ConfigError
+from agninav.output import claim_output_dir
 from agninav.sim.collision import CollisionWorld, Pose2D
 from agninav.sim.generate import LAYOUTS, generate_scene
 from agninav.sim.scene import Scene
@@ -136,6 +139,11 @@ def sample_pose(scene: Scene, world: CollisionWorld, z_cam: float, rng: np.rando
 _RENDERER = None  # one per worker process
 
 
+def _init_pool_worker(width: int, height: int, shadow_size: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent alone answers it
+    _init_worker(width, height, shadow_size)
+
+
 def _init_worker(width: int, height: int, shadow_size: int) -> None:
     global _RENDERER
     from agninav.sim.render import SceneRenderer
@@ -187,8 +195,14 @@ def _work(args: tuple[SynthConfig, SceneTask]) -> int:
     return render_scene(*args)
 
 
-def synthesize(config: SynthConfig, *, progress: bool = True) -> dict[str, int]:
-    """Generate (or finish) the dataset of ``config``; returns counts of frames written and skipped."""
+def synthesize(
+    config: SynthConfig, *, resume: bool = False, overwrite: bool = False, progress: bool = True
+) -> dict[str, int]:
+    """Generate the dataset of ``config`` into a new folder, or finish an interrupted one (``resume``: its
+    job record must hold this configuration; :mod:`agninav.output`); returns counts of frames written and
+    skipped (already there)."""
+    job = {k: v for k, v in asdict(config).items() if k not in ("out", "workers")}
+    claim_output_dir(config.out, "synth", job, resume=resume, overwrite=overwrite)
     writer = DatasetWriter(config.out, name=Path(config.out).name, description=f"agninav synth, seed {config.seed}")
     remove_stale_temporaries(config.out)  # before any worker starts writing
     tasks = plan(config)
@@ -218,5 +232,5 @@ def _run(config: SynthConfig, tasks: list[SceneTask]) -> Iterator[int]:
             _RENDERER.close()
         return
     # spawn, not fork: each worker owns its GL context from a clean process.
-    with mp.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=init) as pool:
+    with mp.get_context("spawn").Pool(workers, initializer=_init_pool_worker, initargs=init) as pool:
         yield from pool.imap_unordered(_work, [(config, t) for t in tasks])
