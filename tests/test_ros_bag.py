@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -61,6 +62,8 @@ def test_bag_gets_scans_and_debug_images_beside_its_inputs(tmp_path, storage, ca
     argv += ["--image-topic", "/camera/image_raw", "--info-topic", "/camera/camera_info", "--imu-topic", "/imu"]
     assert main(argv) == 0
     assert "wrote 5 scans" in capsys.readouterr().out
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["metadata.yaml", "out.mcap"]
+    assert "out.mcap" in (tmp_path / "out" / "metadata.yaml").read_text()
     mcap = next((tmp_path / "out").glob("*.mcap"))
     messages = {}
     with open(mcap, "rb") as f:  # an independent reader of the written file
@@ -108,4 +111,31 @@ def test_unusable_images_are_counted_and_the_rest_processed(tmp_path):
             predictor=I2SPredictor.load("default"),
             image_topic="/camera/color",
         )
-    assert not (tmp_path / "out2").exists() and not (tmp_path / "out2.partial").exists()
+    assert not (tmp_path / "out2").exists() and not (tmp_path / ".out2.partial").exists()
+
+
+def _bag_argv(tmp_path, *extra):
+    return ["ros", "bag", str(tmp_path / "in"), "--out", str(tmp_path / "out"), "--robot", "dmr4", *extra]
+
+
+def test_a_damaged_bag_or_a_topic_of_the_wrong_type_is_one_line_and_writes_nothing(tmp_path, capsys):
+    write_camera_bag(tmp_path / "in")
+    argv = _bag_argv(tmp_path, "--image-topic", "/camera/camera_info")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--image-topic /camera/camera_info carries sensor_msgs/msg/CameraInfo, not sensor_msgs/msg/Image" in err
+    mcap = next((tmp_path / "in").glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    # MCAP: magic (8), header record, then a chunk (opcode 6): times and sizes (28 bytes), the compression's name
+    # (4-byte length + text), the records' length (8); the first record inside: opcode (1), its length (8).
+    chunk = 8 + 9 + struct.unpack_from("<Q", data, 9)[0]
+    assert data[chunk] == 6
+    name = struct.unpack_from("<I", data, chunk + 9 + 28)[0]
+    first = chunk + 9 + 28 + 4 + name + 8
+    data[first + 1 : first + 9] = b"\xff" * 8  # a record length no reader can follow
+    mcap.write_bytes(bytes(data))
+    argv = _bag_argv(tmp_path, "--image-topic", "/camera/image_raw", "--info-topic", "/camera/camera_info")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and "in: " in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]  # no output, no staging folder

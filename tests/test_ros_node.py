@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import math
 import os
+import select
+import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,19 +28,7 @@ def _frame_rgb(seed: int = 0) -> np.ndarray:
 
 
 def _info() -> dds.CameraInfo:
-    return dds.CameraInfo(
-        dds.make_header(0, "camera_optical"),
-        H,
-        W,
-        "plumb_bob",
-        [0.0] * 5,
-        K.matrix.ravel().tolist(),
-        np.eye(3).ravel().tolist(),
-        np.hstack([K.matrix, np.zeros((3, 1))]).ravel().tolist(),
-        0,
-        0,
-        dds.RegionOfInterest(0, 0, 0, 0, False),
-    )
+    return dds.camera_info(K)
 
 
 def _image(rgb: np.ndarray, stamp_ns: int) -> dds.Image:
@@ -127,6 +118,9 @@ def test_a_frame_whose_inference_fails_gives_a_nan_scan_and_the_node_goes_on():
             self.inner, self.calls = I2SPredictor.load("default"), 0
             self.config = self.inner.config
 
+        def unknown_scan(self, camera):
+            return self.inner.unknown_scan(camera)
+
         def predict(self, *args, **kwargs):
             self.calls += 1
             if self.calls == 1:
@@ -207,3 +201,176 @@ def test_two_processes_over_loopback_dds(tmp_path):
         os.environ.pop("CYCLONEDDS_URI", None)
         node.terminate()
         node.wait(timeout=10)
+
+
+class _QueuedReader:
+    """A DataReader stand-in: ``take`` returns what the camera has published by now (on the node's clock)."""
+
+    def __init__(self, clock: _FakeClock, period_s: float, make) -> None:
+        self.clock, self.period_s, self.make = clock, period_s, make
+        self.next_t = clock.t
+
+    def take(self, N: int):
+        out = []
+        while self.next_t <= self.clock.t and len(out) < N:
+            out.append(self.make(int(self.next_t * 1e9)))
+            self.next_t += self.period_s
+        return out
+
+
+class _Sink:
+    def __init__(self) -> None:
+        self.messages = []
+
+    def write(self, msg) -> None:
+        self.messages.append(msg)
+
+
+def test_a_slow_inference_drops_frames_but_never_looks_like_a_stopped_camera():
+    """30 Hz images, 0.6 s per inference (longer than the 0.5 s watchdog): no stop scan while images flow, the
+    newest image wins, every other one is counted as dropped, stamps never go back, one scan geometry."""
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.node import DdsTransport, NodeParams, ScanNodeCore
+
+    clock = _FakeClock()
+    predictor = I2SPredictor.load("default")
+
+    class Slow:
+        config = predictor.config
+        unknown_scan = staticmethod(predictor.unknown_scan)
+
+        @staticmethod
+        def predict(*args, **kwargs):
+            clock.t += 0.6
+            return predictor.predict(*args, **kwargs)
+
+    robot = load_robot("dmr1")
+    core = ScanNodeCore(NodeParams(info_topic="", imu_topic=""), robot, Slow(), clock=clock)  # the profile's K
+    rgb = render_sample_frame(robot.camera, frame_id="f").rgb
+    transport = object.__new__(DdsTransport)  # the real spin_once over stand-in readers and writers
+    transport.core, transport.info_reader, transport.imu_reader = core, None, None
+    transport.image_reader = _QueuedReader(clock, 1 / 30, lambda ns: _image(rgb, ns))
+    transport.writers = {"/scan": _Sink()}
+    for _ in range(12):
+        transport.spin_once()
+        clock.t += 0.005
+    scans = transport.writers["/scan"].messages
+    assert len(scans) == core.published == 12
+    assert all(np.isfinite(np.asarray(s.ranges)).any() for s in scans)  # no all-NaN stop scan
+    stamps = [s.header.stamp.sec * 10**9 + s.header.stamp.nanosec for s in scans]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    assert core.images_in == core.published + core.dropped + (core._pending is not None)
+    assert core.dropped >= 12 * 15  # ~18 frames arrive per inference; all but the newest are dropped
+    assert {len(s.ranges) for s in scans} == {len(core.unknown_scan().ranges)} == {168}
+    assert "frames dropped" in core.summary() and "p99" in core.summary()
+
+
+def test_the_scan_has_one_geometry_before_and_after_the_first_image():
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.node import NodeParams, ScanNodeCore
+
+    clock = _FakeClock()
+    robot = load_robot("dmr1")
+    core = ScanNodeCore(NodeParams(imu_topic=""), robot, I2SPredictor.load("default"), clock=clock)
+    clock.t += 1.0  # no camera yet: the watchdog stops the robot, in the geometry of the profile's camera
+    ((_, before, _),) = core.tick()
+    k = robot.camera.intrinsics
+    info = _info()
+    info.width, info.height, info.k = k.width, k.height, k.matrix.ravel().tolist()
+    core.on_info(info)
+    clock.t += 0.1
+    rgb = render_sample_frame(robot.camera, frame_id="f").rgb
+    (_, real, _), *_ = core.on_image(_image(rgb, int(clock.t * 1e9)))
+    assert np.isnan(before.ranges).all() and np.isfinite(real.ranges).any()
+    for field in ("angle_min", "angle_max", "angle_increment", "range_min", "range_max", "frame_id"):
+        assert getattr(before, field) == getattr(real, field), field
+    assert len(before.ranges) == len(real.ranges) == 168
+    # laser_geometry (nav2's costmap layers) places ray i at angle_min + i * angle_increment up to angle_max.
+    assert round((real.angle_max - real.angle_min) / real.angle_increment) + 1 == len(real.ranges)
+    finite = real.ranges[np.isfinite(real.ranges)]
+    assert ((finite >= real.range_min) & (finite <= real.range_max)).all()
+
+
+def test_a_camera_driver_that_restarts_does_not_stop_the_node():
+    """Over real DDS on loopback: the image writer leaves (DDS then delivers invalid samples) and comes back."""
+    from cyclonedds.core import Policy, Qos
+    from cyclonedds.domain import DomainParticipant
+    from cyclonedds.pub import DataWriter
+    from cyclonedds.topic import Topic
+
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.node import DdsTransport, NodeParams, ScanNodeCore
+
+    domain = 150 + os.getpid() % 50
+    os.environ["CYCLONEDDS_URI"] = dds.loopback_config(domain)
+    try:
+        core = ScanNodeCore(NodeParams(imu_topic=""), load_robot("dmr1"), I2SPredictor.load("default"))
+        transport = DdsTransport(core, domain_id=domain)
+        camera = DomainParticipant(domain)
+        qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5))
+        topics = {name: Topic(camera, f"rt/camera/{name}", kind) for name, kind in (("image_raw", dds.Image),)}
+        topics["camera_info"] = Topic(camera, "rt/camera/camera_info", dds.CameraInfo)
+        rgb = _frame_rgb()
+        for restart in range(2):
+            images = DataWriter(camera, topics["image_raw"], qos=qos)
+            infos = DataWriter(camera, topics["camera_info"], qos=qos)
+            published = core.published
+            deadline = time.monotonic() + 20
+            while core.published < published + 2 and time.monotonic() < deadline:
+                infos.write(_info())
+                images.write(_image(rgb, time.time_ns()))
+                time.sleep(0.05)
+                transport.spin_once()
+            assert core.published >= published + 2, f"no scans after start {restart}"
+            images.__del__()  # the driver goes away: its readers get invalid samples
+            infos.__del__()
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                transport.spin_once()
+    finally:
+        os.environ.pop("CYCLONEDDS_URI", None)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_the_node_stops_cleanly_on_a_signal_and_says_what_it_did(signum):
+    domain = 60 + os.getpid() % 30
+    env = {**os.environ, "CYCLONEDDS_URI": dds.loopback_config(domain), "PYTHONUNBUFFERED": "1"}
+    argv = [sys.executable, "-m", "agninav.cli", "ros", "node", "--transport", "dds", "--domain-id", str(domain)]
+    node = subprocess.Popen([*argv, "--duration", "60"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60
+        started = b""
+        while b"scan node on CycloneDDS" not in started and time.monotonic() < deadline and node.poll() is None:
+            if select.select([node.stdout], [], [], 0.5)[0]:  # bounded: never block on a silent node
+                started += node.stdout.read1(4096)
+        assert b"scan node on CycloneDDS" in started, started
+        time.sleep(1.0)  # spinning (the watchdog publishes stop scans: no camera)
+        node.send_signal(signum)
+        rest, _ = node.communicate(timeout=30)
+    finally:
+        if node.poll() is None:
+            node.kill()
+            node.wait()
+    text = (started + rest).decode()
+    assert node.returncode == 0, text
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text
+    assert "images in 0, scans out 0 (+ " in text and "frames dropped 0" in text
+
+
+def test_the_shipped_ros_files_match_the_node():
+    """The parameter file loads and holds the defaults; the nav2 layer reads the node's scan as it is published."""
+    import yaml
+
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.node import NodeParams, load_params
+
+    launch = Path(__file__).parents[1] / "src" / "agninav" / "ros" / "launch"
+    assert load_params(launch / "agninav_scan.yaml") == NodeParams()
+    nav2 = yaml.safe_load((launch / "nav2_costmap_agninav.yaml").read_text())
+    source = nav2["local_costmap"]["local_costmap"]["ros__parameters"]["agninav_layer"]["agninav_scan"]
+    params, depth_max = NodeParams(), I2SPredictor.load("default").config.depth_max
+    assert source["topic"] == params.scan_topic and source["sensor_frame"] == params.frame_id
+    assert source["data_type"] == "LaserScan" and source["inf_is_valid"] is True  # +inf is free space: it clears
+    assert source["obstacle_max_range"] == source["raytrace_max_range"] == depth_max
+    assert source["expected_update_rate"] == params.watchdog_s
+    assert "agninav" in (launch / "agninav_scan.launch.py").read_text()

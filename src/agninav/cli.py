@@ -473,14 +473,13 @@ def _cmd_ros_node(args: argparse.Namespace) -> int:
         if not rclpy_available():
             raise ConfigError("--transport rclpy: rclpy is not importable (source your ROS 2 installation)")
         run_rclpy(core, args.duration)
+        print(core.summary())
         return 0
     logging.getLogger(__name__).info(
         "scan node on CycloneDDS (domain %d): %s -> %s", args.domain_id, params.image_topic, params.scan_topic
     )
-    try:
-        DdsTransport(core, domain_id=args.domain_id).spin(args.duration)
-    finally:  # also on Ctrl-C: what the node did before it stopped
-        print(f"published {core.published} scans; skipped {dict(core.skipped)}")
+    DdsTransport(core, domain_id=args.domain_id).spin(args.duration)  # Ctrl-C and SIGTERM end it cleanly
+    print(core.summary())
     return 0
 
 

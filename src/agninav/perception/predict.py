@@ -20,7 +20,7 @@ from agninav.errors import InputError
 from agninav.geometry import level_height
 from agninav.labels import center_row, column_min
 from agninav.perception.config import I2SConfig
-from agninav.perception.data import camera_vector, group_columns, prepare_image
+from agninav.perception.data import camera_vector, group_columns, network_camera, prepare_image
 from agninav.scan import LaserScan, PlannerScan, columns_from_prediction, columns_to_laser_scan, planner_scan
 
 log = logging.getLogger(__name__)
@@ -196,6 +196,13 @@ class I2SPredictor:
         x_cols, z_cols = columns_from_prediction(x, z, validity, self.tau)
         scan = columns_to_laser_scan(x_cols, z_cols, net_camera, range_max=self.config.depth_max)
         return Prediction(x, z, validity, float(h_max), net_camera, scan, planner_scan(scan))
+
+    def unknown_scan(self, camera: CalibratedCamera) -> LaserScan:
+        """An all-NaN scan (REP-117: nothing known, so a planner stops) with the very geometry :meth:`predict`
+        gives for images of ``camera``: what a node publishes when it has no usable image."""
+        net_camera = network_camera(camera.levelled(), self.config)
+        unknown = np.full(self.config.columns, np.nan)
+        return columns_to_laser_scan(unknown, unknown, net_camera, range_max=self.config.depth_max)
 
     def _scan_from_depth(self, depth: np.ndarray, camera: CalibratedCamera, h_max: float):
         """A predicted depth map -> (x, z, validity) per scan column, by the column-min or centre-row rule.

@@ -18,6 +18,7 @@ import math
 import os
 import shutil
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -85,31 +86,41 @@ def process_bag(
         reader = AnyReader([bag], default_typestore=ts)
         reader.open()
     except Exception as exc:  # rosbags raises several types for unreadable bags
-        raise DatasetError(f"{bag}: cannot read bag ({exc})") from None
-    partial = out.with_name(out.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
+        raise DatasetError(f"{bag}: cannot read bag ({_reason(exc)})") from None
+    # The bag is written as STAGING/OUT, so that its file is named OUT.mcap, and renamed into place when complete.
+    staging = out.with_name(f".{out.name}.partial")
+    shutil.rmtree(staging, ignore_errors=True)
     report = BagReport()
     try:
         topics = {c.topic: c for c in reader.connections}
         missing = [t for t in (image_topic, info_topic, imu_topic) if t and t not in topics]
         if missing:
             raise DatasetError(f"{bag}: no topic(s) {missing}; the bag has {sorted(topics)}")
+        for option, topic, types in (
+            ("--image-topic", image_topic, ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")),
+            ("--info-topic", info_topic, ("sensor_msgs/msg/CameraInfo",)),
+            ("--imu-topic", imu_topic, ("sensor_msgs/msg/Imu",)),
+        ):
+            if topic and topics[topic].msgtype not in types:
+                raise DatasetError(f"{bag}: {option} {topic} carries {topics[topic].msgtype}, not {' or '.join(types)}")
         intrinsics = robot.camera.intrinsics
         if info_topic:
-            info = next((reader.deserialize(r, c.msgtype) for c, _, r in reader.messages([topics[info_topic]])), None)
+            infos = _intact(reader.messages([topics[info_topic]]), bag)
+            info = next((reader.deserialize(r, c.msgtype) for c, _, r in infos), None)
             if info is None:
                 raise DatasetError(f"{bag}: no CameraInfo message on {info_topic}")
             intrinsics = PinholeCamera.from_matrix(np.reshape(info.k, (3, 3)), int(info.width), int(info.height))
         attitudes: list[tuple[int, tuple[float, float]]] = []
         if imu_topic:
-            for c, _, raw in reader.messages([topics[imu_topic]]):
+            for c, _, raw in _intact(reader.messages([topics[imu_topic]]), bag):
                 msg = reader.deserialize(raw, c.msgtype)
                 attitudes.append((_stamp_ns(msg), quaternion_roll_pitch(msg.orientation)))
             attitudes.sort(key=lambda a: a[0])
         imu_stamps = [a[0] for a in attitudes]
         camera = CalibratedCamera(intrinsics, robot.camera.mount)
         h_max = robot.embodiment.h_max
-        with Writer(partial, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+        staging.mkdir(parents=True)
+        with Writer(staging / out.name, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
             copies = {}
             for c in reader.connections:
                 known = c.msgtype in ts.types
@@ -119,12 +130,17 @@ def process_bag(
             scan_conn = writer.add_connection(SCAN_TOPIC, "sensor_msgs/msg/LaserScan", typestore=ts)
             debug_conn = writer.add_connection(DEBUG_TOPIC, "sensor_msgs/msg/Image", typestore=ts) if debug else None
             total = sum(c.msgcount for c in reader.connections)
-            for conn, timestamp, raw in tqdm(reader.messages(), total=total, desc="bag", disable=not progress):
+            messages = _intact(reader.messages(), bag)
+            for conn, timestamp, raw in tqdm(messages, total=total, desc="bag", disable=not progress):
                 writer.write(copies[conn.id], timestamp, raw)
                 report.copied += 1
                 if conn.topic != image_topic:
                     continue
-                msg = reader.deserialize(raw, conn.msgtype)
+                try:
+                    msg = reader.deserialize(raw, conn.msgtype)
+                except Exception as exc:  # a damaged message: rosbags raises several types
+                    report.skipped[f"undecodable message ({_reason(exc)})"] += 1
+                    continue
                 try:
                     rgb = decode_colour(msg, conn.msgtype)
                     if rgb.ndim != 3:
@@ -157,10 +173,28 @@ def process_bag(
             hint = "" if info_topic else " (no --info-topic: the profile's intrinsics were used; give the CameraInfo)"
             raise InputError(f"{bag}: no image on {image_topic} gave a scan, so nothing was written: {reasons}{hint}")
     except BaseException:
-        shutil.rmtree(partial, ignore_errors=True)
+        shutil.rmtree(staging, ignore_errors=True)
         raise
     finally:
         reader.close()
-    shutil.rmtree(out, ignore_errors=True)
-    partial.replace(out)
+    shutil.rmtree(out, ignore_errors=True)  # there only with overwrite
+    (staging / out.name).replace(out)
+    staging.rmdir()
     return report
+
+
+def _reason(exc: Exception) -> str:
+    return str(exc) or type(exc).__name__
+
+
+def _intact(messages: Iterator, bag: Path) -> Iterator:
+    """``messages`` with a damaged record (rosbags raises several types) turned into one DatasetError."""
+    it = iter(messages)
+    while True:
+        try:
+            item = next(it)
+        except StopIteration:
+            return
+        except Exception as exc:
+            raise DatasetError(f"{bag}: damaged bag, stopped reading ({type(exc).__name__}: {_reason(exc)})") from None
+        yield item

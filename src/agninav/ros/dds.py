@@ -146,3 +146,26 @@ def stamp_ns(header: Header) -> int:
 def make_header(ns: int, frame_id: str) -> Header:
     sec, nanosec = divmod(int(ns), 1_000_000_000)
     return Header(Time(sec, nanosec), frame_id)
+
+
+def camera_info(k, stamp_ns: int = 0, frame_id: str = "camera_optical") -> CameraInfo:
+    """The CameraInfo of an undistorted pinhole camera (an :class:`agninav.config.PinholeCamera`), as a camera
+    driver publishes it: K, identity R, P = [K | 0], no distortion."""
+    matrix = [[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]]
+    identity = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    projection = [v for row in matrix for v in (*row, 0.0)]
+    roi = RegionOfInterest(0, 0, 0, 0, False)
+    header = make_header(stamp_ns, frame_id)
+    return CameraInfo(
+        header,
+        k.height,
+        k.width,
+        "plumb_bob",
+        [0.0] * 5,
+        [v for row in matrix for v in row],
+        identity,
+        projection,
+        0,
+        0,
+        roi,
+    )

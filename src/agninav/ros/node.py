@@ -9,10 +9,13 @@ scans to publish. Two transports carry it:
 - :func:`run_rclpy` when ``rclpy`` is importable (a ROS 2 installation).
 
 Inputs use the sensor-data QoS (best effort, keep last 5); ``/scan`` is reliable, keep last 10. A watchdog
-publishes all-NaN scans (REP-117: unknown; a planner stops) and logs when images stop arriving for
-``watchdog_s`` or arrive older than ``max_age_s``. A message that cannot be used (no CameraInfo yet, a size
-that does not match it, an unsupported encoding, a non-finite IMU) is logged and counted, and the node
-goes on with the next one.
+publishes all-NaN scans (REP-117: unknown; a planner stops) and logs when no usable image has been received
+for ``watchdog_s``, or one arrives older than ``max_age_s``. The newest image wins: images that arrive while
+the network runs are dropped and counted, never queued. A message that cannot be used (no CameraInfo yet, a
+size that does not match it, an unsupported encoding, a non-finite IMU, an inference that fails), and the
+invalid samples DDS delivers when a writer leaves (a camera driver restarting), are logged and counted, and
+the node goes on with the next one. Every scan has one geometry and stamps never go back. Ctrl-C and
+SIGTERM stop it cleanly; :meth:`ScanNodeCore.summary` says what it did.
 """
 
 from __future__ import annotations
@@ -20,8 +23,12 @@ from __future__ import annotations
 import logging
 import math
 import os
+import signal
+import threading
 import time
-from collections import Counter
+from collections import Counter, deque
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -92,28 +99,25 @@ def _stamp_ns(msg) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
-def nan_scan(template: LaserScan | None, robot: RobotProfile, frame_id: str, range_max: float) -> LaserScan:
-    """An all-NaN scan (nothing known) over the camera's field of view."""
-    if template is not None:
-        return replace(
-            template, ranges=np.full_like(template.ranges, np.nan), blind_ranges=template.blind_ranges * np.nan
-        )
-    half = robot.camera.intrinsics.hfov / 2
-    n = 64
-    return LaserScan(
-        angle_min=-half + half / n,
-        angle_max=half - half / n,
-        angle_increment=2 * half / n,
-        range_min=0.1,
-        range_max=range_max,
-        ranges=np.full(n, np.nan, np.float32),
-        blind_ranges=np.full(n, np.nan, np.float32),
-        frame_id=frame_id,
-    )
+@dataclass(frozen=True)
+class _Pending:
+    """An accepted image waiting for inference."""
+
+    rgb: np.ndarray
+    stamp_ns: int
+    camera: CalibratedCamera
+    attitude: tuple[float, float] | None
+    received_s: float
 
 
 class ScanNodeCore:
     """The scan node without its middleware (see the module docstring).
+
+    A transport hands it what has arrived since its last turn, in this order: :meth:`on_info`, :meth:`on_imu`,
+    :meth:`accept` (every image taken, newest last: the newest is kept, the others are dropped and counted),
+    :meth:`tick` (the watchdog, on the receipt time of the newest usable image, so a slow inference does not
+    look like a camera that stopped), then :meth:`infer`. Every scan it returns has the geometry of
+    :meth:`~agninav.perception.predict.I2SPredictor.unknown_scan` for the camera, and stamps never go back.
 
     Args:
         params: node parameters.
@@ -127,11 +131,16 @@ class ScanNodeCore:
         self.intrinsics: PinholeCamera | None = None if params.info_topic else robot.camera.intrinsics
         self.attitude: tuple[float, float] | None = None
         self.skipped: Counter = Counter()
-        self.published = 0
+        self.images_in = self.dropped = self.published = self.unknown_published = 0
+        self.latency_ms: deque[float] = deque(maxlen=100_000)
+        """Receipt to scan, per inferred image."""
         self.last_image = clock()
-        self.last_scan: LaserScan | None = None
+        """Receipt time of the newest usable image (the node's start before the first)."""
+        self._pending: _Pending | None = None
+        self._last_stamp_ns = -1
         self._blind = False
         self._last_watchdog = 0.0
+        self._unknown: tuple[PinholeCamera, LaserScan] | None = None
 
     def _skip(self, reason: str) -> None:
         if not self.skipped[reason]:
@@ -146,6 +155,10 @@ class ScanNodeCore:
         except (ConfigError, InputError, ValueError) as exc:
             self._skip(f"unusable CameraInfo ({exc})")
             return
+        if self.intrinsics is not None and k != self.intrinsics:
+            log.warning(
+                "CameraInfo gives %s (was %s): the scan's angles follow the new calibration", k, self.intrinsics
+            )
         self.intrinsics = k
 
     def on_imu(self, msg) -> None:
@@ -156,9 +169,16 @@ class ScanNodeCore:
         m = self.robot.camera.mount
         self.attitude = (m.pitch + pitch, m.roll + roll)
 
-    def on_image(self, msg, compressed: bool = False) -> list[tuple[str, LaserScan | np.ndarray, int]]:
-        """What to publish for one image: [(topic, scan or debug image, stamp_ns)], empty when it is skipped."""
+    def accept(self, msgs: Sequence, compressed: bool = False) -> list[tuple[str, LaserScan, int]]:
+        """Take the images that arrived (oldest first): the newest waits for :meth:`infer`, the others (and
+        an image still waiting) are dropped and counted. Returns an all-NaN scan for a stale image, else []."""
+        if not msgs:
+            return []
         now = self.clock()
+        self.images_in += len(msgs)
+        self.dropped += len(msgs) - 1 + (self._pending is not None)
+        self._pending = None
+        msg = msgs[-1]
         stamp = _stamp_ns(msg)
         if self.intrinsics is None:
             self._skip(f"no CameraInfo on {self.params.info_topic} yet")
@@ -177,22 +197,33 @@ class ScanNodeCore:
             self._blind = False
         if now - stamp * 1e-9 > self.params.max_age_s:
             self._skip(f"stale image (older than max_age_s = {self.params.max_age_s} s): NaN scan")
-            return [(self.params.scan_topic, self._nan(), stamp)]
+            return self._unknown_out(stamp)
         camera = CalibratedCamera(self.intrinsics, self.robot.camera.mount)
         use_imu = self.robot.rectify_with_imu and self.params.imu_topic
         if use_imu and self.attitude is None:
             self._skip(f"no Imu on {self.params.imu_topic} yet (the profile rectifies with the IMU)")
             return []
+        self._pending = _Pending(rgb, stamp, camera, self.attitude if use_imu else None, now)
+        return []
+
+    def infer(self) -> list[tuple[str, LaserScan | np.ndarray, int]]:
+        """The scans (and debug image) of the image waiting, if any: [(topic, payload, stamp_ns)]."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return []
+        if pending.stamp_ns < self._last_stamp_ns:
+            self._skip("an image older than the last scan published (stamps never go back)")
+            return []
         try:
             pred = self.predictor.predict(
-                rgb, self.robot.embodiment.h_max, camera, attitude=self.attitude if use_imu else None
+                pending.rgb, self.robot.embodiment.h_max, pending.camera, attitude=pending.attitude
             )
         except (AgniNavError, ValueError, RuntimeError) as exc:  # one bad frame must not stop the node
             self._skip(f"inference failed ({exc}): NaN scan")
-            return [(self.params.scan_topic, self._nan(), stamp)]
+            return self._unknown_out(pending.stamp_ns)
+        self.latency_ms.append((self.clock() - pending.received_s) * 1e3)
         scan = replace(pred.laser_scan, frame_id=self.params.frame_id)
-        self.last_scan = scan
-        out = [(self.params.scan_topic, scan, stamp)]
+        out = [(self.params.scan_topic, scan, pending.stamp_ns)]
         if self.params.planner_scan_topic:
             p = pred.planner_scan
             planner = LaserScan(
@@ -205,18 +236,34 @@ class ScanNodeCore:
                 blind_ranges=np.full(len(p.ranges), np.nan, np.float32),
                 frame_id=self.params.frame_id,
             )
-            out.append((self.params.planner_scan_topic, planner, stamp))
+            out.append((self.params.planner_scan_topic, planner, pending.stamp_ns))
         if self.params.debug_image_topic:
-            drawn = debug_image(rgb, camera, pred, self.predictor.config, self.attitude if use_imu else None)
-            out.append((self.params.debug_image_topic, drawn, stamp))
+            drawn = debug_image(pending.rgb, pending.camera, pred, self.predictor.config, pending.attitude)
+            out.append((self.params.debug_image_topic, drawn, pending.stamp_ns))
         self.published += 1
+        self._last_stamp_ns = pending.stamp_ns
         return out
 
-    def _nan(self) -> LaserScan:
-        return nan_scan(self.last_scan, self.robot, self.params.frame_id, self.predictor.config.depth_max)
+    def on_image(self, msg, compressed: bool = False) -> list[tuple[str, LaserScan | np.ndarray, int]]:
+        """One image, accepted and inferred at once (a transport that takes one image per turn)."""
+        return self.accept([msg], compressed) + self.infer()
+
+    def unknown_scan(self) -> LaserScan:
+        """The all-NaN scan of the current camera (the profile's until a CameraInfo arrives)."""
+        k = self.intrinsics or self.robot.camera.intrinsics
+        if self._unknown is None or self._unknown[0] != k:
+            scan = self.predictor.unknown_scan(CalibratedCamera(k, self.robot.camera.mount))
+            self._unknown = (k, replace(scan, frame_id=self.params.frame_id))
+        return self._unknown[1]
+
+    def _unknown_out(self, stamp_ns: int) -> list[tuple[str, LaserScan, int]]:
+        stamp_ns = max(stamp_ns, self._last_stamp_ns + 1)
+        self._last_stamp_ns = stamp_ns
+        self.unknown_published += 1
+        return [(self.params.scan_topic, self.unknown_scan(), stamp_ns)]
 
     def tick(self) -> list[tuple[str, LaserScan, int]]:
-        """The watchdog, called often: all-NaN scans while no image has arrived for ``watchdog_s``."""
+        """The watchdog, called often: all-NaN scans while no usable image has arrived for ``watchdog_s``."""
         now = self.clock()
         if now - self.last_image <= self.params.watchdog_s:
             return []
@@ -228,7 +275,22 @@ class ScanNodeCore:
         if now - self._last_watchdog < 1.0 / self.params.watchdog_rate_hz:
             return []
         self._last_watchdog = now
-        return [(self.params.scan_topic, self._nan(), int(now * 1e9))]
+        return self._unknown_out(int(now * 1e9))
+
+    def summary(self) -> str:
+        """What the node did: images in, scans out, frames dropped and skipped, latency median / p99."""
+        latency = np.asarray(self.latency_ms)
+        timing = (
+            f"latency receipt to scan median {np.median(latency):.0f} ms, p99 {np.percentile(latency, 99):.0f} ms"
+            if latency.size
+            else "no inference"
+        )
+        skipped = sum(self.skipped.values())
+        reasons = f" {dict(self.skipped)}" if skipped else ""
+        return (
+            f"images in {self.images_in}, scans out {self.published} (+ {self.unknown_published} all-NaN), "
+            f"frames dropped {self.dropped}, skipped {skipped}{reasons}; {timing}"
+        )
 
 
 def _dds_scan(scan: LaserScan, stamp_ns: int):
@@ -294,27 +356,58 @@ class DdsTransport:
             )
 
     def spin_once(self) -> None:
-        """Handle what has arrived, then the watchdog."""
-        for reader, handler in ((self.info_reader, self.core.on_info), (self.imu_reader, self.core.on_imu)):
+        """Handle what has arrived, the watchdog, then the newest image (older ones are dropped, not queued)."""
+        core = self.core
+        for reader, handler in ((self.info_reader, core.on_info), (self.imu_reader, core.on_imu)):
             if reader is not None:
-                for msg in reader.take(N=20):
+                for msg in _valid(reader.take(N=20)):
                     handler(msg)
-        images = self.image_reader.take(N=5)
-        outputs = []
-        if images:  # the newest image only: a node that falls behind drops frames rather than lagging
-            outputs = self.core.on_image(images[-1], compressed=self.core.params.compressed)
-        outputs += self.core.tick()
+        outputs = core.accept(_valid(self.image_reader.take(N=100)), compressed=core.params.compressed)
+        outputs += core.tick()
+        self._publish(outputs)
+        self._publish(core.infer())
+
+    def _publish(self, outputs) -> None:
         for name, payload, stamp in outputs:
             self.writers[name].write(
                 _dds_scan(payload, stamp) if isinstance(payload, LaserScan) else _dds_image(payload, stamp)
             )
 
     def spin(self, duration_s: float = math.inf, period_s: float = 0.005) -> None:
-        """Run for ``duration_s`` seconds (forever by default)."""
+        """Run for ``duration_s`` seconds (forever by default); Ctrl-C or SIGTERM end it cleanly."""
         end = time.monotonic() + duration_s
-        while time.monotonic() < end:
-            self.spin_once()
-            time.sleep(period_s)
+        with _stop_on_sigterm():
+            try:
+                while time.monotonic() < end:
+                    self.spin_once()
+                    time.sleep(period_s)
+            except KeyboardInterrupt:
+                log.info("stopping on request")
+
+
+def _valid(samples: list) -> list:
+    """The samples with data: when a writer leaves (a camera driver restarts), DDS also delivers invalid samples
+    that carry only the instance state."""
+    from cyclonedds.internal import InvalidSample
+
+    return [s for s in samples if not isinstance(s, InvalidSample)]
+
+
+@contextmanager
+def _stop_on_sigterm() -> Iterator[None]:
+    """SIGTERM (``kill``, a launch system, docker stop) ends a spin as Ctrl-C does (main thread only)."""
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def rclpy_available() -> bool:
@@ -366,18 +459,23 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:  # prag
             publishers[name].publish(msg)
 
     kind = CompressedImage if p.compressed else Image
+    # Callbacks only accept (cheap); the loop infers the newest image between them: frames never queue.
     node.create_subscription(
-        kind, p.image_topic, lambda m: publish(core.on_image(m, p.compressed)), qos_profile_sensor_data
+        kind, p.image_topic, lambda m: publish(core.accept([m], p.compressed)), qos_profile_sensor_data
     )
     if p.info_topic:
         node.create_subscription(CameraInfo, p.info_topic, core.on_info, qos_profile_sensor_data)
     if p.imu_topic:
         node.create_subscription(Imu, p.imu_topic, core.on_imu, qos_profile_sensor_data)
-    node.create_timer(1.0 / p.watchdog_rate_hz, lambda: publish(core.tick()))
     end = time.monotonic() + duration_s
-    try:
-        while rclpy.ok() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    finally:
-        node.destroy_node()
-        rclpy.shutdown()
+    with _stop_on_sigterm():
+        try:
+            while rclpy.ok() and time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.005)
+                publish(core.tick())
+                publish(core.infer())
+        except KeyboardInterrupt:
+            log.info("stopping on request")
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
