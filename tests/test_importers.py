@@ -205,3 +205,26 @@ def test_bag_errors_name_the_problem(tmp_path):
         import_bag(tmp_path / "bag", tmp_path / "out", **topics, mount=CameraMount(z_cam=0.6), progress=False)
     with pytest.raises(DatasetError, match="cannot read bag"):
         import_bag(tmp_path / "nowhere", tmp_path / "out", **BAG_TOPICS, mount=CameraMount(z_cam=0.6), progress=False)
+
+
+def test_missing_depth_markers_and_far_readings_are_no_measurement(tmp_path):
+    from agninav.data.importers import raw_depth_to_metres
+
+    raw = np.array([[0, 1000, 65535], [20000, 25000, 3000]], np.uint16)
+    np.testing.assert_allclose(raw_depth_to_metres(raw, 1000.0), [[0, 1.0, 0], [20.0, 0, 3.0]])
+    np.testing.assert_allclose(raw_depth_to_metres(raw, 1000.0, invalid=(), max_depth_m=70.0)[0, 2], 65.535)
+    floats = np.array([np.nan, np.inf, -1.0, 2.5], np.float32)
+    np.testing.assert_allclose(raw_depth_to_metres(floats, 1.0), [0, 0, 0, 2.5])
+    # 7-Scenes style: a frame whose missing depth is 65535 imports as missing, not as 65.5 m.
+    src = tmp_path / "rec"
+    (src / "rgb").mkdir(parents=True)
+    (src / "depth").mkdir()
+    rgb, depth, _ = recording(1)[0]
+    millimetres = depth_to_millimetres(depth)
+    millimetres[:10] = 65535
+    cv2.imwrite(str(src / "rgb" / "000.png"), rgb)
+    cv2.imwrite(str(src / "depth" / "000.png"), millimetres)
+    write_calibration(tmp_path / "calib.yaml")
+    import_folder(src, tmp_path / "out", tmp_path / "calib.yaml", progress=False)
+    loaded = Dataset(tmp_path / "out").frame("000")
+    assert (loaded.depth[:10] == 0).all() and loaded.depth.max() < 20.0

@@ -285,3 +285,16 @@ def test_store_on_a_real_frame(sample_frames):
         answer = store.query(h_max)
         np.testing.assert_allclose(answer.z, direct.z, rtol=1e-6)
         assert (answer.state == direct.state).mean() > 0.99
+
+
+def test_a_principal_point_on_a_whole_pixel_gives_no_numpy_warning():
+    import warnings
+
+    from agninav.config import CalibratedCamera, CameraMount, PinholeCamera
+
+    cam = CalibratedCamera(PinholeCamera(width=80, height=60, fx=60.0, fy=60.0, cx=40.0, cy=30.0), CameraMount(0.6))
+    depth, ground = render(cam, far_room())  # the wall lies beyond r_max: free columns, z = inf
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # 7-Scenes has c_x = 320: `0 * inf` used to warn at u = c_x
+        labels = column_min(depth, ground, cam, 0.5)
+    assert labels.state[40] == FREE and np.isnan(labels.x[labels.state != OBSTACLE]).all()

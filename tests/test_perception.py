@@ -413,3 +413,36 @@ def test_height_weight_raises_the_share_of_the_height_dependent_columns_in_the_l
     assert torch.isclose(weighted["regression"], plain["regression"])  # the obstacles' ranges are right
     with pytest.raises(ConfigError, match="height_weight"):
         TrainArgs(data="d", out="o", height_weight=0.5)
+
+
+def test_labels_of_any_width_group_by_azimuth_into_the_scan_columns():
+    from agninav.labels import ScanLabels
+    from agninav.perception.data import column_groups, group_columns
+
+    groups = column_groups(640, 168)
+    assert groups[0] == 0 and groups[-1] == 167 and (np.diff(groups) >= 0).all()
+    assert set(np.bincount(groups)) <= {3, 4}  # 640 / 168 = 3.8 image columns per scan column
+    state = np.zeros(640, np.int8)  # free everywhere ...
+    state[321] = 1  # ... but one obstacle column, just right of the centre
+    z = np.where(state == 1, 2.0, np.inf).astype(np.float32)
+    labels = ScanLabels(z, np.where(state == 1, 0.01, np.nan).astype(np.float32), z, state, np.full(640, np.nan), 0.5)
+    valid, z_group, x_group, supervised = group_columns(labels, 168)
+    assert np.flatnonzero(valid).tolist() == [int(groups[321])] == [84]
+    assert z_group[84] == 2.0 and x_group[84] == pytest.approx(0.01) and supervised.all()
+    with pytest.raises(Exception, match="fewer than the 168 scan columns"):
+        group_columns(ScanLabels(z[:100], z[:100], z[:100], state[:100], z[:100], 0.5), 168)
+
+
+def test_evaluate_perception_runs_on_frames_of_another_resolution_and_says_n_a(tmp_path, capsys):
+    from agninav.cli import main
+
+    data = tmp_path / "data"
+    assert main(["sample", "--out", str(data), "--robots", "dmr1,dmr3"]) == 0  # 640 x 480 frames
+    argv = ["evaluate", "perception", "--model", "default", "--data", str(data), "--out", str(tmp_path / "ev")]
+    assert main([*argv, "-q", "--h-max", "0.42"]) == 0
+    table = capsys.readouterr().out
+    row = next(line for line in table.splitlines() if line.startswith("| default | 0.42 |"))
+    mae = float(row.split("|")[3])
+    assert 0.0 < mae < 5.0
+    assert row.count("n/a") == 3  # the sample room has no hazard classes: no FN rate, not 0 %
+    assert "of 0 columns" in table and "n/a are predicted right" in table

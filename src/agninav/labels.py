@@ -228,7 +228,9 @@ def _labels_from_columns(z, state, blind, camera: CalibratedCamera, h_max: float
     u = np.arange(k.width, dtype=np.float64)
     obstacle = state == OBSTACLE
     z_out = np.where(obstacle, z, np.where(state == FREE, np.inf, np.nan))
-    x_out = np.where(obstacle, (u - k.cx) * z / k.fx, np.nan)
+    # Columns without an obstacle have z = inf: their lateral offset is never formed (0 * inf at u = c_x).
+    x_out = np.full(k.width, np.nan)
+    x_out[obstacle] = (u[obstacle] - k.cx) * z[obstacle] / k.fx
     with np.errstate(invalid="ignore"):
         r_out = np.where(obstacle, np.hypot(x_out, z_out), z_out)
     return ScanLabels(

@@ -28,9 +28,15 @@ from tqdm import tqdm
 from agninav.config import CalibratedCamera, CameraMount, PinholeCamera, load_yaml
 from agninav.data.floor import fit_floor, floor_mask
 from agninav.data.format import DatasetWriter, Frame
-from agninav.errors import DatasetError
+from agninav.errors import ConfigError, DatasetError
 
 log = logging.getLogger(__name__)
+
+
+INVALID_RAW_DEPTH = (65535,)
+"""Raw 16-bit depth values that are no measurement besides 0: the 16-bit maximum (7-Scenes, many drivers)."""
+MAX_DEPTH_M = 20.0
+"""Depth beyond this is no measurement unless a calibration says otherwise, metres (RGB-D sensors: 4-10 m)."""
 
 
 @dataclass(frozen=True)
@@ -43,6 +49,31 @@ class RecordingCalibration:
     """Depth PNG units per metre: 1000 for millimetres (ROS 16UC1), 5000 for the TUM RGB-D benchmark."""
     distortion: tuple[float, ...] = ()
     """Plumb-bob coefficients (k1, k2, p1, p2[, k3]); empty = none."""
+    invalid_depth: tuple[int, ...] = INVALID_RAW_DEPTH
+    """Raw depth values that mean "no measurement" besides 0 (7-Scenes writes 65535 for missing depth)."""
+    max_depth_m: float = MAX_DEPTH_M
+    """Depth beyond this is no measurement: the sensor's useful range, metres."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.depth_scale) and self.depth_scale > 0):
+            raise ConfigError(f"depth_scale = {self.depth_scale}: must be positive units per metre")
+        if not self.max_depth_m > 0:
+            raise ConfigError(f"max_depth_m = {self.max_depth_m}: must be positive metres")
+
+
+def raw_depth_to_metres(
+    raw: np.ndarray,
+    per_metre: float,
+    invalid: tuple[int, ...] = INVALID_RAW_DEPTH,
+    max_depth_m: float = MAX_DEPTH_M,
+) -> np.ndarray:
+    """A sensor's depth image -> (H, W) float32 metres, 0 where there is no measurement: raw 0, a raw value in
+    ``invalid`` (integer images), a non-finite value (float images) or a depth beyond ``max_depth_m``."""
+    raw = np.asarray(raw)
+    depth = raw.astype(np.float32) / np.float32(per_metre)
+    missing = np.isin(raw, invalid) if raw.dtype.kind in "ui" else ~np.isfinite(raw)
+    depth[missing | ~np.isfinite(depth) | (depth > max_depth_m) | (depth < 0)] = 0.0
+    return depth
 
 
 @dataclass
@@ -202,7 +233,7 @@ def import_folder(
                     frame_id,
                     _frame(
                         cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB),
-                        raw.astype(np.float32) / calib.depth_scale,
+                        raw_depth_to_metres(raw, calib.depth_scale, calib.invalid_depth, calib.max_depth_m),
                         camera,
                         calib.distortion,
                         frame_id,
@@ -260,7 +291,8 @@ def decode_colour(msg, msgtype: str) -> np.ndarray:
 
 
 def decode_depth(msg) -> np.ndarray:
-    """sensor_msgs Image with 16UC1 (mm) or 32FC1 (m) depth -> (H, W) float32 metres."""
+    """sensor_msgs Image with 16UC1 (mm) or 32FC1 (m) depth -> (H, W) float32 metres, 0 where there is no
+    measurement (:func:`raw_depth_to_metres` with the default invalid values and range)."""
     if msg.encoding not in DEPTH_ENCODINGS:
         raise UnusableMessage(f"unsupported depth encoding {msg.encoding!r} (use 16UC1 millimetres or 32FC1 metres)")
     dtype, per_metre = DEPTH_ENCODINGS[msg.encoding]
@@ -271,7 +303,7 @@ def decode_depth(msg) -> np.ndarray:
             f"depth image data of {len(data)} bytes does not fit {msg.width}x{msg.height} {msg.encoding}"
         )
     rows = data.reshape(msg.height, msg.step)[:, : msg.width * dtype.itemsize]
-    return (rows.copy().view(dtype).astype(np.float32) / np.float32(per_metre)).reshape(msg.height, msg.width)
+    return raw_depth_to_metres(rows.copy().view(dtype).reshape(msg.height, msg.width), per_metre)
 
 
 def quaternion_roll_pitch(q) -> tuple[float, float]:

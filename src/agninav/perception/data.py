@@ -56,20 +56,38 @@ def prepare_image(rgb: np.ndarray, camera: CalibratedCamera, config: I2SConfig) 
     return rgb, network_camera(camera, config)
 
 
+def column_groups(width: int, columns: int) -> np.ndarray:
+    """(width,) scan column of each of ``width`` image columns: the one its pixel centre falls in when the image
+    is resized to the network's width (intrinsics scaled with it, so azimuth order and edges are kept).
+
+    Raises:
+        DatasetError: fewer image columns than scan columns.
+    """
+    if width < columns:
+        raise DatasetError(f"labels of {width} columns are fewer than the {columns} scan columns")
+    return np.minimum(((np.arange(width) + 0.5) * columns / width).astype(np.int64), columns - 1)
+
+
+def nearest_in_groups(labels: ScanLabels, columns: int) -> np.ndarray:
+    """(columns,) index of the image column whose obstacle is nearest in each scan column's group (the first
+    of the group where none is)."""
+    groups = column_groups(labels.width, columns)
+    z = np.where(labels.state == OBSTACLE, labels.z, np.inf)
+    order = np.lexsort((z, groups))  # stable: of equal depths the leftmost, as argmin
+    return order[np.flatnonzero(np.r_[True, groups[order][1:] != groups[order][:-1]])]
+
+
 def group_columns(labels: ScanLabels, columns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Image-column labels -> (validity, z, x, supervised) per scan column group, each (columns,) float32."""
-    w = labels.width
-    if w % columns:
-        raise DatasetError(f"labels of {w} columns cannot be grouped into {columns} scan columns")
-    g = w // columns
-    state = labels.state.reshape(columns, g)
-    z = np.where(labels.state == OBSTACLE, labels.z, np.inf).reshape(columns, g)
-    nearest = np.argmin(z, axis=1)
-    obstacle = (state == OBSTACLE).any(1)
-    free = (state == FREE).all(1)
-    rows = np.arange(columns)
-    z_group = np.where(obstacle, z[rows, nearest], 0.0)
-    x_group = np.where(obstacle, labels.x.reshape(columns, g)[rows, nearest], 0.0)
+    """Image-column labels of any width -> (validity, z, x, supervised) per scan column group, each (columns,)
+    float32: a group is an obstacle at its nearest obstacle's point if any of its columns is one, free if all
+    are free (:func:`column_groups` says which image columns form a group)."""
+    groups = column_groups(labels.width, columns)
+    starts = np.flatnonzero(np.r_[True, groups[1:] != groups[:-1]])
+    nearest = nearest_in_groups(labels, columns)
+    obstacle = np.logical_or.reduceat(labels.state == OBSTACLE, starts)
+    free = np.logical_and.reduceat(labels.state == FREE, starts)
+    z_group = np.where(obstacle, labels.z[nearest], 0.0)
+    x_group = np.where(obstacle, labels.x[nearest], 0.0)
     return (
         obstacle.astype(np.float32),
         np.nan_to_num(z_group).astype(np.float32),

@@ -10,6 +10,7 @@ share predicted right at both. Latency is the median of the whole predict call (
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections import defaultdict
@@ -23,7 +24,7 @@ from agninav.data.format import Dataset
 from agninav.data.stats import column_hazards, hazard_table, level_frame
 from agninav.errors import DatasetError
 from agninav.labels import LabelParams, LabelStore, ScanLabels
-from agninav.perception.data import group_columns
+from agninav.perception.data import group_columns, nearest_in_groups
 from agninav.perception.predict import I2SPredictor, Prediction
 
 HAZARDS = ("overhanging", "low-lying", "ordinary")
@@ -61,9 +62,7 @@ class PerceptionReport:
         columns = len(pred.z)
         r_max = pred.laser_scan.range_max
         valid, z, x, supervised = group_columns(labels, columns)
-        group = labels.width // columns
-        nearest = np.argmin(np.where(labels.state == 1, labels.z, np.inf).reshape(columns, group), axis=1)
-        cls = classes.reshape(columns, group)[np.arange(columns), nearest]
+        cls = classes[nearest_in_groups(labels, columns)]
         says_obstacle = pred.validity >= tau
         r_pred = np.where(says_obstacle, np.minimum(np.hypot(pred.x, pred.z), r_max), r_max)
         r_true = np.hypot(x, z)
@@ -88,35 +87,37 @@ class PerceptionReport:
         for h in (*self.heights, None):
             keys = self.heights if h is None else (h,)
             err = np.concatenate([np.asarray(self.errors[k], np.float64) for k in keys] or [np.zeros(0)])
-            mae = f"{err.mean():.3f}" if len(err) else "-"
-            p95 = f"{np.percentile(err, 95):.3f}" if len(err) else "-"
+            mae = f"{err.mean():.3f}" if len(err) else "n/a"
+            p95 = f"{np.percentile(err, 95):.3f}" if len(err) else "n/a"
             fns = []
             for c in HAZARDS:
                 bad, n = (sum(self.fn[(k, c)][i] for k in keys) for i in (0, 1))
-                fns.append(f"{bad / n:.1%} ({n})" if n else "-")
+                fns.append(f"{bad / n:.1%} ({n})" if n else "n/a")
             bad, n = (sum(self.fp[k][i] for k in keys) for i in (0, 1))
             label = "all" if h is None else f"{h:.2f}"
-            lines.append(f"| {name} | {label} | {mae} | {p95} | " + " | ".join(fns) + f" | {bad / max(n, 1):.1%} |")
+            fp = f"{bad / n:.1%}" if n else "n/a"  # no labelled free column: no rate, not 0 %
+            lines.append(f"| {name} | {label} | {mae} | {p95} | " + " | ".join(fns) + f" | {fp} |")
         right, n = self.pair_right
         lines += [
             "",
             f"Conditioning: of {n} columns whose label differs between H_max {self.pair[0]:.2f} and "
-            f"{self.pair[1]:.2f} m, {right / max(n, 1):.1%} are predicted right at both.",
+            f"{self.pair[1]:.2f} m, {f'{right / n:.1%}' if n else 'n/a'} are predicted right at both.",
             f"Latency (image in, LaserScan out): median {np.median(self.latency_ms):.1f} ms, "
             f"p95 {np.percentile(self.latency_ms, 95):.1f} ms over {len(self.latency_ms)} calls; {self.frames} frames.",
         ]
         return "\n".join(lines)
 
     def summary(self) -> dict[str, float]:
-        """Headline figures over every H_max: mae, p95, fn_<class>, fp, conditioning."""
+        """Headline figures over every H_max: mae, p95, fn_<class>, fp, conditioning (NaN: nothing to count)."""
         err = np.concatenate([np.asarray(self.errors[k], np.float64) for k in self.heights])
         out = {"mae": float(err.mean()), "p95": float(np.percentile(err, 95))}
         for c in HAZARDS:
             bad, n = (sum(self.fn[(k, c)][i] for k in self.heights) for i in (0, 1))
-            out[f"fn_{c}"] = bad / max(n, 1)
+            out[f"fn_{c}"] = bad / n if n else math.nan
         bad, n = (sum(self.fp[k][i] for k in self.heights) for i in (0, 1))
-        out["fp"] = bad / max(n, 1)
-        out["conditioning"] = self.pair_right[0] / max(self.pair_right[1], 1)
+        out["fp"] = bad / n if n else math.nan
+        right, n = self.pair_right
+        out["conditioning"] = right / n if n else math.nan
         return out
 
 
