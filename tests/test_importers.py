@@ -228,3 +228,27 @@ def test_missing_depth_markers_and_far_readings_are_no_measurement(tmp_path):
     import_folder(src, tmp_path / "out", tmp_path / "calib.yaml", progress=False)
     loaded = Dataset(tmp_path / "out").frame("000")
     assert (loaded.depth[:10] == 0).all() and loaded.depth.max() < 20.0
+
+
+def test_the_floor_fit_prefers_the_floor_to_a_large_bed_top_and_refuses_a_frame_without_floor():
+    from agninav.data.floor import fit_floor, floor_mask
+    from agninav.data.sample import Box
+
+    cam = small_camera(0.6, width=80, height=60, pitch=np.radians(20))
+    # A low bed 0.12 m high under most of the view: its top lies 0.48 m below the camera, inside the height
+    # tolerance of the calibration's 0.60 m, and carries more points than the floor beyond it.
+    top = Box("bed", "low-lying", (0.0, -3.0, 0.08), (1.5, 3.0, 0.12), (90, 60, 30))
+    depth, hit, _ = ray_cast(cam, (top,))
+    depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
+    floor = hit == 0
+    assert (hit == 1).sum() > 1.2 * floor.sum() > 0  # more bed than floor: the best-supported plane is the bed
+    fit = fit_floor(depth, cam)
+    mask = floor_mask(depth, cam, fit)
+    assert fit.fitted and fit.offset == pytest.approx(0.6, abs=0.02)
+    assert (mask & floor).sum() / (mask | floor).sum() >= 0.9  # IoU with the true floor
+    # A wall just ahead hides the floor: no fit is reported.
+    wall = Box("wall", "ordinary", (0.3, -3.0, 0.0), (0.4, 3.0, 3.0), (200, 200, 200))
+    cam = small_camera(0.6, width=80, height=60)
+    depth, hit, _ = ray_cast(cam, (wall,))
+    assert not (hit == 0).any()
+    assert not fit_floor(np.where(np.isfinite(depth), depth, 0.0).astype(np.float32), cam).fitted

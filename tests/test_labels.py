@@ -24,7 +24,7 @@ from agninav.labels import (
     column_min_rows,
     depth_to_metres,
 )
-from agninav.reference import column_min_reference
+from agninav.reference import column_min_reference, nearest_in_band
 from conftest import far_room, render, small_camera
 
 
@@ -298,3 +298,29 @@ def test_a_principal_point_on_a_whole_pixel_gives_no_numpy_warning():
         warnings.simplefilter("error")  # 7-Scenes has c_x = 320: `0 * inf` used to warn at u = c_x
         labels = column_min(depth, ground, cam, 0.5)
     assert labels.state[40] == FREE and np.isnan(labels.x[labels.state != OBSTACLE]).all()
+
+
+@pytest.mark.parametrize(("pitch_deg", "roll_deg"), [(15, 0), (35, 0), (35, 5)])
+def test_a_pitched_camera_keeps_the_near_obstacles_only_it_sees(pitch_deg, roll_deg):
+    """Same place, level and pitched down: the pitched frame's labels hold the near obstacles below the level
+    frame's view (levelling onto an image of the same K lost them) and agree with it where both see."""
+    boxes = (
+        Box("near_low", "low-lying", (0.45, -0.4, 0.0), (0.6, 0.1, 0.08), (50, 50, 50)),
+        Box("near_post", "ordinary", (0.7, 0.2, 0.0), (0.8, 0.3, 1.0), (60, 60, 60)),
+        Box("far", "ordinary", (2.5, -1.0, 0.0), (2.7, 1.0, 0.5), (70, 70, 70)),
+        *far_room(),
+    )
+    level = small_camera(0.6, width=80, height=60)
+    pitched = small_camera(0.6, pitch=np.radians(pitch_deg), roll=np.radians(roll_deg), width=80, height=60)
+    level_labels = column_min(*render(level, boxes), level, 0.42)
+    depth, ground = render(pitched, boxes)
+    labels = column_min(depth, ground, pitched, 0.42)
+    truth = nearest_in_band(depth, ground, pitched, 0.42)
+    seen = np.isfinite(truth)
+    near = seen & (truth < 0.9)  # below the level camera's view: it sees the floor from 1.0 m on
+    assert near.sum() >= 30 and not (level_labels.state[near] == OBSTACLE).all()
+    assert (labels.state[seen] == OBSTACLE).all()  # no measured in-band obstacle is lost
+    right = np.abs(labels.z[seen] - truth[seen]) <= 0.03
+    assert right.mean() >= 0.85  # the rest: nearest-pixel resampling at object edges
+    both = (level_labels.state == OBSTACLE) & (labels.state == OBSTACLE)
+    assert (labels.z[both] <= level_labels.z[both] + 0.03).all()  # never farther than what the level frame saw

@@ -59,10 +59,49 @@ def imu_rotation(pitch: float, roll: float) -> np.ndarray:
     return r_nominal_from_measured.T
 
 
-def rectification_homography(intrinsics: PinholeCamera, pitch: float, roll: float) -> np.ndarray:
-    """H_imu = K R_imu^-1 K^-1 (paper IV-A): measured pixel (u, v, 1) -> nominal level pixel, (3, 3)."""
-    k = intrinsics.matrix
-    return k @ imu_rotation(pitch, roll).T @ np.linalg.inv(k)
+def rectification_homography(
+    intrinsics: PinholeCamera, pitch: float, roll: float, level: PinholeCamera | None = None
+) -> np.ndarray:
+    """H_imu = K_level R_imu^-1 K^-1 (paper IV-A): measured pixel (u, v, 1) -> nominal level pixel, (3, 3).
+
+    ``level``: the level image's intrinsics (default the measured ones, K_level = K; see :func:`level_canvas`).
+    """
+    k_level = (level or intrinsics).matrix
+    return k_level @ imu_rotation(pitch, roll).T @ np.linalg.inv(intrinsics.matrix)
+
+
+MAX_CANVAS_ROWS = 4.0
+"""A level canvas is at most this many times the measured image's height (pitches near 90 deg need more)."""
+
+
+def level_canvas(camera: CalibratedCamera) -> PinholeCamera:
+    """Intrinsics of a level image that every ray of the measured image reaches: same f, c_x and width, rows
+    added above or below (c_y moved) where the measured image's rays leave the level image of the same K.
+
+    A camera pitched down 35 deg with a 62 deg vertical field of view sees 66 deg below the horizon; the level
+    image of its own K keeps 31 deg of them, and with them would go the floor and obstacles just ahead.
+    """
+    k, m = camera.intrinsics, camera.mount
+    if m.is_level:
+        return k
+    h = rectification_homography(k, m.pitch, m.roll)
+    u = np.arange(k.width, dtype=np.float64)
+    v = np.arange(k.height, dtype=np.float64)
+    border = np.concatenate(
+        [
+            np.stack([u, np.full_like(u, -0.5), np.ones_like(u)], 1),
+            np.stack([u, np.full_like(u, k.height - 0.5), np.ones_like(u)], 1),
+            np.stack([np.full_like(v, -0.5), v, np.ones_like(v)], 1),
+            np.stack([np.full_like(v, k.width - 0.5), v, np.ones_like(v)], 1),
+        ]
+    )
+    mapped = border @ h.T
+    ahead = mapped[:, 2] > 0
+    rows = mapped[ahead, 1] / mapped[ahead, 2]
+    extra = (MAX_CANVAS_ROWS - 1.0) * k.height / 2
+    top = math.floor(max(min(rows.min(), 0.0), -extra))
+    bottom = math.ceil(min(max(rows.max(), k.height - 1.0), k.height - 1.0 + extra))
+    return PinholeCamera(width=k.width, height=bottom - top + 1, fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy - top)
 
 
 def backproject(u: np.ndarray, v: np.ndarray, depth: np.ndarray, intrinsics: PinholeCamera) -> np.ndarray:
@@ -116,23 +155,27 @@ def rectify_image(
     *,
     nearest: bool = False,
     replicate_border: bool = False,
+    level: PinholeCamera | None = None,
 ) -> np.ndarray:
-    """Warp an image taken with attitude (pitch, roll) to the nominal level frame (same K and size).
+    """Warp an image taken with attitude (pitch, roll) to the nominal level frame (same K and size, or the
+    intrinsics ``level``, e.g. :func:`level_canvas`).
 
     Pixels that fall outside the measured image are zero, or with ``replicate_border`` copy the nearest
     measured pixel. ``nearest=True`` keeps label values intact.
     """
     intrinsics.check_image(image.shape, "image")
-    h = rectification_homography(intrinsics, pitch, roll)
+    out = level or intrinsics
+    h = rectification_homography(intrinsics, pitch, roll, out)
     flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
     border = cv2.BORDER_REPLICATE if replicate_border else cv2.BORDER_CONSTANT
-    return cv2.warpPerspective(image, h, (intrinsics.width, intrinsics.height), flags=flags, borderMode=border)
+    return cv2.warpPerspective(image, h, (out.width, out.height), flags=flags, borderMode=border)
 
 
 def rectify_depth(
-    depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera
+    depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera, *, all_rays: bool = False
 ) -> tuple[np.ndarray, np.ndarray, CalibratedCamera]:
-    """Depth and ground mask of a pitched/rolled frame, resampled into the nominal level frame.
+    """Depth and ground mask of a pitched/rolled frame, resampled into the nominal level frame (of the same K
+    and size, or with ``all_rays`` on the :func:`level_canvas` that every measured ray reaches).
 
     Each level pixel takes its nearest measured pixel (no blending across depth edges) and that pixel's
     3D point is re-expressed in the level frame, so the returned depth is the level frame's z-depth.
@@ -145,21 +188,14 @@ def rectify_depth(
     Returns:
         (depth_level float32 metres with 0 = no measurement, ground_mask_level bool, levelled camera).
         Level pixels whose ray leaves the measured image have no depth and are marked ground, so that
-        they count neither as obstacle evidence nor as invalid obstacle pixels.
+        they count neither as obstacle evidence nor as invalid obstacle pixels (:func:`measured_rows`
+        counts the others).
     """
     k = camera.intrinsics
     if camera.mount.is_level:
         return depth, ground_mask, camera
-    # Level pixel -> measured pixel is the inverse homography.
-    h_inv = np.linalg.inv(rectification_homography(k, camera.mount.pitch, camera.mount.roll))
-    u, v = pixel_grid(k)
-    src = np.stack([u, v, np.ones_like(u)], axis=-1) @ h_inv.T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        us = np.rint(src[..., 0] / src[..., 2])
-        vs = np.rint(src[..., 1] / src[..., 2])
-    inside = (src[..., 2] > 0) & (us >= 0) & (us < k.width) & (vs >= 0) & (vs < k.height)
-    ui = np.where(inside, us, 0).astype(np.intp)
-    vi = np.where(inside, vs, 0).astype(np.intp)
+    level = level_canvas(camera) if all_rays else k
+    ui, vi, inside = _measured_pixels(camera, level)
     d = np.asarray(depth, dtype=np.float64)[vi, ui]
     d = np.where(inside & np.isfinite(d) & (d > 0), d, np.nan)
     points_measured = backproject(ui, vi, d, k)
@@ -167,4 +203,28 @@ def rectify_depth(
     z_level = points_measured @ r_nominal_from_measured[2]
     depth_level = np.where(np.isfinite(z_level) & (z_level > 0), z_level, 0.0).astype(np.float32)
     mask_level = np.where(inside, np.asarray(ground_mask, dtype=bool)[vi, ui], True)
-    return depth_level, mask_level, camera.levelled()
+    return depth_level, mask_level, CalibratedCamera(level, camera.levelled().mount)
+
+
+def _measured_pixels(camera: CalibratedCamera, level: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every pixel of the level image ``level``: the measured pixel its ray hits (u, v as indices) and
+    whether it hits the measured image at all, each (H_level, W_level)."""
+    k = camera.intrinsics
+    # Level pixel -> measured pixel is the inverse homography.
+    h_inv = np.linalg.inv(rectification_homography(k, camera.mount.pitch, camera.mount.roll, level))
+    u, v = pixel_grid(level)
+    src = np.stack([u, v, np.ones_like(u)], axis=-1) @ h_inv.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        us = np.rint(src[..., 0] / src[..., 2])
+        vs = np.rint(src[..., 1] / src[..., 2])
+    inside = (src[..., 2] > 0) & (us >= 0) & (us < k.width) & (vs >= 0) & (vs < k.height)
+    return np.where(inside, us, 0).astype(np.intp), np.where(inside, vs, 0).astype(np.intp), inside
+
+
+def measured_rows(camera: CalibratedCamera, level: PinholeCamera | None = None) -> np.ndarray:
+    """(W_level,) number of pixels per column of the level image ``level`` (default the same K) that a ray of
+    the measured image reaches: the rows the label rule's coverage fractions count (all rows when level)."""
+    level = level or camera.intrinsics
+    if camera.mount.is_level:
+        return np.full(level.width, level.height, np.int64)
+    return _measured_pixels(camera, level)[2].sum(axis=0)

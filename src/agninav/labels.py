@@ -33,7 +33,7 @@ import numpy as np
 
 from agninav.config import H_MAX_LIMIT_M, CalibratedCamera
 from agninav.errors import InputError
-from agninav.geometry import rectify_depth
+from agninav.geometry import measured_rows, rectify_depth
 
 OBSTACLE, FREE, UNKNOWN = 1, 0, -1
 """Label states: obstacle (v* = 1), confirmed free (v* = 0), unknown (supervision mask m* = 0)."""
@@ -244,9 +244,12 @@ def _labels_from_columns(z, state, blind, camera: CalibratedCamera, h_max: float
 
 
 def _level_frame(depth, ground_mask, camera: CalibratedCamera):
+    """(depth, ground, camera, rows) in the level frame: a pitched or rolled frame resampled onto the level
+    canvas that every measured ray reaches (no measured pixel is lost), with the measured rows per column."""
     if camera.mount.is_level:
-        return depth, ground_mask, camera
-    return rectify_depth(depth_to_metres(depth), ground_mask, camera)
+        return depth, ground_mask, camera, np.full(camera.intrinsics.width, camera.intrinsics.height)
+    depth, ground_mask, level = rectify_depth(depth_to_metres(depth), ground_mask, camera, all_rays=True)
+    return depth, ground_mask, level, measured_rows(camera, level.intrinsics)
 
 
 def column_min(
@@ -285,12 +288,11 @@ def column_min(
     params = LabelParams(r_min=r_min, r_max=r_max, eta_d=eta_d, eta_o=eta_o)
     h_max = check_h_max(h_max)
     _check_frame(depth, ground_mask, camera)
-    depth, ground_mask, camera = _level_frame(depth, ground_mask, camera)
-    k = camera.intrinsics
+    depth, ground_mask, camera, rows = _level_frame(depth, ground_mask, camera)
     z, blind, reach, n_valid, n_inv, _ = _kernel_at(depth, ground_mask, camera, h_max, params.r_min, params.r_max)
     if strict and not n_valid.any():
         raise EmptyDepthError("depth has no valid measurement (all 0, NaN or inf)")
-    state = _classify(z, blind, reach, n_valid, n_inv, k.height, params)
+    state = _classify(z, blind, reach, n_valid, n_inv, rows, params)
     return _labels_from_columns(z, state, blind, camera, h_max)
 
 
@@ -547,7 +549,7 @@ class LabelStore:
         """Summarise one frame (same inputs as :func:`column_min`) for queries at any H_max in (0, 3] m."""
         params = params or LabelParams()
         _check_frame(depth, ground_mask, camera)
-        depth, ground_mask, camera = _level_frame(depth, ground_mask, camera)
+        depth, ground_mask, camera, rows = _level_frame(depth, ground_mask, camera)
         k, z_cam = camera.intrinsics, camera.mount.z_cam
         to_metres = 1.0 / depth_metres_divisor(depth)
         arrays = _breakpoints_kernel(
@@ -558,7 +560,7 @@ class LabelStore:
             z, blind, reach, n_valid, n_inv, _ = _column_min_kernel(
                 depth, to_metres, ground_mask, k.fy, k.cy, z_cam, h_columns, params.r_min, params.r_max
             )
-            observed = _classify(np.full_like(z, np.inf), blind, reach, n_valid, n_inv, k.height, params)
+            observed = _classify(np.full_like(z, np.inf), blind, reach, n_valid, n_inv, rows, params)
             return observed == FREE
 
         lo = np.zeros(k.width)

@@ -66,7 +66,7 @@ def column_min_reference(
     """Same contract as :func:`agninav.labels.column_min`, one column at a time."""
     params = params or LabelParams()
     h_max = check_h_max(h_max)
-    depth, ground_mask, camera = _level_frame(depth, ground_mask, camera)
+    depth, ground_mask, camera, measured = _level_frame(depth, ground_mask, camera)
     d_all = depth_to_metres(depth).astype(np.float64)
     k, z_cam = camera.intrinsics, camera.mount.z_cam
     rows = np.arange(k.height, dtype=np.float64)
@@ -86,7 +86,8 @@ def column_min_reference(
             x[u] = (u - k.cx) * z[u] / k.fx
             r[u] = np.hypot(x[u], z[u])
             continue
-        coverage_ok = valid.mean() >= params.eta_d and (~valid & ~ground).mean() <= params.eta_o
+        n = measured[u]  # the rows a measured ray reaches (all of them in a level frame)
+        coverage_ok = valid.sum() >= params.eta_d * n and (~valid & ~ground).sum() <= params.eta_o * n
         if coverage_ok and np.isfinite(start) and end >= params.r_max:
             state[u], z[u], r[u] = FREE, np.inf, np.inf
         else:
@@ -99,3 +100,34 @@ def column_min_reference(
         blind_depth=blind.astype(np.float32),
         h_max=h_max,
     )
+
+
+def nearest_in_band(
+    depth: np.ndarray,
+    ground_mask: np.ndarray,
+    camera: CalibratedCamera,
+    h_max: float,
+    params: LabelParams | None = None,
+) -> np.ndarray:
+    """(W,) forward depth of the nearest in-band obstacle point per level-frame column, +inf where none is seen.
+
+    No warp: every measured pixel's 3D point in the gravity-aligned base frame (full extrinsics, any pitch and
+    roll) counts where its azimuth puts it, with its height in [0, H_max] and its forward distance in
+    [r_min, r_max]. The oracle of what the labels of a pitched camera must hold.
+    """
+    from agninav.geometry import backproject, optical_to_base_points, pixel_grid
+
+    params = params or LabelParams()
+    k = camera.intrinsics
+    u, v = pixel_grid(k)
+    d = depth_to_metres(depth).astype(np.float64)
+    points = optical_to_base_points(backproject(u, v, np.where(d > 0, d, np.nan), k), camera.mount)
+    forward, left, up = points[..., 0] - camera.mount.x_cam, points[..., 1], points[..., 2]
+    with np.errstate(invalid="ignore"):
+        band = (d > 0) & ~ground_mask & (up >= 0) & (up <= h_max)
+        band &= (forward >= params.r_min) & (forward <= params.r_max)
+        column = np.rint(k.cx - k.fx * left / forward)
+    nearest = np.full(k.width, np.inf)
+    inside = band & (column >= 0) & (column < k.width)
+    np.minimum.at(nearest, column[inside].astype(np.intp), forward[inside])
+    return nearest

@@ -1,9 +1,12 @@
 """Traversability masks without a segmentation network: fit the floor plane and keep the pixels on it.
 
 RANSAC on back-projected depth, constrained by what we know about the robot: the floor lies about
-``z_cam`` below the camera and its normal is close to "up" given the camera's pitch and roll. Pixels
-within ``inlier_m`` of the fitted plane are ground. Generic RANSAC (scikit-learn, Open3D) cannot take
-those two constraints, and the fit is a few lines of numpy, so it is written here.
+``z_cam`` below the camera and its normal is close to "up" given the camera's pitch and roll. The floor is
+the lowest such plane that carries at least ``min_share`` of the valid pixels (a large table top or bed
+above it is a horizontal plane too, and may carry more); the least-squares refinement must still meet both
+constraints, and a frame with no such plane has no fit. Pixels within ``inlier_m`` of the
+fitted plane are ground. Generic RANSAC (scikit-learn, Open3D) cannot take those constraints, and the fit
+is a few lines of numpy, so it is written here.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ def fit_floor(
     inlier_m: float = 0.03,
     iterations: int = 200,
     stride: int = 4,
+    min_share: float = 0.02,
     seed: int = 0,
 ) -> FloorFit:
     """Constrained RANSAC fit of the floor plane to a depth image.
@@ -60,7 +64,12 @@ def fit_floor(
         inlier_m: distance from the plane that counts as on it.
         iterations: RANSAC hypotheses.
         stride: pixel subsampling for the fit.
+        min_share: least share of the valid pixels on the plane for it to count as the floor seen.
         seed: seeds the sampling.
+
+    Returns:
+        The fit, or with ``fitted`` False the calibration's nominal plane: no plane met the constraints
+        with enough support (a frame that shows no floor).
     """
     up, z_cam = nominal_floor(camera)
     u, v = pixel_grid(camera.intrinsics)
@@ -73,30 +82,49 @@ def fit_floor(
         return FloorFit(up, z_cam, 0.0, False)
     rng = np.random.default_rng(seed)
     cos_tol = math.cos(math.radians(angle_tolerance_deg))
-    best, best_count = None, 0
-    for _ in range(iterations):
-        a, b, c = candidates[rng.choice(len(candidates), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        norm = np.linalg.norm(n)
-        if norm < 1e-9:
-            continue
-        n = n / norm
-        n = n if n @ up >= 0 else -n
-        offset = -n @ a
-        if n @ up < cos_tol or abs(offset - z_cam) > height_tolerance_m:
-            continue
-        count = int((np.abs(candidates @ n + offset) < inlier_m).sum())
-        if count > best_count:
-            best, best_count = (n, offset), count
-    if best is None:
-        return FloorFit(up, z_cam, 0.0, False)
-    # Least-squares refinement on the inliers.
-    n, offset = best
+
+    def admissible(n: np.ndarray, offset: float) -> bool:
+        return n @ up >= cos_tol and abs(offset - z_cam) <= height_tolerance_m
+
+    def ransac(points_: np.ndarray) -> tuple[np.ndarray, float, int] | None:
+        best, best_count = None, 0
+        for _ in range(iterations if len(points_) >= 3 else 0):
+            a, b, c = points_[rng.choice(len(points_), 3, replace=False)]
+            n = np.cross(b - a, c - a)
+            norm = np.linalg.norm(n)
+            if norm < 1e-9:
+                continue
+            n = n / norm
+            n = n if n @ up >= 0 else -n
+            offset = float(-n @ a)
+            if not admissible(n, offset):
+                continue
+            count = int((np.abs(points_ @ n + offset) < inlier_m).sum())
+            if count > best_count:
+                best, best_count = (n, offset, count), count
+        return best
+
+    enough = max(3, min_share * len(points))
+    plane = ransac(candidates)
+    if plane is None or plane[2] < enough:
+        return FloorFit(up, z_cam, 0.0 if plane is None else plane[2] / len(points), False)
+    # A large horizontal plane above the floor (a table top, a bed) can carry the most points: the floor is the
+    # lowest plane with enough support, so look below the one found until there is none.
+    while True:
+        n, offset, _ = plane
+        lower = ransac(candidates[candidates @ n + offset < -2 * inlier_m])
+        if lower is None or lower[2] < enough:
+            break
+        plane = lower
+    n, offset, _ = plane
     inliers = candidates[np.abs(candidates @ n + offset) < inlier_m]
+    # Least-squares refinement on the inliers; it must still meet the constraints.
     centre = inliers.mean(axis=0)
-    n = np.linalg.svd(inliers - centre)[2][-1]
-    n = n if n @ up >= 0 else -n
-    return FloorFit(n, float(-n @ centre), len(inliers) / len(points), True)
+    refined = np.linalg.svd(inliers - centre)[2][-1]
+    refined = refined if refined @ up >= 0 else -refined
+    if admissible(refined, float(-refined @ centre)):
+        n, offset = refined, float(-refined @ centre)
+    return FloorFit(n, float(offset), len(inliers) / len(points), True)
 
 
 def floor_mask(depth: np.ndarray, camera: CalibratedCamera, fit: FloorFit, inlier_m: float = 0.03) -> np.ndarray:

@@ -83,10 +83,18 @@ class ImportReport:
     written: int = 0
     skipped: Counter = field(default_factory=Counter)
     """Skipped frames by reason."""
+    without_floor: int = 0
+    """Written frames on which no floor plane met the calibration's height and attitude (``floor_fit: nominal``:
+    their ground mask is the calibration's plane)."""
 
     def summary(self) -> str:
         """One line per outcome."""
         lines = [f"imported {self.written} frames"]
+        if self.without_floor:
+            lines.append(
+                f"{self.without_floor} of them show no floor that fits the calibration: ground mask from its "
+                "nominal plane (floor_fit: nominal)"
+            )
         lines += [f"skipped {n}: {reason}" for reason, n in self.skipped.most_common()]
         return "\n".join(lines)
 
@@ -141,6 +149,7 @@ def _write_all(out, frames: Iterable[tuple[str, object]], report: ImportReport, 
             writer = writer or DatasetWriter(out, name=name, description="imported recording")
             writer.write(item)
             report.written += 1
+            report.without_floor += item.extra.get("floor_fit") == "nominal"
         else:
             report.skipped[str(item)] += 1
             log.info("skipped %s: %s", frame_id, item)

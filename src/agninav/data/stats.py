@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -67,14 +67,17 @@ def hazard_table(dataset: Dataset, scene_id: str, cache: dict) -> list[str] | No
 
 
 def level_frame(frame: Frame):
-    """Depth, mask, segment and camera of the frame in the level frame."""
+    """Depth, mask, segment and camera of the frame in the level frame (on the canvas every measured ray
+    reaches, as the labels: :func:`agninav.geometry.level_canvas`)."""
     if frame.camera.mount.is_level:
         return frame.depth, frame.ground_mask, frame.segment, frame.camera
-    depth, mask, camera = rectify_depth(frame.depth, frame.ground_mask, frame.camera)
+    depth, mask, camera = rectify_depth(frame.depth, frame.ground_mask, frame.camera, all_rays=True)
     segment = frame.segment
     if segment is not None:
         m = frame.camera.mount
-        segment = rectify_image(segment, frame.camera.intrinsics, m.pitch, m.roll, nearest=True)
+        segment = rectify_image(
+            segment, frame.camera.intrinsics, m.pitch, m.roll, nearest=True, level=camera.intrinsics
+        )
     return depth, mask, segment, camera
 
 
@@ -95,12 +98,8 @@ def column_hazards(depth, mask, segment, camera, hazards: list[str] | None, h_ma
 def frame_changes(frame: Frame, hazards: list[str] | None, params: LabelParams) -> tuple[Counter, Counter, int]:
     """(changed columns per cause, obstacle columns at the top H_max per class, number of columns)."""
     depth, mask, segment, camera = level_frame(frame)
-    labels = [
-        column_min(
-            depth, mask, camera, h, r_min=params.r_min, r_max=params.r_max, eta_d=params.eta_d, eta_o=params.eta_o
-        )
-        for h in H_SWEEP
-    ]
+    # From the frame itself: column_min levels it, counting only the rows its rays reach.
+    labels = [column_min(frame.depth, frame.ground_mask, frame.camera, h, **asdict(params)) for h in H_SWEEP]
 
     def cause_of(h_max: float) -> np.ndarray:
         return column_hazards(depth, mask, segment, camera, hazards, h_max, params)
