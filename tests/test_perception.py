@@ -446,3 +446,16 @@ def test_evaluate_perception_runs_on_frames_of_another_resolution_and_says_n_a(t
     assert 0.0 < mae < 5.0
     assert row.count("n/a") == 3  # the sample room has no hazard classes: no FN rate, not 0 %
     assert "of 0 columns" in table and "n/a are predicted right" in table
+
+
+def test_a_dataset_wider_than_the_network_trains_with_labels_grouped_by_azimuth(tmp_path):
+    """`agninav synth` writes 224 px wide frames by default; the built-in preset has 168 scan columns."""
+    config = preset("tiny-geo")
+    writer = DatasetWriter(tmp_path, name="wide")
+    camera = small_camera(0.6, width=224, height=168)
+    writer.write(dataclasses.replace(render_sample_frame(camera, frame_id="f0"), split="train", scene_id="room"))
+    samples = ScanSamples(tmp_path, "train", config, progress=False)
+    item = samples[0]
+    assert item["validity"].shape[-1] == config.columns == 168
+    assert item["image"].shape[-2:] == (config.image_height, config.image_width)
+    assert item["validity"].sum() > 0 and item["supervised"].sum() > 0

@@ -183,10 +183,10 @@ class ScanSamples(torch.utils.data.Dataset):
         for fid in tqdm(ids, desc=f"load {split}", unit="frame", disable=not progress):
             frame = dataset.frame(fid)
             store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera, params)
-            if store.camera.intrinsics.width % config.columns:
+            if store.camera.intrinsics.width < config.columns:  # labels of any wider image group by azimuth
                 raise DatasetError(
-                    f"{root}/frames/{fid}.json: image width {store.camera.intrinsics.width} is not a multiple of "
-                    f"the network's {config.columns} scan columns"
+                    f"{root}/frames/{fid}.json: image width {store.camera.intrinsics.width} is below the "
+                    f"network's {config.columns} scan columns"
                 )
             if label_rule == "centerrow":
                 level_depth = rectify_depth(frame.depth, frame.ground_mask, frame.camera)[0]

@@ -23,6 +23,7 @@ from agninav.atomic import atomic_output
 from agninav.data.format import Dataset
 from agninav.data.stats import column_hazards, hazard_table, level_frame
 from agninav.errors import DatasetError
+from agninav.geometry import rectify_image
 from agninav.labels import LabelParams, LabelStore, ScanLabels
 from agninav.perception.data import group_columns, nearest_in_groups
 from agninav.perception.predict import I2SPredictor, Prediction
@@ -190,7 +191,9 @@ def plot_sweep(
         frame = dataset.frame(fid)
         store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera)
         top, ax = axes[1, col], axes[0, col]
-        ax.imshow(frame.rgb)
+        # The boundaries are level-frame rows: draw them over the frame levelled as the network sees it.
+        m = frame.camera.mount
+        ax.imshow(frame.rgb if m.is_level else rectify_image(frame.rgb, frame.camera.intrinsics, m.pitch, m.roll))
         k = frame.camera.intrinsics
         for h, colour in zip(heights, colours, strict=True):
             pred = predictor.predict(frame.rgb, h, frame.camera)
