@@ -73,6 +73,7 @@ MISTAKES = [
     (["labels", "{data}", "--h-max", "0.4", "--out", "{labels}"], "exists"),
     (["labels", "{data}", "--h-max", "0.4", "--out", "{data}"], "would replace or write into the input"),
     (["labels", "{data}", "--h-max", "0.4", "--out", "{synth}"], "is a folder"),
+    (["labels", "{data}", "--strategy", "center-row", "--h-max", "0.3"], "the center-row baseline has no height"),
     (["train", "--data", "{root}/missing", "--out", "{new}"], "missing"),
     (["train", "--data", "{data}", "--out", "{file}", "--resume"], "is a file"),
     (["train", "--data", "{data}", "--out", "{new}", "--resume"], "nothing to resume"),
@@ -200,3 +201,15 @@ def test_ctrl_c_says_how_far_the_job_got_and_how_to_resume(tmp_path, argv, unit,
     name = "planner train" if argv[0] == "planner" else argv[0]
     assert last.startswith(f"agninav {name}: interrupted; ") and f" {unit} done; resume with: agninav " in last
     assert last.endswith("--resume") and str(out) in last
+
+
+def test_a_job_record_says_which_code_made_the_output(tmp_path):
+    import yaml
+
+    from agninav import __version__
+
+    assert main(["sample", "--out", str(tmp_path / "data"), "--robots", "dmr1"]) == 0
+    record = yaml.safe_load((tmp_path / "data" / "job.yaml").read_text())
+    assert record["command"] == "sample" and record["config"] == {"robots": ["dmr1"], "seed": 0}
+    assert record["agninav_version"] == __version__
+    assert len(record.get("git_commit", "0" * 40).split("+")[0]) == 40  # a checkout records its commit

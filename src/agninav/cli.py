@@ -58,6 +58,8 @@ def _cmd_labels(args: argparse.Namespace) -> int:
     h_max = args.h_max if args.h_max is not None else (embodiment.h_max if embodiment else None)
     if args.strategy == "colmin" and h_max is None:
         raise AgniNavError("give --robot NAME or --h-max METRES for the colmin strategy")
+    if args.strategy == "center-row" and args.h_max is not None:
+        raise AgniNavError("--h-max is a rule of the colmin strategy: the center-row baseline has no height")
     dataset = Dataset(args.dataset)
     params = LabelParams(r_min=args.r_min, r_max=args.r_max, eta_d=args.eta_d, eta_o=args.eta_o)
     job = LabelJob(h_max=h_max, strategy=args.strategy, params=params, scan_height=args.scan_height, strict=args.strict)
@@ -765,7 +767,12 @@ def build_parser() -> argparse.ArgumentParser:
     pt.add_argument("--steps", type=int, default=300_000, help="total environment steps (default 300000)")
     pt.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     pt.add_argument("--n-envs", type=int, default=8, help="parallel environments (default 8)")
-    pt.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view, degrees: 80 or 360 (default 80)")
+    pt.add_argument(
+        "--fov-deg",
+        type=float,
+        default=80.0,
+        help="scan field of view, degrees, 10-360 (default 80; the built-in policies: 80, 90, 360)",
+    )
     pt.add_argument("--eval-every", type=int, default=20_000, help="steps between evaluations (default 20000)")
     pt.add_argument(
         "--keep-every",
@@ -887,7 +894,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (docs/dataset.md)")
     p.add_argument("--out", required=True, metavar="RUN", help="run folder")
-    p.add_argument("--preset", default="tiny-geo", help="network preset: tiny-geo (default), tiny, small")
+    p.add_argument(
+        "--preset",
+        default="tiny-geo",
+        help="network preset: tiny-geo (default: the CPU model), tiny, small (the paper's DINOv2-S), tiny-depth and "
+        "small-depth (the monocular depth baselines)",
+    )
     p.add_argument("--config", metavar="YAML", help="an I2S config file instead of a preset")
     p.add_argument("--epochs", type=int, default=10, help="epochs (default 10)")
     p.add_argument("--batch-size", type=int, default=32, help="batch size per process (default 32)")
@@ -933,7 +945,14 @@ def build_parser() -> argparse.ArgumentParser:
         "picture of the predicted boundary for several H_max.",
     )
     esub = p.add_subparsers(dest="evaluate_command", required=True, metavar="perception", help="what to evaluate")
-    ep = esub.add_parser("perception", help="I2S scan accuracy on a dataset split")
+    ep = esub.add_parser(
+        "perception",
+        help="I2S scan accuracy on a dataset split",
+        description="Scan MAE and p95, FN per hazard class, FP, the H_max conditioning diagnostic and latency of a "
+        "model on a dataset split (frames of any resolution: labels are grouped by azimuth into the scan columns), "
+        "as a markdown table in OUT/perception.md, and OUT/sweep.png: the boundary for several H_max. "
+        "docs/perception.md.",
+    )
     ep.add_argument("--model", required=True, metavar="RUN|ONNX", help="run folder, model.safetensors or .onnx")
     ep.add_argument("--data", required=True, metavar="DIR", help="dataset folder")
     ep.add_argument("--split", default="test", choices=("train", "val", "test"), help="split (default test)")
@@ -969,7 +988,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_overwrite(p, "replace an existing output file")
     p.set_defaults(func=_cmd_export)
 
-    p = sub.add_parser("ros", help="ROS 2: perception on recorded bags", description="ROS 2 tools (docs/ros.md).")
+    p = sub.add_parser(
+        "ros",
+        help="ROS 2: the scan node (camera in, /scan out) and perception on recorded bags",
+        description="ROS 2 tools, no ROS installation needed (docs/ros.md).",
+    )
     ros_sub = p.add_subparsers(dest="ros_command", required=True, metavar="node|bag", help="what to do")
     pb = ros_sub.add_parser(
         "bag",
@@ -1009,7 +1032,7 @@ def build_parser() -> argparse.ArgumentParser:
         "benchmark",
         help="closed-loop trials of perception + planner for DMR1-DMR5 in held-out MuJoCo scenes",
         description="Every robot drives the same held-out routes with every method (docs/benchmark.md): "
-        "success / collision / other with 95 %% bootstrap intervals, perception errors on the frames of the "
+        "success / collision / other with 95 % bootstrap intervals, perception errors on the frames of the "
         "trials, per-stage latency, a trajectory gallery per robot. Trials run in worker processes (or on "
         "Ray); results are appended per trial, --resume continues an interrupted run.",
     )

@@ -3,7 +3,8 @@
 An existing output is refused unless it is the same job resumed or the user asks to replace it:
 
 - a fresh (missing or empty) folder is created and gets a job record, ``job.yaml``: the command that made
-  it and the configuration that defines what it holds, with a hash of that configuration;
+  it and the configuration that defines what it holds, with a hash of that configuration, the package
+  version and (for a git checkout) the commit;
 - ``resume``: the folder must hold a job record of the same command whose configuration equals this one
   (fields that do not change what is produced, such as worker counts, may differ); otherwise the error
   names the differing fields;
@@ -21,6 +22,7 @@ import hashlib
 import json
 import os
 import shutil
+import subprocess
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -51,6 +53,29 @@ def _plain(value):
     if isinstance(value, os.PathLike):
         return os.fspath(value)
     return value
+
+
+def _provenance() -> dict[str, str]:
+    """The package version and, for a git checkout of it, the commit (with ``+dirty`` when it has changes)."""
+    from agninav import __version__
+
+    out = {"agninav_version": __version__}
+    source = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(source), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(source), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return out  # an installed package, or no git: the version says enough
+    out["git_commit"] = commit + ("+dirty" if dirty else "")
+    return out
 
 
 def read_job(folder: str | os.PathLike) -> dict | None:
@@ -140,7 +165,7 @@ def claim_output_dir(
             raise OutputError(f"{option} {out}: exists and holds {made_by}; {hint}give --overwrite to replace it")
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
-    record = {"command": command, "config": _plain(config), "config_hash": config_hash(config)}
+    record = {"command": command, "config": _plain(config), "config_hash": config_hash(config), **_provenance()}
     atomic_write_bytes(out / JOB_RECORD, yaml.safe_dump(record, sort_keys=False).encode())
     return False
 
