@@ -252,3 +252,28 @@ def test_the_floor_fit_prefers_the_floor_to_a_large_bed_top_and_refuses_a_frame_
     depth, hit, _ = ray_cast(cam, (wall,))
     assert not (hit == 0).any()
     assert not fit_floor(np.where(np.isfinite(depth), depth, 0.0).astype(np.float32), cam).fitted
+
+
+def test_a_7_scenes_sequence_imports_with_its_missing_depth_as_missing(tmp_path):
+    """The 7-Scenes layout (frame-NNNNNN.color.png / .depth.png / .pose.txt, 65535 = no depth), a fixture in its
+    real file names; a folder that also holds plain pairs is refused, naming both layouts."""
+    seq = tmp_path / "seq-01"
+    seq.mkdir()
+    frames = recording(3)
+    for i, (rgb, depth, _) in enumerate(frames):
+        millimetres = depth_to_millimetres(depth)
+        millimetres[0, :] = 65535  # how 7-Scenes marks missing depth
+        cv2.imwrite(str(seq / f"frame-{i:06d}.color.png"), rgb)
+        cv2.imwrite(str(seq / f"frame-{i:06d}.depth.png"), millimetres)
+        np.savetxt(seq / f"frame-{i:06d}.pose.txt", np.eye(4))
+    cv2.imwrite(str(seq / "frame-000003.color.png"), frames[0][0])  # its depth is missing
+    write_calibration(tmp_path / "calib.yaml")
+    report = import_folder(seq, tmp_path / "out", tmp_path / "calib.yaml", progress=False)
+    assert report.written == 3 and report.skipped == {"no depth image": 1}
+    loaded = Dataset(tmp_path / "out").frame("frame-000001")
+    assert (loaded.depth[0] == 0).all()
+    np.testing.assert_allclose(loaded.depth[1:], frames[1][1][1:], atol=6e-4)
+    (seq / "rgb").mkdir()
+    (seq / "depth").mkdir()
+    with pytest.raises(DatasetError, match=r"mixes the layouts \['plain pairs.*7-Scenes"):
+        import_folder(seq, tmp_path / "out2", tmp_path / "calib.yaml", progress=False)

@@ -187,7 +187,30 @@ def folder_pairs(src: Path, sync_tolerance_s: float) -> Iterator[tuple[str, Path
 
     TUM style: ``rgb.txt`` and ``depth.txt`` list timestamped files, paired by the nearest timestamp.
     Plain pairs: ``rgb/<name>.png|jpg`` and ``depth/<name>.png`` with the same names.
+    7-Scenes: ``frame-NNNNNN.color.png`` and ``frame-NNNNNN.depth.png`` side by side (a ``seq-XX`` folder).
+
+    Raises:
+        DatasetError: a folder of none of these layouts, or of more than one (which pairs were meant?).
     """
+    tum = (src / "rgb.txt").is_file() and (src / "depth.txt").is_file()
+    layouts = [
+        name
+        for name, present in (
+            ("TUM (rgb.txt, depth.txt)", tum),
+            # TUM keeps its listed images in rgb/ and depth/: those folders are plain pairs only without lists.
+            ("plain pairs (rgb/, depth/)", not tum and (src / "rgb").is_dir() and (src / "depth").is_dir()),
+            ("7-Scenes (frame-*.color.png)", any(src.glob("frame-*.color.png"))),
+        )
+        if present
+    ]
+    if len(layouts) > 1:
+        raise DatasetError(f"{src}: mixes the layouts {layouts}; import each from a folder of its own")
+    if layouts and layouts[0].startswith("7-Scenes"):
+        for colour in sorted(src.glob("frame-*.color.png")):
+            frame_id = colour.name.removesuffix(".color.png")
+            depth = src / f"{frame_id}.depth.png"
+            yield frame_id, colour, depth if depth.is_file() else None, "" if depth.is_file() else "no depth image"
+        return
     if (src / "rgb.txt").is_file() and (src / "depth.txt").is_file():
         depths = _read_list(src / "depth.txt")
         stamps = [t for t, _ in depths]
@@ -205,7 +228,10 @@ def folder_pairs(src: Path, sync_tolerance_s: float) -> Iterator[tuple[str, Path
             depth = depth_files.get(colour.stem)
             yield colour.stem, colour, depth, "" if depth else "no depth image with the same name"
         return
-    raise DatasetError(f"{src}: neither a TUM-style folder (rgb.txt, depth.txt) nor plain pairs (rgb/, depth/)")
+    raise DatasetError(
+        f"{src}: neither a TUM-style folder (rgb.txt, depth.txt), plain pairs (rgb/, depth/) nor 7-Scenes "
+        "(frame-NNNNNN.color.png, frame-NNNNNN.depth.png)"
+    )
 
 
 def import_folder(
