@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed-stamp
 # Re-install only when the package metadata changes (idempotent).
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[sim,ros,planner,perception,ray,dev]'
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[sim,ros,planner,perception,ray,nyu,dev]'
 	@touch $@
 
 system-deps:

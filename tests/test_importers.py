@@ -277,3 +277,47 @@ def test_a_7_scenes_sequence_imports_with_its_missing_depth_as_missing(tmp_path)
     (seq / "depth").mkdir()
     with pytest.raises(DatasetError, match=r"mixes the layouts \['plain pairs.*7-Scenes"):
         import_folder(seq, tmp_path / "out2", tmp_path / "calib.yaml", progress=False)
+
+
+def _write_nyu_mat(path, frames, scenes, raw=True):
+    """A labelled-set file in NYU Depth V2's real layout, as MATLAB v7.3 writes it (HDF5, column-major): images
+    (N, 3, W, H) uint8, rawDepths / depths (N, W, H) metres, scenes a 1 x N cell of char arrays."""
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(path, "w") as f:
+        f["images"] = np.stack([rgb.transpose(2, 1, 0) for rgb, _, _ in frames])
+        f["rawDepths" if raw else "depths"] = np.stack([depth.T for _, depth, _ in frames]).astype(np.float32)
+        refs = f.create_dataset("scenes", (1, len(frames)), dtype=h5py.ref_dtype)
+        for i, name in enumerate(scenes):
+            refs[0, i] = f.create_dataset(f"#refs#/s{i}", data=np.array([[ord(c)] for c in name], np.uint16)).ref
+
+
+def test_nyu_labelled_set_imports_colour_raw_depth_and_scenes(tmp_path, capsys):
+    from agninav.cli import main
+
+    frames = recording(2)
+    _write_nyu_mat(tmp_path / "nyu_depth_v2_labeled.mat", frames, ["kitchen_0028", "office_0003"])
+    write_calibration(tmp_path / "calib.yaml")
+    argv = ["import", "nyu", str(tmp_path / "nyu_depth_v2_labeled.mat"), "--calibration", str(tmp_path / "calib.yaml")]
+    assert main([*argv, "--out", str(tmp_path / "out"), "-q"]) == 0
+    assert "imported 2 frames" in capsys.readouterr().out
+    dataset = Dataset(tmp_path / "out")
+    loaded = dataset.frame("nyu_0001")
+    np.testing.assert_array_equal(loaded.rgb, frames[1][0])
+    np.testing.assert_allclose(loaded.depth, frames[1][1], atol=6e-4)
+    assert loaded.scene_id == "office_0003" and loaded.extra["depth"] == "rawDepths"
+    (tmp_path / "bad.mat").write_bytes(b"MATLAB 5.0 MAT-file, not HDF5")
+    assert (
+        main(
+            [
+                "import",
+                "nyu",
+                str(tmp_path / "bad.mat"),
+                "--calibration",
+                str(tmp_path / "calib.yaml"),
+                "--out",
+                str(tmp_path / "out2"),
+            ]
+        )
+        == 2
+    )
+    assert "not a MATLAB v7.3 (HDF5) file" in capsys.readouterr().err and not (tmp_path / "out2").exists()

@@ -155,7 +155,7 @@ def _cmd_synth_stats(args: argparse.Namespace) -> int:
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
-    from agninav.data.importers import import_bag, import_folder
+    from agninav.data.importers import import_bag, import_folder, import_nyu
 
     common = {
         "scene_id": args.scene_id,
@@ -164,7 +164,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
         "progress": not args.quiet,
     }
     job = {k: v for k, v in vars(args).items() if k not in ("func", "out", "overwrite", "quiet", "verbose")}
-    if args.source_kind == "folder":
+    if args.source_kind in ("folder", "nyu"):
         from agninav.config import load_yaml
         from agninav.data.importers import RecordingCalibration
 
@@ -172,7 +172,10 @@ def _cmd_import(args: argparse.Namespace) -> int:
             raise AgniNavError(f"{args.source}: no such recording")
         load_yaml(RecordingCalibration, args.calibration)  # a bad calibration is reported before --out is made
         with output_dir(args.out, "import", job, overwrite=args.overwrite, inputs=[args.source], resumable=False):
-            report = import_folder(args.source, args.out, args.calibration, **common)
+            if args.source_kind == "folder":
+                report = import_folder(args.source, args.out, args.calibration, **common)
+            else:
+                report = import_nyu(args.source, args.out, args.calibration, split=args.split, progress=not args.quiet)
         print(report.summary())
         return 0
     from agninav.config import CameraMount, load_robot
@@ -709,7 +712,7 @@ def build_parser() -> argparse.ArgumentParser:
         "undistorted, with a traversability mask from a floor-plane fit constrained by the camera height and "
         "attitude. Depth must be registered to the colour camera. Skipped frames are reported with the reason.",
     )
-    kinds = p.add_subparsers(dest="source_kind", required=True, metavar="folder|bag", help="the kind of recording")
+    kinds = p.add_subparsers(dest="source_kind", required=True, metavar="folder|nyu|bag", help="the kind of recording")
     pf = kinds.add_parser(
         "folder",
         help="a TUM-style folder (rgb.txt, depth.txt) or plain pairs (rgb/, depth/)",
@@ -718,6 +721,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pf.add_argument("source", help="recording folder")
     pf.add_argument("--calibration", required=True, metavar="YAML", help="calibration file (docs/import.md)")
+    pn = kinds.add_parser(
+        "nyu",
+        help="NYU Depth V2's labelled set (nyu_depth_v2_labeled.mat)",
+        description="Import NYU Depth V2's labelled set (one MATLAB v7.3 file, read with h5py): colour, the raw "
+        "depth (rawDepths; else the in-painted depths), each frame's scene; the calibration YAML gives NYU's "
+        "intrinsics and the camera's height and attitude (docs/import.md).",
+    )
+    pn.add_argument("source", help="the .mat file")
+    pn.add_argument("--calibration", required=True, metavar="YAML", help="calibration file (docs/import.md)")
     pb = kinds.add_parser(
         "bag",
         help="a rosbag2 (MCAP or sqlite3) with Image/CompressedImage, CameraInfo, Imu",
@@ -735,7 +747,7 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--x-cam", type=float, default=0.0, metavar="M", help="camera forward offset, m (default 0)")
     pb.add_argument("--pitch", type=float, default=0.0, metavar="RAD", help="nominal camera pitch, rad (default 0)")
     pb.add_argument("--roll", type=float, default=0.0, metavar="RAD", help="nominal camera roll, rad (default 0)")
-    for q in (pf, pb):
+    for q in (pf, pn, pb):
         q.add_argument("--out", required=True, metavar="DIR", help="dataset folder to write")
         _add_overwrite(q)
         q.add_argument("--scene-id", default="", help="scene id of every frame (default: the recording's name)")

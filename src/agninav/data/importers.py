@@ -287,6 +287,80 @@ def import_folder(
 
 
 # ---------------------------------------------------------------------------------------------------------
+# NYU Depth V2, labelled set (one MATLAB v7.3 file, i.e. HDF5)
+
+
+def _matlab_string(f, ref) -> str:
+    return "".join(chr(c) for c in np.asarray(f[ref]).ravel())
+
+
+def import_nyu(
+    mat: str | os.PathLike,
+    out: str | os.PathLike,
+    calibration: str | os.PathLike,
+    *,
+    split: str = "train",
+    progress: bool = True,
+) -> ImportReport:
+    """Import NYU Depth V2's labelled set (``nyu_depth_v2_labeled.mat``) with a calibration YAML.
+
+    Colour from ``images``; depth from ``rawDepths`` (the sensor's, 0 = missing) where the file has it, else
+    ``depths`` (in-painted: every pixel filled, so "no measurement" never appears); both are registered to
+    the colour camera. Each frame's scene id is its entry of ``scenes`` (e.g. ``kitchen_0028``), so that the
+    splits can be made per scene. MATLAB stores arrays column-major: h5py sees images as (N, 3, W, H).
+
+    Raises:
+        DatasetError: a file that is not such an HDF5 file, or lacks ``images`` / ``depths``.
+    """
+    try:
+        import h5py
+    except ImportError:
+        raise DatasetError("import nyu needs h5py: pip install 'agninav[nyu]'") from None
+    mat = Path(mat)
+    calib = load_yaml(RecordingCalibration, calibration)
+    camera = CalibratedCamera(calib.intrinsics, calib.mount)
+    try:
+        f = h5py.File(mat, "r")
+    except OSError as exc:
+        raise DatasetError(f"{mat}: not a MATLAB v7.3 (HDF5) file ({exc})") from None
+    with f:
+        key = "rawDepths" if "rawDepths" in f else "depths"
+        missing = [k for k in ("images", key) if k not in f]
+        if missing:
+            raise DatasetError(f"{mat}: no {missing} dataset; it has {sorted(f.keys())}")
+        images, depths = f["images"], f[key]
+        scenes = f.get("scenes")
+
+        def frames():
+            for i in range(images.shape[0]):
+                frame_id = f"nyu_{i:04d}"
+                rgb = np.ascontiguousarray(np.asarray(images[i]).transpose(2, 1, 0))
+                depth = np.asarray(depths[i], dtype=np.float32).T
+                scene_id = _matlab_string(f, scenes[0][i]) if scenes is not None else mat.stem
+                try:
+                    yield (
+                        frame_id,
+                        _frame(
+                            rgb,
+                            raw_depth_to_metres(depth, 1.0, max_depth_m=calib.max_depth_m),
+                            camera,
+                            calib.distortion,
+                            frame_id,
+                            scene_id,
+                            split,
+                            f"nyu:{mat.name}",
+                            {"index": i, "depth": key},
+                        ),
+                    )
+                except UnusableMessage as exc:
+                    yield frame_id, str(exc)
+
+        report = ImportReport()
+        _write_all(out, frames(), report, mat.stem, progress)
+    return report
+
+
+# ---------------------------------------------------------------------------------------------------------
 # Bags
 
 COLOUR_ENCODINGS = {
