@@ -19,7 +19,10 @@ import yaml
 
 from agninav import __version__
 from agninav.errors import AgniNavError
-from agninav.output import check_output_path, claim_output_dir, output_dir
+from agninav.output import check_output_path, claim_output_dir, job_options, output_dir
+
+CLI_ONLY = ("func", "quiet", "verbose")
+"""Parsed arguments that do not change what a command produces (left out of its job record)."""
 
 
 def _cmd_robots(args: argparse.Namespace) -> int:
@@ -163,13 +166,12 @@ def _cmd_import(args: argparse.Namespace) -> int:
         "sync_tolerance_s": args.sync_tolerance,
         "progress": not args.quiet,
     }
-    job = {k: v for k, v in vars(args).items() if k not in ("func", "out", "overwrite", "quiet", "verbose")}
+    job = job_options(args, CLI_ONLY)
     if args.source_kind in ("folder", "nyu"):
         from agninav.config import load_yaml
         from agninav.data.importers import RecordingCalibration
 
-        if not Path(args.source).exists():
-            raise AgniNavError(f"{args.source}: no such recording")
+        _require_recording(args.source)
         load_yaml(RecordingCalibration, args.calibration)  # a bad calibration is reported before --out is made
         with output_dir(args.out, "import", job, overwrite=args.overwrite, inputs=[args.source], resumable=False):
             if args.source_kind == "folder":
@@ -186,8 +188,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
         mount = CameraMount(z_cam=args.z_cam, x_cam=args.x_cam, pitch=args.pitch, roll=args.roll)
     else:
         raise AgniNavError("give --robot NAME|FILE or --z-cam METRES for the camera mounting")
-    if not Path(args.source).exists():
-        raise AgniNavError(f"{args.source}: no such recording")
+    _require_recording(args.source)
     with output_dir(args.out, "import", job, overwrite=args.overwrite, inputs=[args.source], resumable=False):
         report = import_bag(
             args.source,
@@ -201,6 +202,11 @@ def _cmd_import(args: argparse.Namespace) -> int:
         )
     print(report.summary())
     return 0
+
+
+def _require_recording(source: str) -> None:
+    if not Path(source).exists():
+        raise AgniNavError(f"{source}: no such recording")
 
 
 def _cmd_planner(args: argparse.Namespace) -> int:
@@ -282,7 +288,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     if args.dwa or not planners:
         planners["DWA"] = dwa_actions(config)
     out = Path(args.out)
-    job = {k: v for k, v in vars(args).items() if k not in ("func", "out", "overwrite", "verbose")}
+    job = job_options(args, CLI_ONLY)
     claim_output_dir(out, "planner evaluate", job, overwrite=args.overwrite, inputs=policies, resumable=False)
     subgoal = SubgoalConfig() if args.subgoal else None
     summary = [
@@ -357,7 +363,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     predictor = I2SPredictor.load(args.model, rule=args.rule)
     Dataset(args.data)  # a bad dataset is reported before --out is made
     out = Path(args.out)
-    job = {k: v for k, v in vars(args).items() if k not in ("func", "out", "overwrite", "quiet", "verbose")}
+    job = job_options(args, CLI_ONLY)
     claim_output_dir(
         out, "evaluate perception", job, overwrite=args.overwrite, inputs=[args.data, args.model], resumable=False
     )
@@ -488,12 +494,13 @@ def _cmd_ros_node(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_benchmark(args: argparse.Namespace) -> int:
-    from agninav.evaluate.benchmark import DEFAULT_METHODS, QUICK_METHODS, BenchmarkConfig, run_benchmark
+def _benchmark_config(args: argparse.Namespace):
+    """The :class:`~agninav.evaluate.benchmark.BenchmarkConfig` of ``agninav benchmark``'s options."""
+    from agninav.evaluate.benchmark import DEFAULT_METHODS, QUICK_METHODS, BenchmarkConfig
 
     models = _key_values(args.model, "--model", "i2s-single-height=runs/i2s-single")
     methods = args.methods.split(",") if args.methods else QUICK_METHODS if args.quick else DEFAULT_METHODS
-    config = BenchmarkConfig(
+    return BenchmarkConfig(
         out=args.out,
         robots=tuple(args.robots.split(",")),
         methods=tuple(methods),
@@ -509,7 +516,12 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         resume=args.resume,
         overwrite=args.overwrite,
     )
-    tables = run_benchmark(config)
+
+
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from agninav.evaluate.benchmark import run_benchmark
+
+    tables = run_benchmark(_benchmark_config(args))
     print(tables.read_text())
     print(f"tables: {tables}; results: {tables.parent / 'results.jsonl'}; galleries: {tables.parent}/gallery_*.png")
     return 0
@@ -1167,12 +1179,10 @@ def _progress_after_interrupt(args: argparse.Namespace, argv: list[str] | None) 
     elif args.command == "benchmark":
         from agninav.config import load_robot
         from agninav.evaluate.benchmark import read_results
-        from agninav.evaluate.motion import gait_of
 
-        methods = len(args.methods.split(",")) if args.methods else None
+        config = _benchmark_config(args)
         done, unit = len(read_results(out / "results.jsonl")), "trials"
-        if methods and not args.quick:
-            total = methods * sum(args.trials or (20 if gait_of(load_robot(r)) else 40) for r in args.robots.split(","))
+        total = len(config.methods) * sum(config.trials_for(load_robot(r)) for r in config.robots)
     if done is None:
         return "nothing to resume: run the command again"
     of = f" of {total}" if total is not None else ""

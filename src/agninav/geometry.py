@@ -188,22 +188,36 @@ def rectify_depth(
     Returns:
         (depth_level float32 metres with 0 = no measurement, ground_mask_level bool, levelled camera).
         Level pixels whose ray leaves the measured image have no depth and are marked ground, so that
-        they count neither as obstacle evidence nor as invalid obstacle pixels (:func:`measured_rows`
-        counts the others).
+        they count neither as obstacle evidence nor as invalid obstacle pixels
+        (:func:`rectify_depth_all_rays` also counts the others).
     """
-    k = camera.intrinsics
     if camera.mount.is_level:
         return depth, ground_mask, camera
-    level = level_canvas(camera) if all_rays else k
+    return _rectify(depth, ground_mask, camera, level_canvas(camera) if all_rays else camera.intrinsics)[:3]
+
+
+def rectify_depth_all_rays(
+    depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera
+) -> tuple[np.ndarray, np.ndarray, CalibratedCamera, np.ndarray]:
+    """:func:`rectify_depth` with ``all_rays``, and per column of the level canvas the number of pixels a measured
+    ray reaches, (W,) int: the rows the label rule's coverage fractions count (all of them for a level frame)."""
+    if camera.mount.is_level:
+        k = camera.intrinsics
+        return depth, ground_mask, camera, np.full(k.width, k.height, np.int64)
+    return _rectify(depth, ground_mask, camera, level_canvas(camera))
+
+
+def _rectify(depth, ground_mask, camera: CalibratedCamera, level: PinholeCamera):
+    """Depth, mask, camera and measured rows per column of a tilted frame resampled onto the level image ``level``."""
     ui, vi, inside = _measured_pixels(camera, level)
     d = np.asarray(depth, dtype=np.float64)[vi, ui]
     d = np.where(inside & np.isfinite(d) & (d > 0), d, np.nan)
-    points_measured = backproject(ui, vi, d, k)
+    points_measured = backproject(ui, vi, d, camera.intrinsics)
     r_nominal_from_measured = imu_rotation(camera.mount.pitch, camera.mount.roll).T
     z_level = points_measured @ r_nominal_from_measured[2]
     depth_level = np.where(np.isfinite(z_level) & (z_level > 0), z_level, 0.0).astype(np.float32)
     mask_level = np.where(inside, np.asarray(ground_mask, dtype=bool)[vi, ui], True)
-    return depth_level, mask_level, CalibratedCamera(level, camera.levelled().mount)
+    return depth_level, mask_level, CalibratedCamera(level, camera.levelled().mount), inside.sum(axis=0)
 
 
 def _measured_pixels(camera: CalibratedCamera, level: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -219,12 +233,3 @@ def _measured_pixels(camera: CalibratedCamera, level: PinholeCamera) -> tuple[np
         vs = np.rint(src[..., 1] / src[..., 2])
     inside = (src[..., 2] > 0) & (us >= 0) & (us < k.width) & (vs >= 0) & (vs < k.height)
     return np.where(inside, us, 0).astype(np.intp), np.where(inside, vs, 0).astype(np.intp), inside
-
-
-def measured_rows(camera: CalibratedCamera, level: PinholeCamera | None = None) -> np.ndarray:
-    """(W_level,) number of pixels per column of the level image ``level`` (default the same K) that a ray of
-    the measured image reaches: the rows the label rule's coverage fractions count (all rows when level)."""
-    level = level or camera.intrinsics
-    if camera.mount.is_level:
-        return np.full(level.width, level.height, np.int64)
-    return _measured_pixels(camera, level)[2].sum(axis=0)

@@ -33,7 +33,7 @@ import numpy as np
 
 from agninav.config import H_MAX_LIMIT_M, CalibratedCamera
 from agninav.errors import InputError
-from agninav.geometry import measured_rows, rectify_depth
+from agninav.geometry import rectify_depth_all_rays
 
 OBSTACLE, FREE, UNKNOWN = 1, 0, -1
 """Label states: obstacle (v* = 1), confirmed free (v* = 0), unknown (supervision mask m* = 0)."""
@@ -246,10 +246,9 @@ def _labels_from_columns(z, state, blind, camera: CalibratedCamera, h_max: float
 def _level_frame(depth, ground_mask, camera: CalibratedCamera):
     """(depth, ground, camera, rows) in the level frame: a pitched or rolled frame resampled onto the level
     canvas that every measured ray reaches (no measured pixel is lost), with the measured rows per column."""
-    if camera.mount.is_level:
-        return depth, ground_mask, camera, np.full(camera.intrinsics.width, camera.intrinsics.height)
-    depth, ground_mask, level = rectify_depth(depth_to_metres(depth), ground_mask, camera, all_rays=True)
-    return depth, ground_mask, level, measured_rows(camera, level.intrinsics)
+    if not camera.mount.is_level:  # resampled in metres; a level frame keeps its dtype (the kernel reads uint16 mm)
+        depth = depth_to_metres(depth)
+    return rectify_depth_all_rays(depth, ground_mask, camera)
 
 
 def column_min(

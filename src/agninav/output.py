@@ -25,6 +25,7 @@ import shutil
 import subprocess
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
 import yaml
@@ -37,6 +38,17 @@ JOB_RECORD = "job.yaml"
 
 class OutputError(AgniNavError):
     """An output path that cannot be used as asked (exists, is an input, is not writable, nothing to resume)."""
+
+
+OUTPUT_CONTROLS = ("out", "resume", "overwrite")
+"""Options that say where a job writes and how, not what it produces: never part of its job record."""
+
+
+def job_options(options, drop: Iterable[str] = ()) -> dict:
+    """The options of a job (a config dataclass or the parsed ``argparse.Namespace`` of a command) for its job
+    record: all but :data:`OUTPUT_CONTROLS` and ``drop``."""
+    fields = asdict(options) if is_dataclass(options) else vars(options)
+    return {k: v for k, v in fields.items() if k not in (*OUTPUT_CONTROLS, *drop)}
 
 
 def config_hash(config: Mapping) -> str:

@@ -4,9 +4,9 @@ RANSAC on back-projected depth, constrained by what we know about the robot: the
 ``z_cam`` below the camera and its normal is close to "up" given the camera's pitch and roll. The floor is
 the lowest such plane that carries at least ``min_share`` of the valid pixels (a large table top or bed
 above it is a horizontal plane too, and may carry more); the least-squares refinement must still meet both
-constraints, and a frame with no such plane has no fit. Pixels within ``inlier_m`` of the
-fitted plane are ground. Generic RANSAC (scikit-learn, Open3D) cannot take those constraints, and the fit
-is a few lines of numpy, so it is written here.
+constraints, and a frame with no such plane has no fit. Pixels within ``inlier_m`` of the fitted plane are
+ground. Generic RANSAC (scikit-learn, Open3D) cannot take those constraints, and the fit is a few lines of
+numpy, so it is written here.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def fit_floor(
         return n @ up >= cos_tol and abs(offset - z_cam) <= height_tolerance_m
 
     def ransac(points_: np.ndarray) -> tuple[np.ndarray, float, int] | None:
-        best, best_count = None, 0
+        best = None
         for _ in range(iterations if len(points_) >= 3 else 0):
             a, b, c = points_[rng.choice(len(points_), 3, replace=False)]
             n = np.cross(b - a, c - a)
@@ -100,8 +100,8 @@ def fit_floor(
             if not admissible(n, offset):
                 continue
             count = int((np.abs(points_ @ n + offset) < inlier_m).sum())
-            if count > best_count:
-                best, best_count = (n, offset, count), count
+            if count > (best[2] if best else 0):
+                best = (n, offset, count)
         return best
 
     enough = max(3, min_share * len(points))

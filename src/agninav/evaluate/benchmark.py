@@ -46,7 +46,7 @@ from agninav.evaluate.closed_loop import (
 from agninav.evaluate.motion import gait_of
 from agninav.evaluate.routes import Route, held_out_scene, trial_routes
 from agninav.evaluate.stats import bootstrap_interval
-from agninav.output import claim_output_dir
+from agninav.output import claim_output_dir, job_options
 from agninav.perception.evaluate import HAZARDS
 
 if TYPE_CHECKING:
@@ -433,7 +433,7 @@ def run_benchmark(config: BenchmarkConfig, *, progress: bool = True) -> Path:
         location = Path(_model_location(config.model_for(method)))
         if METHODS[method].scan == "network" and not location.exists():
             raise ConfigError(f"method {method}: model {config.model_for(method)!r}: no such run folder or file")
-    job = {k: v for k, v in asdict(config).items() if k not in ("out", "resume", "overwrite")}
+    job = job_options(config)
     claim_output_dir(
         out, "benchmark", job, resume=config.resume, overwrite=config.overwrite, volatile=("workers", "backend")
     )

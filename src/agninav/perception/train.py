@@ -38,7 +38,7 @@ from tqdm import tqdm
 from agninav.atomic import atomic_write_bytes
 from agninav.config import from_dict, load_yaml
 from agninav.errors import ConfigError
-from agninav.output import claim_output_dir
+from agninav.output import claim_output_dir, job_options
 from agninav.perception.checkpoint import load_model_state, model_files, save_model
 from agninav.perception.config import I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
@@ -217,7 +217,7 @@ def train(args: TrainArgs) -> Path:
         if device.type == "cuda":
             device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
     run = Path(args.out)
-    job = {k: v for k, v in asdict(args).items() if k not in ("out", "resume", "overwrite")}
+    job = job_options(args)
     claim = partial(
         claim_output_dir,
         run,

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from agninav.atomic import atomic_output, atomic_write_bytes
 from agninav.errors import ConfigError
-from agninav.output import claim_output_dir
+from agninav.output import claim_output_dir, job_options
 from agninav.planner.dclp import SB3BatchedEnv, load_sac, make_sac
 from agninav.planner.env import BatchedNavEnv, EnvConfig
 from agninav.planner.evaluate import fixed_episodes, run, sac_actions
@@ -202,7 +202,7 @@ def train(args: TrainArgs) -> Path:
     )
     standard = replace(deployed, low_lying=False, doorway_share=0.0, table_share=0.0)
     curriculum = Curriculum(standard_first=args.standard_first)
-    job = {k: v for k, v in asdict(args).items() if k not in ("out", "resume", "overwrite")}
+    job = job_options(args)
     # steps only says where to stop: a resumed run may go further than it first meant to
     claim_output_dir(
         run_dir, "planner train", job, resume=args.resume, overwrite=args.overwrite, volatile=("steps", "keep_every")

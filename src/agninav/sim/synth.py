@@ -17,7 +17,7 @@ import multiprocessing as mp
 import os
 import signal
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ from agninav.atomic import remove_stale_temporaries
 from agninav.config import CalibratedCamera, CameraMount, Embodiment, PinholeCamera
 from agninav.data.format import DatasetWriter, Frame
 from agninav.errors import ConfigError
-from agninav.output import claim_output_dir
+from agninav.output import claim_output_dir, job_options
 from agninav.sim.collision import CollisionWorld, Pose2D
 from agninav.sim.generate import LAYOUTS, generate_scene
 from agninav.sim.scene import Scene
@@ -201,7 +201,7 @@ def synthesize(
     """Generate the dataset of ``config`` into a new folder, or finish an interrupted one (``resume``: its
     job record must hold this configuration; :mod:`agninav.output`); returns counts of frames written and
     skipped (already there)."""
-    job = {k: v for k, v in asdict(config).items() if k not in ("out", "workers")}
+    job = job_options(config, drop=("workers",))
     claim_output_dir(config.out, "synth", job, resume=resume, overwrite=overwrite)
     writer = DatasetWriter(config.out, name=Path(config.out).name, description=f"agninav synth, seed {config.seed}")
     remove_stale_temporaries(config.out)  # before any worker starts writing
