@@ -160,12 +160,7 @@ def _cmd_synth_stats(args: argparse.Namespace) -> int:
 def _cmd_import(args: argparse.Namespace) -> int:
     from agninav.data.importers import import_bag, import_folder, import_nyu
 
-    common = {
-        "scene_id": args.scene_id,
-        "split": args.split,
-        "sync_tolerance_s": args.sync_tolerance,
-        "progress": not args.quiet,
-    }
+    common = {"scene_id": args.scene_id, "split": args.split, "progress": not args.quiet}
     job = job_options(args, CLI_ONLY)
     if args.source_kind in ("folder", "nyu"):
         from agninav.config import load_yaml
@@ -175,9 +170,11 @@ def _cmd_import(args: argparse.Namespace) -> int:
         load_yaml(RecordingCalibration, args.calibration)  # a bad calibration is reported before --out is made
         with output_dir(args.out, "import", job, overwrite=args.overwrite, inputs=[args.source], resumable=False):
             if args.source_kind == "folder":
-                report = import_folder(args.source, args.out, args.calibration, **common)
+                report = import_folder(
+                    args.source, args.out, args.calibration, sync_tolerance_s=args.sync_tolerance, **common
+                )
             else:
-                report = import_nyu(args.source, args.out, args.calibration, split=args.split, progress=not args.quiet)
+                report = import_nyu(args.source, args.out, args.calibration, **common)
         print(report.summary())
         return 0
     from agninav.config import CameraMount, load_robot
@@ -198,6 +195,7 @@ def _cmd_import(args: argparse.Namespace) -> int:
             info_topic=args.info_topic,
             imu_topic=args.imu_topic,
             mount=mount,
+            sync_tolerance_s=args.sync_tolerance,
             **common,
         )
     print(report.summary())
@@ -764,6 +762,8 @@ def build_parser() -> argparse.ArgumentParser:
         _add_overwrite(q)
         q.add_argument("--scene-id", default="", help="scene id of every frame (default: the recording's name)")
         q.add_argument("--split", default="train", choices=("train", "val", "test"), help="split (default train)")
+        q.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    for q in (pf, pb):  # NYU's labelled frames are paired already
         q.add_argument(
             "--sync-tolerance",
             type=float,
@@ -771,7 +771,6 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="S",
             help="largest colour-depth time difference, s (default 0.02)",
         )
-        q.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_import)
 
     p = sub.add_parser(

@@ -299,6 +299,7 @@ def import_nyu(
     out: str | os.PathLike,
     calibration: str | os.PathLike,
     *,
+    scene_id: str = "",
     split: str = "train",
     progress: bool = True,
 ) -> ImportReport:
@@ -307,7 +308,8 @@ def import_nyu(
     Colour from ``images``; depth from ``rawDepths`` (the sensor's, 0 = missing) where the file has it, else
     ``depths`` (in-painted: every pixel filled, so "no measurement" never appears); both are registered to
     the colour camera. Each frame's scene id is its entry of ``scenes`` (e.g. ``kitchen_0028``), so that the
-    splits can be made per scene. MATLAB stores arrays column-major: h5py sees images as (N, 3, W, H).
+    splits can be made per scene, unless ``scene_id`` gives one for every frame. MATLAB stores arrays
+    column-major: h5py sees images as (N, 3, W, H).
 
     Raises:
         DatasetError: a file that is not such an HDF5 file, or lacks ``images`` / ``depths``.
@@ -336,7 +338,7 @@ def import_nyu(
                 frame_id = f"nyu_{i:04d}"
                 rgb = np.ascontiguousarray(np.asarray(images[i]).transpose(2, 1, 0))
                 depth = np.asarray(depths[i], dtype=np.float32).T
-                scene_id = _matlab_string(f, scenes[0][i]) if scenes is not None else mat.stem
+                scene = scene_id or (_matlab_string(f, scenes[0][i]) if scenes is not None else mat.stem)
                 try:
                     yield (
                         frame_id,
@@ -346,7 +348,7 @@ def import_nyu(
                             camera,
                             calib.distortion,
                             frame_id,
-                            scene_id,
+                            scene,
                             split,
                             f"nyu:{mat.name}",
                             {"index": i, "depth": key},
