@@ -8,11 +8,20 @@ import math
 import numpy as np
 import pytest
 
-from agninav.config import load_robot
+from agninav.config import Embodiment, load_robot
 from agninav.errors import ConfigError
-from agninav.evaluate.routes import HELD_OUT_SEED_BASE, ROUTE_LENGTH_M, held_out_scene, trial_routes
+from agninav.evaluate.routes import (
+    GRID_M,
+    HELD_OUT_SEED_BASE,
+    PASSAGE_MARGIN_M,
+    ROUTE_LENGTH_M,
+    held_out_scene,
+    passable,
+    trial_routes,
+)
 from agninav.evaluate.stats import bootstrap_interval
 from agninav.sim.collision import CollisionWorld, Pose2D
+from agninav.sim.scene import Primitive, Scene
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -29,6 +38,28 @@ def test_routes_are_reproducible_feasible_and_in_scenes_never_used_for_training(
         assert not CollisionWorld(scene).collides(route.start, robot.embodiment)
         bearing = math.atan2(route.goal[1] - route.start.y, route.goal[0] - route.start.x)
         assert abs(math.remainder(bearing - route.start.yaw, 2 * math.pi)) <= math.pi / 6 + 1e-9
+
+
+def _gap_scene(gap_m: float) -> Scene:
+    """A 6 x 4 m room split across x = 3 by a wall with one gap of ``gap_m`` centred on y = 2."""
+    half = (4.0 - gap_m) / 2
+    wall = [Primitive(f"wall_{i}", "box", "wall", "ordinary", 3.0, y, 0.0, (0.1, half, 2.0)) for i, y in
+            enumerate((half / 2, 4.0 - half / 2))]  # fmt: skip
+    return Scene("gap", "room", 0, (0.0, 0.0, 6.0, 4.0), 2.5, tuple(wall))
+
+
+@pytest.mark.parametrize("extra_m", [PASSAGE_MARGIN_M - 0.01, PASSAGE_MARGIN_M + GRID_M / 2 + 0.005])
+def test_a_route_needs_the_shields_clearance_all_along_its_path(extra_m):
+    body = Embodiment(h_max=0.42, l1=0.17, l2=0.17, half_width=0.40)
+    scene = _gap_scene(2 * (body.half_width + extra_m))
+    clearance, labels = passable(CollisionWorld(scene), scene, body)
+    row, left, right = round(2.0 / GRID_M), round(1.0 / GRID_M), round(5.0 / GRID_M)
+    # exact distances: the cell centred at (2.025, 1.025) lies 0.925 m from the wall's face at x = 2.95
+    assert clearance[round(1.0 / GRID_M), round(2.0 / GRID_M)] == pytest.approx(0.925, abs=1e-9)
+    connected = labels[row, left] == labels[row, right] != 0
+    # a gap wide enough for the body only without the margin is no way; with it (and the half cell by which the
+    # cell centres may miss the gap's middle) it is
+    assert connected == (extra_m > PASSAGE_MARGIN_M)
 
 
 def test_nearest_obstacle_is_the_nearest_in_band_one_and_failures_are_classed():

@@ -5,13 +5,20 @@ synthetic-data generator draws its scene seeds below 2**31 (:func:`agninav.sim.s
 scene is ever a training scene. Layouts cycle through room, office, lab, corridor and junction.
 
 A route is a start pose and a goal for one robot in one scene: 4-10 m apart (straight line), both with
-room for the robot, and connected by a path that keeps W/2 + 5 cm from every obstacle that reaches into
-[0, H_max] (an occupancy grid of 5 cm cells, OpenCV distance transform and connected components), so no
-trial is unsolvable by construction. A tall and a short robot get different routes in the same scene: what
-blocks one may not block the other. Among candidate routes the one passing most overhanging and low-lying
-objects is kept, so the trials test what column-min labels are for. The start has 0.5 m of room beyond the
-footprint's reach, faces the goal within +-30 deg, and has at least 1 m free straight ahead (the robot does
-not start beside an obstacle its camera never saw, nor with its camera against a chair).
+room for the robot, and connected by a path the robot can drive at the safety shield's clearance, so no
+trial is unsolvable by construction. The rule (:func:`passable`): every 5 cm cell centre of the path keeps
+W/2 + :data:`PASSAGE_MARGIN_M` from every obstacle that reaches into [0, H_max], distances exact (shapely,
+to the obstacles' outlines and the scene's bounds); the margin is the shield's own 3 cm plus half a cell's
+diagonal, the most a straight move between two neighbouring centres comes nearer to an obstacle than its
+ends (distance is 1-Lipschitz). A disc of radius W/2 + 3 cm then fits all along the path, and so does the
+footprint driven straight along it (the rectangle is 2 W/2 wide). Turning is not checked: in place, the
+corners sweep a circle of radius sqrt(max(L1, L2)^2 + (W/2)^2), 0.435 m for DMR3 against its W/2 of 0.40 m.
+
+A tall and a short robot get different routes in the same scene: what blocks one may not block the other.
+Among candidate routes the one passing most overhanging and low-lying objects is kept, so the trials test
+what column-min labels are for. The start has 0.5 m of room beyond the footprint's reach, faces the goal
+within +-30 deg, and has at least 1 m free straight ahead (the robot does not start beside an obstacle its
+camera never saw, nor with its camera against a chair).
 """
 
 from __future__ import annotations
@@ -22,9 +29,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import shapely
+from shapely.strtree import STRtree
 
 from agninav.config import Embodiment
 from agninav.errors import ConfigError
+from agninav.planner.shield import ShieldConfig
 from agninav.sim.collision import CollisionWorld, Pose2D
 from agninav.sim.generate import generate_scene
 from agninav.sim.scene import Scene
@@ -33,7 +42,8 @@ HELD_OUT_SEED_BASE = 2**31
 """Trial scenes use seeds from here up; training scenes use seeds below it."""
 TRIAL_LAYOUTS = ("room", "office", "lab", "corridor", "junction")
 GRID_M = 0.05
-PASSAGE_MARGIN_M = 0.05
+PASSAGE_MARGIN_M = ShieldConfig.margin_m + GRID_M * math.sqrt(0.5)
+"""Clearance beyond W/2 that every cell centre of a route's path keeps, metres (the module docstring)."""
 ROUTE_LENGTH_M = (4.0, 10.0)
 START_VIEW_M = 1.0
 START_ROOM_M = 0.5
@@ -69,21 +79,19 @@ def held_out_scene(index: int, seed: int = 0) -> Scene:
 def passable(world: CollisionWorld, scene: Scene, embodiment: Embodiment) -> tuple[np.ndarray, np.ndarray]:
     """(clearance in metres of each 5 cm cell, connected-component label of the passable cells).
 
-    Rows run along y from the scene's lower bound, columns along x; a cell is passable when its centre keeps
-    W/2 + 5 cm from every obstacle reaching into [0, H_max] and lies inside the scene bounds.
+    Rows run along y from the scene's lower bound, columns along x; a cell's clearance is the exact distance
+    of its centre to the nearest obstacle reaching into [0, H_max] or to the scene's bounds (0 inside an
+    obstacle); it is passable when that is at least W/2 + :data:`PASSAGE_MARGIN_M`.
     """
     x0, y0, x1, y1 = scene.bounds
     shape = (math.ceil((y1 - y0) / GRID_M), math.ceil((x1 - x0) / GRID_M))
-    free = np.ones(shape, np.uint8)
-    for polygon, z_min in zip(world.polygons, world.z_min, strict=True):
-        if z_min > embodiment.h_max:
-            continue
-        ring = np.asarray(polygon.exterior.coords)
-        pixels = np.round((ring - (x0, y0)) / GRID_M - 0.5).astype(np.int32)
-        cv2.fillPoly(free, [pixels], 0)
-    free[[0, -1], :] = 0  # the scene's bounds are walls
-    free[:, [0, -1]] = 0
-    clearance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * GRID_M
+    x, y = np.meshgrid(x0 + (np.arange(shape[1]) + 0.5) * GRID_M, y0 + (np.arange(shape[0]) + 0.5) * GRID_M)
+    clearance = np.minimum.reduce([x - x0, x1 - x, y - y0, y1 - y])  # the scene's bounds are walls
+    blocking = world.polygons[world.z_min <= embodiment.h_max]
+    if len(blocking):
+        centres = shapely.points(x.ravel(), y.ravel())
+        _, distance = STRtree(blocking).query_nearest(centres, return_distance=True, all_matches=False)
+        clearance = np.minimum(clearance, distance.reshape(shape))
     passable_cells = (clearance >= embodiment.half_width + PASSAGE_MARGIN_M).astype(np.uint8)
     _, labels = cv2.connectedComponents(passable_cells, connectivity=8)
     return clearance, labels
