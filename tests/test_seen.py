@@ -76,11 +76,11 @@ def test_the_start_disc_and_earlier_views_stay_free_as_the_grid_follows_the_robo
 def test_seen_floor_expires_and_a_cell_of_another_lap_reads_unknown():
     space = SeenSpace(1, keep_scans=5, size=64, start_clear_m=0.0)  # 64 x 5 cm = 3.2 m grid
     space.add(np.full((1, 64), np.inf), ANGLES, FOOTPRINT[None])
-    far_ahead = [[3.0, 0.0]]
+    far_ahead = [[2.0, 0.0]]
     assert _seen_at(space, far_ahead).all()
-    # The grid wraps around: 0.2 m behind the robot lies in the grid cell of 3.0 m ahead. The cell's
+    # The grid wraps around: 1.2 m behind the robot lies in the grid cell of 2.0 m ahead. The cell's
     # absolute index tells them apart.
-    assert not _seen_at(space, [[-0.2, 0.0]]).any()
+    assert not _seen_at(space, [[-1.2, 0.0]]).any()
     blind = np.full((1, 64), np.nan)
     for _ in range(4):
         space.add(blind, ANGLES, FOOTPRINT[None])
@@ -88,6 +88,29 @@ def test_seen_floor_expires_and_a_cell_of_another_lap_reads_unknown():
     space.add(blind, ANGLES, FOOTPRINT[None])
     space.add(blind, ANGLES, FOOTPRINT[None])
     assert not _seen_at(space, far_ahead).any()  # 6 scans ago: unknown again
+
+
+def test_seen_floor_lasts_for_metres_driven_and_the_footprint_clears_whole_cells():
+    """A robot that waits keeps what it saw (a count of scans alone took it after 20 s); one that drives on
+    loses it after keep_m. The cells its footprint covered whole are seen; one its outline crosses is not."""
+    space = SeenSpace(1, keep_m=1.0, keep_scans=10_000, start_clear_m=0.0)
+    space.add(np.full((1, 64), np.inf), ANGLES, FOOTPRINT[None])
+    blind = np.full((1, 64), np.nan)
+    for _ in range(1000):  # 100 s at rest, blind
+        space.add(blind, ANGLES, FOOTPRINT[None])
+    assert _seen_at(space, [[2.0, 0.0]]).all()
+    for _ in range(9):  # 0.9 m on, blind
+        space.move_by_velocity(np.ones(1), np.zeros(1), 0.1)
+        space.add(blind, ANGLES, FOOTPRINT[None])
+    assert _seen_at(space, [[1.1, 0.0]]).all()  # the point 2 m ahead of the first scan, 0.9 m ago
+    for _ in range(2):
+        space.move_by_velocity(np.ones(1), np.zeros(1), 0.1)
+        space.add(blind, ANGLES, FOOTPRINT[None])
+    assert not _seen_at(space, [[0.9, 0.0]]).any()  # 1.1 m driven since it was seen
+    # The footprint (0.4 x 0.3 m) has swept the last 1.1 m blind: the cells it covered whole are seen, those
+    # beyond its sides (W/2 = 0.15 m) are not.
+    assert _seen_at(space, [[-0.5, 0.0], [-0.8, 0.07]]).all()
+    assert not _seen_at(space, [[-0.5, 0.16], [-0.5, -0.16]]).any()
 
 
 def test_bad_parameters_are_named():

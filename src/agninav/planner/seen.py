@@ -15,16 +15,20 @@ Free is:
   reads nothing); bins without a reading (NaN, unknown) show nothing. The floor nearer than a camera's blind
   range counts as seen here: the seen-free check is about the walls and furniture the scan shows; a low
   obstacle seen from afar and lost near the robot is the scan memory's job;
-- the current footprint: the robot stands there. Not the footprint wherever it has stood: a trace marked
-  free with any tolerance (the grid's cells) lets a robot that creeps claim a little more each step;
+- the current footprint, and every cell it has covered whole: the robot stood there without touching
+  anything. Only whole cells count, never a cell the outline crosses: a trace marked free with any
+  tolerance would let a robot that creeps claim a little more each step;
 - at a start, the disc of the footprint's circumscribed radius plus ``start_clear_m`` around it: the robot
   must be started where it can turn in place (the closed-loop routes keep 0.5 m of room, the training world
   0.1 m beyond that radius), or it could never turn before it has seen its sides. A planner reset (a new
   start, or perception lost long enough that the planner stopped the robot and forgot its memory) starts
   again from such a disc.
 
-A cell stays seen for ``keep_scans`` scans (20 s at 10 Hz), then reads unknown again: a person may have
-stepped in since, and the odometry (integrated from (v, w), as the scan memory's) drifts.
+A cell stays seen until the robot has driven ``keep_m`` (5 m) since, or for at most ``keep_scans`` scans
+(60 s at 10 Hz), then reads unknown again: the odometry (integrated from (v, w), as the scan memory's) drifts
+with the distance driven, and a person may have stepped in meanwhile. A robot that waits or rocks in place
+keeps the floor it drove in over, which a count of scans alone took from it after 20 s: a robot held for a
+while could then no longer back out the way it came.
 
 The space is a grid of ``cell_m`` cells in each robot's odometry frame (its pose at :meth:`SeenSpace.clear`),
 ``size`` x ``size`` cells that wrap around (each cell keeps its absolute index, so a cell from another lap
@@ -50,16 +54,19 @@ _NEVER = np.iinfo(np.int64).min // 2
 
 
 @numba.njit(cache=True)
-def _mark(stamp, key_x, key_y, i, ix, iy, now):
+def _mark(stamp, odo, key_x, key_y, i, ix, iy, now, travelled):
     size = stamp.shape[1]
     gx, gy = ix % size, iy % size
     stamp[i, gx, gy] = now
+    odo[i, gx, gy] = travelled
     key_x[i, gx, gy] = ix
     key_y[i, gx, gy] = iy
 
 
 @numba.njit(cache=True)
-def _mark_view(stamp, key_x, key_y, i, pose, ranges, seen, angle_min, increment, margin, range_max, cell, now):
+def _mark_view(
+    stamp, odo, key_x, key_y, i, pose, ranges, seen, angle_min, increment, margin, range_max, cell, now, travelled
+):
     # Every cell whose centre lies inside a seen bin's sector, nearer than its reading less the margin.
     bins = ranges.shape[0]
     far = 0.0
@@ -85,11 +92,11 @@ def _mark_view(stamp, key_x, key_y, i, pose, ranges, seen, angle_min, increment,
                 continue
             reach = min(ranges[b], range_max) - margin
             if reach > 0.0 and bx * bx + by * by < reach * reach:
-                _mark(stamp, key_x, key_y, i, ix, iy, now)
+                _mark(stamp, odo, key_x, key_y, i, ix, iy, now, travelled)
 
 
 @numba.njit(cache=True)
-def _mark_disc(stamp, key_x, key_y, i, pose, radius, cell, now):
+def _mark_disc(stamp, odo, key_x, key_y, i, pose, radius, cell, now, travelled):
     # Every cell the disc touches, so that any point of the disc reads seen (a corner turning on its rim).
     ox, oy = pose[0], pose[1]
     radius += cell * math.sqrt(0.5)
@@ -98,13 +105,34 @@ def _mark_disc(stamp, key_x, key_y, i, pose, radius, cell, now):
         for iy in range(math.floor((oy - radius) / cell), math.floor((oy + radius) / cell) + 1):
             dy = (iy + 0.5) * cell - oy
             if dx * dx + dy * dy <= radius * radius:
-                _mark(stamp, key_x, key_y, i, ix, iy, now)
+                _mark(stamp, odo, key_x, key_y, i, ix, iy, now, travelled)
 
 
 @numba.njit(cache=True)
-def _rollouts_seen(stamp, key_x, key_y, i, pose, x, y, yaw, outline, l1, l2, half_w, cell, now, keep):
+def _mark_footprint(stamp, odo, key_x, key_y, i, pose, l1, l2, half_w, cell, now, travelled):
+    # Every cell whose four corners lie inside the footprint rectangle at ``pose``.
+    ox, oy, c, s = pose[0], pose[1], math.cos(pose[2]), math.sin(pose[2])
+    reach = math.hypot(max(l1, l2), half_w)
+    for ix in range(math.floor((ox - reach) / cell), math.floor((ox + reach) / cell) + 1):
+        for iy in range(math.floor((oy - reach) / cell), math.floor((oy + reach) / cell) + 1):
+            inside = True
+            for corner in range(4):
+                dx = (ix + corner % 2) * cell - ox
+                dy = (iy + corner // 2) * cell - oy
+                bx, by = c * dx + s * dy, -s * dx + c * dy
+                if not (-l2 <= bx <= l1 and abs(by) <= half_w):
+                    inside = False
+                    break
+            if inside:
+                _mark(stamp, odo, key_x, key_y, i, ix, iy, now, travelled)
+
+
+@numba.njit(cache=True)
+def _rollouts_seen(
+    stamp, odo, key_x, key_y, i, pose, x, y, yaw, outline, l1, l2, half_w, cell, now, keep, travelled, keep_m
+):
     # A rollout fails at the first outline point outside the current footprint over a cell not seen within
-    # ``keep`` scans.
+    # ``keep`` scans and ``keep_m`` metres driven.
     size = stamp.shape[1]
     n_rollouts, n_poses = x.shape
     ok = np.ones(n_rollouts, np.bool_)
@@ -120,7 +148,12 @@ def _rollouts_seen(stamp, key_x, key_y, i, pose, x, y, yaw, outline, l1, l2, hal
                 ix = math.floor((pose[0] + oc * bx - os_ * by) / cell)
                 iy = math.floor((pose[1] + os_ * bx + oc * by) / cell)
                 gx, gy = ix % size, iy % size
-                if key_x[i, gx, gy] != ix or key_y[i, gx, gy] != iy or now - stamp[i, gx, gy] > keep:
+                if (
+                    key_x[i, gx, gy] != ix
+                    or key_y[i, gx, gy] != iy
+                    or now - stamp[i, gx, gy] > keep
+                    or travelled - odo[i, gx, gy] > keep_m
+                ):
                     ok[r] = False
                     break
             if not ok[r]:
@@ -147,7 +180,8 @@ class SeenSpace:
         n: number of robots.
         cell_m: grid cell, metres.
         size: cells per side of the wrapping grid (256 x 5 cm = 12.8 m: more than twice the 5 m scan range).
-        keep_scans: scans for which a seen cell stays seen.
+        keep_m: metres the robot drives before a seen cell reads unknown again.
+        keep_scans: scans after which a seen cell reads unknown however little the robot drove.
         margin_m: how much nearer than a bin's reading the floor counts as seen, metres (range noise, and
             the half-diagonal of a cell).
         start_clear_m: room assumed free around a robot at a start, beyond its circumscribed radius, metres.
@@ -159,20 +193,24 @@ class SeenSpace:
         n: int,
         cell_m: float = 0.05,
         size: int = 256,
-        keep_scans: int = 200,
+        keep_m: float = 5.0,
+        keep_scans: int = 600,
         margin_m: float = 0.05,
         start_clear_m: float = 0.3,
         range_max: float = 5.0,
     ) -> None:
-        if cell_m <= 0 or size < 8 or keep_scans < 1 or margin_m < 0 or start_clear_m < 0:
+        if cell_m <= 0 or size < 8 or keep_scans < 1 or not keep_m > 0 or margin_m < 0 or start_clear_m < 0:
             raise ValueError(
-                f"cell_m = {cell_m}, size = {size}, keep_scans = {keep_scans}, margin_m = {margin_m}, "
-                f"start_clear_m = {start_clear_m}: need cell_m > 0, size >= 8, keep_scans >= 1, margins >= 0"
+                f"cell_m = {cell_m}, size = {size}, keep_m = {keep_m}, keep_scans = {keep_scans}, margin_m = "
+                f"{margin_m}, start_clear_m = {start_clear_m}: need cell_m > 0, size >= 8, keep_m > 0, "
+                "keep_scans >= 1, margins >= 0"
             )
-        self.cell_m, self.keep_scans, self.margin_m = cell_m, keep_scans, margin_m
+        self.cell_m, self.keep_m, self.keep_scans, self.margin_m = cell_m, keep_m, keep_scans, margin_m
         self.start_clear_m, self.range_max = start_clear_m, range_max
         self.stamp = np.full((n, size, size), _NEVER, np.int64)
         """Scan count at which each cell was last seen free."""
+        self.odo = np.zeros((n, size, size), np.float64)
+        """Distance the robot had driven when each cell was last seen free, metres."""
         self.key_x = np.zeros((n, size, size), np.int64)
         self.key_y = np.zeros((n, size, size), np.int64)
         """Absolute cell index each grid cell holds (the grid wraps around)."""
@@ -180,6 +218,8 @@ class SeenSpace:
         """Each robot's pose (x, y, yaw) in its odometry frame, metres and radians."""
         self.clock = np.zeros(n, np.int64)
         """Scans taken since construction, per robot."""
+        self.travelled = np.zeros(n, np.float64)
+        """Distance driven since construction, per robot, metres."""
         self.fresh = np.ones(n, bool)
         """Robots at a start (their next :meth:`add` assumes the start disc free)."""
 
@@ -196,6 +236,7 @@ class SeenSpace:
         self.pose[:, 0] += c * forward - s * left
         self.pose[:, 1] += s * forward + c * left
         self.pose[:, 2] += dyaw
+        self.travelled += np.hypot(forward, left)
 
     def move_by_velocity(self, v: np.ndarray, w: np.ndarray, dt: float) -> None:
         """:meth:`move` for a step of (v, w) held for ``dt`` seconds (as :meth:`ScanMemory.move_by_velocity`)."""
@@ -209,12 +250,12 @@ class SeenSpace:
         seen: np.ndarray | None = None,
         rows: np.ndarray | None = None,
     ) -> None:
-        """Mark a new scan's view as seen free (and, at a start, the start disc).
+        """Mark a new scan's view and the footprint's whole cells as seen free (and, at a start, the start disc).
 
         Args:
             ranges: (N, beams) metres; >= range_max or +inf is free to range_max.
             angles: (beams,) uniformly spaced bin-centre angles in the base frame, radians.
-            footprint: (N, 3) L1, L2, W/2 of each robot, metres (the start disc's size).
+            footprint: (N, 3) L1, L2, W/2 of each robot, metres.
             seen: (N, beams) bins that observed something; others show nothing (default: the finite ones and +inf).
             rows: only these robots take the scan (default: all).
         """
@@ -230,15 +271,17 @@ class SeenSpace:
         cell = self.cell_m
         for i in range(n) if rows is None else np.asarray(rows).tolist():
             self.clock[i] += 1
-            now, pose = int(self.clock[i]), self.pose[i]
+            now, pose, odo = int(self.clock[i]), self.pose[i], float(self.travelled[i])
             l1, l2, half_w = footprint[i]
+            grid = (self.stamp, self.odo, self.key_x, self.key_y, i)
             if self.fresh[i]:
                 radius = math.hypot(max(l1, l2), half_w) + self.start_clear_m
-                _mark_disc(self.stamp, self.key_x, self.key_y, i, pose, radius, cell, now)
+                _mark_disc(*grid, pose, radius, cell, now, odo)
                 self.fresh[i] = False
+            _mark_footprint(*grid, pose, l1, l2, half_w, cell, now, odo)
             _mark_view(
-                self.stamp, self.key_x, self.key_y, i, pose, ranges[i], seen[i], float(angles[0] - increment / 2),
-                increment, self.margin_m, self.range_max, cell, now,
+                *grid, pose, ranges[i], seen[i], float(angles[0] - increment / 2), increment, self.margin_m,
+                self.range_max, cell, now, odo,
             )  # fmt: skip
 
     def rollouts_seen(
@@ -259,6 +302,6 @@ class SeenSpace:
         outline = footprint_outline(footprint, self.cell_m)
         x, y, yaw = (np.ascontiguousarray(a, dtype=np.float64) for a in np.broadcast_arrays(x, y, yaw))
         return _rollouts_seen(
-            self.stamp, self.key_x, self.key_y, robot, self.pose[robot], x, y, yaw, outline, *footprint,
-            self.cell_m, int(self.clock[robot]), self.keep_scans,
+            self.stamp, self.odo, self.key_x, self.key_y, robot, self.pose[robot], x, y, yaw, outline, *footprint,
+            self.cell_m, int(self.clock[robot]), self.keep_scans, float(self.travelled[robot]), self.keep_m,
         )  # fmt: skip

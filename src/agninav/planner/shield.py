@@ -293,12 +293,9 @@ class SafetyShield:
         """The next command of a back-up: the safe reverse command of the window nearest to (-top speed,
         the planner's w), so the robot turns the way the planner wants while it backs off; a stop (and the
         back-up ends) when no reverse command is safe. With ``seen_only`` other than ``never``, over seen
-        floor only, and the recovering time starts again."""
+        floor only, and each reverse command starts the recovering time again."""
         c = self.config
-        seen_of = None
-        if c.seen_only != "never":
-            seen_of = (seen, robot)
-            self.recovering[robot] = round(c.recovering_s / c.dt)
+        seen_of = None if c.seen_only == "never" else (seen, robot)
         v_max, w_max, a_max = (float(x) for x in limits[:3])
         v0 = float(velocity[0])
         top = self._backup_speed(v_max)
@@ -306,9 +303,11 @@ class SafetyShield:
         ws = self._yaw_window(velocity, limits)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
         safe = self._safe(v, w, points, footprint, limits, margins, seen_of) & (v < 0.0)
-        if not safe.any():
+        if not safe.any():  # no recovering time either: a back-up that never moved has nothing to recover from
             self.backing_m.pop(robot, None)
             return float(np.clip(0.0, v0 - a_max * c.dt, v0 + a_max * c.dt)), float(np.clip(0.0, ws[0], ws[-1]))
+        if seen_of is not None:
+            self.recovering[robot] = round(c.recovering_s / c.dt)
         gap = ((v + top) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
         best = int(np.argmin(np.where(safe, gap, np.inf)))
         self.backing_m[robot] -= abs(float(v[best])) * c.dt
