@@ -52,11 +52,13 @@ class LocalPlanner:
         self.subgoal = None if subgoal is None else SubgoalPlanner(subgoal, config.dt)
         self._warned: set[str] = set()
         self._started = False
+        self._held = False
+        """The shield backed the robot up at the previous step (the subgoals then plan at once)."""
 
     def reset(self) -> None:
         """Forget the scan memory (a new start pose)."""
         self.memory.clear()
-        self._started = False
+        self._started = self._held = False
         if self.shield is not None:
             self.shield.reset()
         if self.seen is not None:
@@ -108,7 +110,7 @@ class LocalPlanner:
                 scan[None], self.angles, c.view_blind_m, c.memory_see_through_m, c.memory_see_through_scans, seen[None]
             )
         if self.subgoal is not None:
-            goal = self.subgoal.guide(self.memory.points(0), goal, fp)
+            goal = self.subgoal.guide(self.memory.points(0), goal, fp, held=self._held)
         distance, bearing = float(np.linalg.norm(goal)), math.atan2(goal[1], goal[0])
         ring = self.memory.ring()[0]
         return np.concatenate(
@@ -141,4 +143,5 @@ class LocalPlanner:
             velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
             remembered = self.memory.points(0)
             v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen)
+            self._held = self.shield.backing_m.get(0, 0.0) > 0.0
         return v, w

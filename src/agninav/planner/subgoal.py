@@ -16,9 +16,12 @@ passes unchanged.
 
 A perception network's scan memory holds phantom points as well as obstacles, so a plan over it may send
 a robot that was doing well on a detour. :meth:`SubgoalPlanner.guide` therefore plans only for a robot
-that is stalled: one that has not come ``progress_m`` nearer the goal in the last ``stall_s``. It then
-follows subgoals until it is ``progress_m`` nearer the goal than when they began, or for at most
-``follow_s``, and goes back to the goal itself.
+that is stalled: one that has not come ``progress_m`` nearer the goal in the last ``stall_s``, or one the
+safety shield has just held (it had to back the robot up: the policy drove into a gap or a corner its body
+does not fit, and left to itself drives straight back in). It then follows subgoals until it is
+``progress_m`` nearer the goal than when they began, or for at most ``follow_s``, and goes back to the goal
+itself. The grid's cells are 5 cm and a path keeps the shield's margin beyond W/2, so a gap the shield
+would hold the robot in is no way.
 """
 
 from __future__ import annotations
@@ -40,13 +43,13 @@ _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))
 class SubgoalConfig:
     """Parameters of the grid and the path (base frame: x forward, y left, metres)."""
 
-    cell_m: float = 0.1
-    """Grid cell side, metres."""
+    cell_m: float = 0.05
+    """Grid cell side, metres (fine enough for the gaps the closed-loop routes keep: W/2 + 6.5 cm)."""
     extent_m: float = 5.0
     """The grid spans [-extent, extent] in x and y around the robot (the scan's 5 m range)."""
-    clearance_m: float = 0.0
-    """Room a path keeps beyond the robot's half width W/2 (and half a cell), metres. The path only guides the
-    policy; the safety shield keeps the margins."""
+    clearance_m: float = 0.03
+    """Room a path keeps beyond the robot's half width W/2 (and half a cell), metres: the safety shield's
+    margin (:attr:`agninav.planner.shield.ShieldConfig.margin_m`), which holds a robot that comes nearer."""
     lookahead_m: float = 1.0
     """How far along the path the subgoal's direction is taken, metres."""
     stall_s: float = 5.0
@@ -81,9 +84,10 @@ class SubgoalPlanner:
         """Steps spent following subgoals so far (0: given the goal itself)."""
         self.began_at = math.inf
 
-    def guide(self, points: np.ndarray, goal: np.ndarray, footprint) -> np.ndarray:
-        """The goal to give the policy this step: :meth:`subgoal` while the robot is stalled (see the module
-        docstring), ``goal`` itself otherwise. Call once per control period; arguments as :meth:`subgoal`."""
+    def guide(self, points: np.ndarray, goal: np.ndarray, footprint, held: bool = False) -> np.ndarray:
+        """The goal to give the policy this step: :meth:`subgoal` while the robot is stalled or after the
+        shield held it (``held``; see the module docstring), ``goal`` itself otherwise. Call once per control
+        period; the other arguments as :meth:`subgoal`."""
         c = self.config
         goal = np.asarray(goal, np.float64)
         distance = float(np.hypot(*goal))
@@ -94,7 +98,7 @@ class SubgoalPlanner:
             if done:  # the progress test starts afresh
                 self.distances.clear()
                 self.distances.append(distance)
-        elif len(self.distances) == self.window and self.distances[0] - distance < c.progress_m:
+        elif held or (len(self.distances) == self.window and self.distances[0] - distance < c.progress_m):
             self.following, self.began_at = 1, distance
         return self.subgoal(points, goal, footprint) if self.following else goal
 
