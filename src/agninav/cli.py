@@ -547,6 +547,21 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    from agninav.atomic import atomic_write_bytes
+    from agninav.evaluate.diagnose import diagnose_run, diagnosis_report
+
+    if args.out:
+        check_output_path(args.out, overwrite=args.overwrite, inputs=[args.run])
+    methods = tuple(m for m in (args.methods or "").split(",") if m)
+    report = diagnosis_report(diagnose_run(args.run, methods, workers=args.workers), args.run)
+    print(report)
+    if args.out:
+        atomic_write_bytes(Path(args.out), report.encode())
+        print(f"report: {args.out}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from agninav.demo import run_demo
 
@@ -1106,6 +1121,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="FILE", help="also write the markdown report to FILE")
     _add_overwrite(p, "replace an existing output file")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser(
+        "diagnose",
+        help="why each failed trial of a benchmark run failed (one cause per trial, a table of causes)",
+        description="Replay every failed trial of an `agninav benchmark` output folder with the planner's "
+        "decisions recorded and name its cause: a route the body cannot drive at the shield's clearance, a "
+        "collision with what the scan and its memory never showed there (or with what they showed), a robot "
+        "held by the safety shield (backing up and driving back in, or with no back-up), a policy that stops "
+        "or chatters, a local minimum, or a timeout while still making progress (agninav.evaluate.diagnose). "
+        "Replays take as long as the failed trials did.",
+    )
+    p.add_argument("run", metavar="RUN", help="benchmark output folder")
+    p.add_argument("--methods", metavar="M1,M2", help="only these methods (default every method of the run)")
+    p.add_argument("--workers", type=int, default=1, help="parallel replays (default 1)")
+    p.add_argument("--out", metavar="FILE", help="also write the markdown report to FILE")
+    _add_overwrite(p, "replace an existing output file")
+    p.set_defaults(func=_cmd_diagnose)
 
     p = sub.add_parser(
         "demo",

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -30,6 +31,22 @@ from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner
 from agninav.scan import PLANNER_BINS
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the planner did at one step (:attr:`LocalPlanner.decisions`, for diagnosis): m/s and rad/s."""
+
+    policy: tuple[float, float]
+    """The raw command of the policy (or DWA)."""
+    window: tuple[float, float]
+    """That command inside the limits and the acceleration window."""
+    sent: tuple[float, float]
+    """The command sent, after the safety shield."""
+    backing_m: float
+    """Distance the shield's back-up still had to reverse when the step began, metres (0: none)."""
+    following: bool
+    """The policy was given a subgoal instead of the goal."""
 
 
 class LocalPlanner:
@@ -54,6 +71,8 @@ class LocalPlanner:
         self._started = False
         self._held = False
         """The shield backed the robot up at the previous step (the subgoals then plan at once)."""
+        self.decisions: list[Decision] | None = None
+        """Set to a list to have every :meth:`act` that reaches the policy append its :class:`Decision`."""
 
     def reset(self) -> None:
         """Forget the scan memory (a new start pose)."""
@@ -138,10 +157,16 @@ class LocalPlanner:
         obs = self.observation(scan, goal, velocity, footprint, limits)
         footprint = np.asarray(footprint, dtype=np.float64)
         limits = np.asarray(limits, dtype=np.float64)
-        v, w = within_window(self.command(obs, footprint, limits), velocity, limits, self.config.dt)
+        policy = self.command(obs, footprint, limits)
+        window = v, w = within_window(policy, velocity, limits, self.config.dt)
+        backing = 0.0
         if self.shield is not None:
             velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
             remembered = self.memory.points(0)
+            backing = self.shield.backing_m.get(0, 0.0)
             v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen)
             self._held = self.shield.backing_m.get(0, 0.0) > 0.0
+        if self.decisions is not None:
+            following = self.subgoal is not None and self.subgoal.following > 0
+            self.decisions.append(Decision(policy, window, (v, w), max(backing, 0.0), following))
         return v, w
