@@ -40,6 +40,16 @@ def test_routes_are_reproducible_feasible_and_in_scenes_never_used_for_training(
         assert abs(math.remainder(bearing - route.start.yaw, 2 * math.pi)) <= math.pi / 6 + 1e-9
 
 
+def test_a_start_has_nothing_in_the_strip_its_camera_is_blind_to():
+    robot = load_robot("dmr5")  # camera at 0.90 m: blind to the floor nearer than 1.43 m
+    strip = Embodiment(robot.embodiment.h_max, 1.45, robot.embodiment.l2, robot.embodiment.half_width)
+    blind_routes = trial_routes(robot.embodiment, 6, seed=0, robot=robot.name, blind_m=1.43)
+    for route in blind_routes:
+        assert not CollisionWorld(held_out_scene(route.scene_index, 0)).collides(route.start, strip)
+    unaware = trial_routes(robot.embodiment, 6, seed=0, robot=robot.name)
+    assert any(CollisionWorld(held_out_scene(r.scene_index, 0)).collides(r.start, strip) for r in unaware)
+
+
 def _gap_scene(gap_m: float) -> Scene:
     """A 6 x 4 m room split across x = 3 by a wall with one gap of ``gap_m`` centred on y = 2."""
     half = (4.0 - gap_m) / 2

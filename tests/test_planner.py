@@ -415,7 +415,13 @@ def test_scan_memory_of_a_robot_that_barely_moves_keeps_its_keyframes():
         memory.add(np.array([[9.0, 9.0]]), angles)
     ring = memory.ring()[0]
     assert ring.min() == pytest.approx(1.0 - 0.1 - 0.02, abs=1e-5)  # the first scan's point, carried along
-    assert (ring < memory.range_max).sum() == 1  # the second keyframe's point was replaced
+    # The second keyframe's point stays: the scans that replaced it saw nothing nearer in its bin (a camera
+    # bobbing on a gait sees a cable in one frame and not the next). A nearer reading takes its place.
+    assert (ring < memory.range_max).sum() == 2
+    assert np.sort(np.hypot(*memory.points(0).T))[1] == pytest.approx(2.0 - 0.02, abs=0.01)
+    memory.move(np.array([0.001]), np.array([0.0]), np.array([0.0]))
+    memory.add(np.array([[9.0, 1.5]]), angles)
+    assert np.sort(np.hypot(*memory.points(0).T)).tolist() == pytest.approx([0.879, 1.5], abs=1e-3)
     memory.clear()
     memory.add(np.array([[3.0, 9.0]]), angles)  # after clear() the first scan is a keyframe
     assert memory.ring().min() == pytest.approx(3.0)

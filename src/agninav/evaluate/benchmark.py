@@ -397,12 +397,20 @@ def exported(config: BenchmarkConfig) -> BenchmarkConfig:
     return replace(config, models=models)
 
 
+def robot_routes(profile: RobotProfile, config: BenchmarkConfig) -> list[Route]:
+    """The routes ``profile`` drives in the benchmark (:func:`agninav.evaluate.routes.trial_routes`, the start's
+    strip ahead clear over its camera's floor blind range)."""
+    from agninav.scan import floor_blind_range
+
+    blind = min(floor_blind_range(trial_camera(profile, config.trial_config())), 5.0)
+    return trial_routes(profile.embodiment, config.trials_for(profile), config.seed, profile.name, blind)
+
+
 def plan_items(config: BenchmarkConfig) -> list[WorkItem]:
     """Every (robot, method, route) of the benchmark, routes first so workers reuse their scenes."""
     items = []
     for robot in config.robots:
-        profile = load_robot(robot)
-        for route in trial_routes(profile.embodiment, config.trials_for(profile), config.seed, profile.name):
+        for route in robot_routes(load_robot(robot), config):
             items += [WorkItem(robot, method, route) for method in config.methods]
     return sorted(items, key=lambda i: (i.route.scene_index, i.robot))
 

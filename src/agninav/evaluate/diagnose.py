@@ -41,7 +41,7 @@ from agninav.config import load_robot
 from agninav.errors import ConfigError
 from agninav.evaluate import benchmark
 from agninav.evaluate.benchmark import BenchmarkConfig, WorkItem, object_class, read_results
-from agninav.evaluate.routes import GRID_M, held_out_scene, passable, trial_routes
+from agninav.evaluate.routes import GRID_M, held_out_scene, passable
 from agninav.sim.collision import CollisionWorld, Pose2D, footprint_polygon
 
 CAUSES = {
@@ -96,9 +96,7 @@ def route_drivable(robot: str, index: int, seed: int) -> bool:
 
 
 def _route(robot: str, index: int, seed: int):
-    profile = load_robot(robot)
-    config = BenchmarkConfig(out="", seed=seed)
-    for route in trial_routes(profile.embodiment, config.trials_for(profile), seed, profile.name):
+    for route in benchmark.robot_routes(load_robot(robot), BenchmarkConfig(out="", seed=seed)):
         if route.scene_index == index:
             return route
     raise ConfigError(f"robot {robot}: no route in held-out scene {index} of seed {seed}")

@@ -18,7 +18,10 @@ A tall and a short robot get different routes in the same scene: what blocks one
 Among candidate routes the one passing most overhanging and low-lying objects is kept, so the trials test
 what column-min labels are for. The start has 0.5 m of room beyond the footprint's reach, faces the goal
 within +-30 deg, and has at least 1 m free straight ahead (the robot does not start beside an obstacle its
-camera never saw, nor with its camera against a chair).
+camera never saw, nor with its camera against a chair). With the camera's floor blind range given
+(``blind_m``), the strip ahead of the start as wide as the footprint (5 cm more each side) is free to 5 cm
+beyond it: a camera does not see a cable nearer than that range, so one lying there at the start would be
+driven over unseen (a tall robot's camera, DMR5's at 0.90 m, is blind to 1.43 m).
 """
 
 from __future__ import annotations
@@ -97,8 +100,11 @@ def passable(world: CollisionWorld, scene: Scene, embodiment: Embodiment) -> tup
     return clearance, labels
 
 
-def plan_route(scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng: np.random.Generator, index: int):
-    """A route for ``embodiment`` in ``scene`` (see the module docstring), or None when the scene has none."""
+def plan_route(
+    scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng: np.random.Generator, index: int, blind_m=0.0
+):
+    """A route for ``embodiment`` in ``scene`` (see the module docstring; ``blind_m``: the camera's floor blind
+    range, metres), or None when the scene has none."""
     x0, y0, _, _ = scene.bounds
     clearance, labels = passable(world, scene, embodiment)
     reach = max(embodiment.l1, embodiment.l2, embodiment.half_width) + 0.1
@@ -123,7 +129,8 @@ def plan_route(scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng:
             continue
         heading = math.atan2(goal[1] - start[1], goal[0] - start[0]) + rng.uniform(-math.pi / 6, math.pi / 6)
         pose = Pose2D(float(start[0]), float(start[1]), float(heading))
-        padded = Embodiment(embodiment.h_max, embodiment.l1 + 0.05, embodiment.l2 + 0.05, embodiment.half_width + 0.05)
+        ahead_m = max(embodiment.l1, blind_m) + 0.05
+        padded = Embodiment(embodiment.h_max, ahead_m, embodiment.l2 + 0.05, embodiment.half_width + 0.05)
         if world.collides(pose, padded):
             continue
         ahead, _ = world.ray_cast((pose.x, pose.y), np.array([pose.yaw]), (0.0, embodiment.h_max))
@@ -141,9 +148,9 @@ def plan_route(scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng:
     return best
 
 
-def trial_routes(embodiment: Embodiment, n: int, seed: int = 0, robot: str = "") -> list[Route]:
+def trial_routes(embodiment: Embodiment, n: int, seed: int = 0, robot: str = "", blind_m: float = 0.0) -> list[Route]:
     """The first ``n`` routes of a benchmark for one robot: route i in held-out scene i, or the next scene
-    that has a route for this robot.
+    that has a route for this robot (``blind_m``: its camera's floor blind range, metres; 0 for none).
 
     Raises:
         ConfigError: when 5 n scenes in a row give no route (a robot too wide for indoor scenes).
@@ -154,7 +161,7 @@ def trial_routes(embodiment: Embodiment, n: int, seed: int = 0, robot: str = "")
             raise ConfigError(f"robot {robot or embodiment}: found {len(routes)} of {n} routes in {index} scenes")
         scene = held_out_scene(index, seed)
         rng = np.random.default_rng([seed, index, *robot.encode()])
-        route = plan_route(scene, CollisionWorld(scene), embodiment, rng, index)
+        route = plan_route(scene, CollisionWorld(scene), embodiment, rng, index, blind_m)
         if route is not None:
             routes.append(route)
         index += 1

@@ -8,7 +8,8 @@ remembered point per bin, ``range_max`` where none. A point the robot's footprin
 forgotten (:meth:`ScanMemory.clear_footprint`), and, where the caller asks (a deployed planner), one that
 new scans see through (:meth:`ScanMemory.clear_seen_through`: inside the scan's view, farther ahead than its
 blind range, nearer than the new readings). A scan becomes a new keyframe only after the robot has
-moved ``keyframe_m`` or turned ``keyframe_rad`` since the last one; otherwise it replaces the last one. At
+moved ``keyframe_m`` or turned ``keyframe_rad`` since the last one; otherwise it replaces the last one,
+whose nearer points it keeps (per bin). At
 cruising speed every scan is a keyframe; a robot that creeps or waits keeps what it saw on the way in
 rather than forgetting it after ``steps`` control periods (a wide robot turning slowly beside a table leg
 it passed 30 s ago must still know the leg). The same class serves the batched training world
@@ -212,10 +213,15 @@ class ScanMemory:
         idx = self.slot[rows, None] * self.beams + np.arange(self.beams)[None, :]
         hit = np.isfinite(ranges) & (ranges < self.range_max)
         r = np.where(hit, ranges, 0.0)
-        self.x[rows[:, None], idx] = r * np.cos(angles)[None, :]
-        self.y[rows[:, None], idx] = r * np.sin(angles)[None, :]
-        self.valid[rows[:, None], idx] = hit
-        self.misses[rows[:, None], idx] = 0
+        x, y = r * np.cos(angles)[None, :], r * np.sin(angles)[None, :]
+        # A scan in place of the last keyframe keeps that keyframe's nearer points: a robot at rest whose camera
+        # bobs (a gait) saw a cable in one frame and not the next, and must not forget it.
+        old_x, old_y = self.x[rows[:, None], idx], self.y[rows[:, None], idx]
+        keep = ~keyframe[:, None] & self.valid[rows[:, None], idx] & (~hit | (old_x**2 + old_y**2 < r**2))
+        self.x[rows[:, None], idx] = np.where(keep, old_x, x)
+        self.y[rows[:, None], idx] = np.where(keep, old_y, y)
+        self.valid[rows[:, None], idx] = hit | keep
+        self.misses[rows[:, None], idx] = np.where(keep, self.misses[rows[:, None], idx], 0)
         self.slot[rows] = (self.slot[rows] + 1) % self.steps
 
     def clear_footprint(self, footprint: np.ndarray, rows: np.ndarray | None = None) -> None:
