@@ -99,3 +99,31 @@ def test_the_deployed_planner_gives_its_stalled_policy_the_subgoal_of_what_it_re
         bearings[subgoal is None] = math.atan2(sin_b, cos_b)
     assert bearings[True] == 0.0  # the goal straight ahead
     assert abs(bearings[False]) > math.radians(20)  # around the wall's end, which the view does not reach
+
+
+class _Creeper(LocalPlanner):
+    """A policy that creeps and barely turns, whatever the goal (as the built-in one does beside a wall)."""
+
+    def command(self, obs, footprint, limits):
+        return 0.01, 0.05
+
+
+def test_a_stall_with_the_goal_beside_the_robot_turns_it_in_place_toward_the_goal_first():
+    config = EnvConfig(fov_deg=80.0)
+    planner = _Creeper(config, subgoal=SubgoalConfig())
+    limits = (1.0, 1.0, 1.0, 1.0)
+    open_scan = np.full(64, np.inf)
+    yaw, velocity, commands = 0.0, (0.0, 0.0), []
+    for _ in range(round(SubgoalConfig().stall_s / config.dt) + 40):
+        goal_world = np.array([0.0, 2.0])  # 2 m to the left of the start, 90 deg off the heading
+        c, s = math.cos(yaw), math.sin(yaw)
+        goal = np.array([c * goal_world[0] + s * goal_world[1], -s * goal_world[0] + c * goal_world[1]])
+        velocity = planner.act(open_scan, goal, velocity, FOOTPRINT, limits)
+        commands.append(velocity)
+        yaw += velocity[1] * config.dt
+    stall = round(SubgoalConfig().stall_s / config.dt)
+    assert all(w == 0.05 for _, w in commands[:stall])  # the policy's own commands until the stall
+    spin = commands[stall : stall + 20]
+    assert all(v < 0.011 for v, _ in spin) and max(w for _, w in spin) == 1.0  # in place, at w_max
+    assert abs(math.remainder(yaw - math.pi / 2, 2 * math.pi)) < math.radians(SubgoalConfig().spin_until_deg) + 0.1
+    assert commands[-1][1] == 0.05  # facing the goal, the policy has it back

@@ -26,6 +26,7 @@ last :data:`TAIL_S` seconds:
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -79,12 +80,12 @@ class Diagnosis:
     """The replay drove the recorded path (False: the code changed since the run; the cause is the replay's)."""
 
 
-def route_drivable(robot: str, index: int, seed: int) -> bool:
-    """Whether the route of ``robot`` in held-out scene ``index`` connects start and goal at the shield's
-    clearance (the rule of :mod:`agninav.evaluate.routes`)."""
+def route_drivable(robot: str, index: int, config: BenchmarkConfig) -> bool:
+    """Whether the route of ``robot`` in held-out scene ``index`` of the run ``config`` connects start and goal
+    at the shield's clearance (the rule of :mod:`agninav.evaluate.routes`)."""
     profile = load_robot(robot)
-    route = _route(robot, index, seed)
-    scene = held_out_scene(index, seed)
+    route = _route(robot, index, config)
+    scene = held_out_scene(index, config.seed)
     _, labels = passable(CollisionWorld(scene), scene, profile.embodiment)
     x0, y0 = scene.bounds[:2]
 
@@ -95,11 +96,17 @@ def route_drivable(robot: str, index: int, seed: int) -> bool:
     return start != 0 and start == cell(*route.goal)
 
 
-def _route(robot: str, index: int, seed: int):
-    for route in benchmark.robot_routes(load_robot(robot), BenchmarkConfig(out="", seed=seed)):
+@functools.cache
+def _routes(robot: str, seed: int, trials: int, quick: bool) -> tuple:
+    config = BenchmarkConfig(out="", seed=seed, trials=trials, quick=quick)
+    return tuple(benchmark.robot_routes(load_robot(robot), config))
+
+
+def _route(robot: str, index: int, config: BenchmarkConfig):
+    for route in _routes(robot, config.seed, config.trials, config.quick):
         if route.scene_index == index:
             return route
-    raise ConfigError(f"robot {robot}: no route in held-out scene {index} of seed {seed}")
+    raise ConfigError(f"robot {robot}: no route in held-out scene {index} of seed {config.seed}")
 
 
 def classify(decisions: list, path: np.ndarray, goal: tuple[float, float], dt: float = 0.1) -> str:
@@ -141,7 +148,7 @@ def diagnose_trial(args: tuple[dict, BenchmarkConfig]) -> dict:
     result, config = args
     robot, method, index = result["robot"], result["method"], result["index"]
     seed = config.seed
-    if not route_drivable(robot, index, seed):
+    if not route_drivable(robot, index, config):
         cause, replayed = "route", True
     else:
         profile = load_robot(robot)
@@ -152,7 +159,7 @@ def diagnose_trial(args: tuple[dict, BenchmarkConfig]) -> dict:
         )
         planner.decisions = []
         try:
-            replay = benchmark.run_item(WorkItem(robot, method, _route(robot, index, seed)), config)
+            replay = benchmark.run_item(WorkItem(robot, method, _route(robot, index, config)), config)
             decisions = planner.decisions
         finally:
             planner.decisions = None

@@ -55,7 +55,9 @@ class LocalPlanner:
     The memory integrates the ``velocity`` passed to each call over the control period ``config.dt``; call
     :meth:`reset` when the robot is moved by hand or after a pause. ``shield`` (a :class:`ShieldConfig`) turns
     on the safety shield over the scan and the memory; ``subgoal`` (a :class:`SubgoalConfig`) gives the
-    policy the way around what the memory knows when it stalls with the straight line to the goal blocked.
+    policy the way around what the memory knows when it stalls with the straight line to the goal blocked,
+    or after the shield held it, and, when the stall begins with that way more than ``spin_above_deg`` off
+    the heading, first turns the robot in place toward it (through the shield, like every command).
     """
 
     def __init__(
@@ -71,6 +73,10 @@ class LocalPlanner:
         self._started = False
         self._held = False
         """The shield backed the robot up at the previous step (the subgoals then plan at once)."""
+        self._spin_steps = 0
+        """Control steps left of a turn in place toward the (sub)goal (a stall's recovery)."""
+        self._bearing = 0.0
+        """Bearing of the goal given to the policy at the last observation, radians."""
         self.decisions: list[Decision] | None = None
         """Set to a list to have every :meth:`act` that reaches the policy append its :class:`Decision`."""
 
@@ -78,6 +84,7 @@ class LocalPlanner:
         """Forget the scan memory (a new start pose)."""
         self.memory.clear()
         self._started = self._held = False
+        self._spin_steps = 0
         if self.shield is not None:
             self.shield.reset()
         if self.seen is not None:
@@ -129,8 +136,14 @@ class LocalPlanner:
                 scan[None], self.angles, c.view_blind_m, c.memory_see_through_m, c.memory_see_through_scans, seen[None]
             )
         if self.subgoal is not None:
+            stalled_before = self.subgoal.following > 0
             goal = self.subgoal.guide(self.memory.points(0), goal, fp, held=self._held)
+            if self.subgoal.following and not stalled_before:  # a stall begins: turn toward the way first?
+                sg = self.subgoal.config
+                if abs(math.atan2(goal[1], goal[0])) > math.radians(sg.spin_above_deg):
+                    self._spin_steps = round(sg.spin_max_s / c.dt)
         distance, bearing = float(np.linalg.norm(goal)), math.atan2(goal[1], goal[0])
+        self._bearing = bearing
         ring = self.memory.ring()[0]
         return np.concatenate(
             [scan, ring, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]
@@ -158,7 +171,14 @@ class LocalPlanner:
         footprint = np.asarray(footprint, dtype=np.float64)
         limits = np.asarray(limits, dtype=np.float64)
         policy = self.command(obs, footprint, limits)
-        window = v, w = within_window(policy, velocity, limits, self.config.dt)
+        spinning = self._spin_steps > 0 and abs(self._bearing) > math.radians(self.subgoal.config.spin_until_deg)
+        self._spin_steps = self._spin_steps - 1 if spinning else 0
+        window = v, w = within_window(
+            (0.0, math.copysign(float(limits[1]), self._bearing)) if spinning else policy,
+            velocity,
+            limits,
+            self.config.dt,
+        )
         backing = 0.0
         if self.shield is not None:
             velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
@@ -166,6 +186,8 @@ class LocalPlanner:
             backing = self.shield.backing_m.get(0, 0.0)
             v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen)
             self._held = self.shield.backing_m.get(0, 0.0) > 0.0
+            if spinning and abs(w) < 0.5 * abs(window[1]):  # the shield refuses the turn: the policy takes over
+                self._spin_steps = 0
         if self.decisions is not None:
             following = self.subgoal is not None and self.subgoal.following > 0
             self.decisions.append(Decision(policy, window, (v, w), max(backing, 0.0), following))

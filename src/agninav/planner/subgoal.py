@@ -58,6 +58,14 @@ class SubgoalConfig:
     subgoals until it is ``progress_m`` nearer than when it began to."""
     follow_s: float = 20.0
     """Longest a robot follows subgoals before it is given the goal itself again, seconds."""
+    spin_above_deg: float = 60.0
+    """When a stall begins with the (sub)goal more than this off the heading, the planner first turns in place
+    toward it (:class:`agninav.planner.local.LocalPlanner`; nav2's Spin recovery), degrees. The policy, given a
+    goal beside or behind it next to an obstacle, creeps and turns at a fraction of its yaw rate."""
+    spin_until_deg: float = 15.0
+    """The turn in place ends when the (sub)goal is within this of the heading, degrees."""
+    spin_max_s: float = 8.0
+    """Longest turn in place, seconds (it also ends when the safety shield refuses it)."""
 
 
 class SubgoalPlanner:
