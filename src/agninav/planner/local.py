@@ -180,17 +180,15 @@ class LocalPlanner:
             self.config.dt,
         )
         backing = 0.0
-        following = self.subgoal is not None and self.subgoal.following > 0
         if self.shield is not None:
             velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
             remembered = self.memory.points(0)
             backing = self.shield.backing_m.get(0, 0.0)
-            v, w = self.shield.filter(
-                (v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen, spinning or following
-            )
+            v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen)
             self._held = self.shield.backing_m.get(0, 0.0) > 0.0
             if spinning and abs(w) < 0.5 * abs(window[1]):  # the shield refuses the turn: the policy takes over
                 self._spin_steps = 0
         if self.decisions is not None:
+            following = self.subgoal is not None and self.subgoal.following > 0
             self.decisions.append(Decision(policy, window, (v, w), max(backing, 0.0), following))
         return v, w

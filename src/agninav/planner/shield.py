@@ -117,9 +117,7 @@ class ShieldConfig:
     (:mod:`agninav.planner.seen`; the planner that owns the shield keeps that space and passes it to
     :meth:`SafetyShield.filter`): ``never``; ``recovering``, during a back-up and ``recovering_s`` after it
     (a held robot stands in clutter, and backing or turning out of it swings the footprint through what a
-    forward camera never saw: the closed loop's back-up collisions, docs/planner.md), and while the planner
-    that owns the shield is in a recovery of its own (``filter(recovering=True)``: a stalled robot turning
-    toward a subgoal); or ``always`` (too
+    forward camera never saw: the closed loop's back-up collisions, docs/planner.md); or ``always`` (too
     strict behind a forward camera: it holds the robot whenever a turn would swing a corner over floor
     beside it that the 80 deg view never showed; with the back-up 75 / 2 / 23 % in 2D against 86 / 2 / 12 %
     with ``recovering``)."""
@@ -167,14 +165,14 @@ class SafetyShield:
             self.backing_m.pop(robot, None)
             self.recovering.pop(robot, None)
 
-    def _seen_rule(self, robot: int, seen: SeenSpace | None, recovering: bool) -> tuple[SeenSpace, int] | None:
+    def _seen_rule(self, robot: int, seen: SeenSpace | None) -> tuple[SeenSpace, int] | None:
         """What this step's commands must keep the footprint over (see ``ShieldConfig.seen_only``), if anything."""
         rule = self.config.seen_only
         if rule == "never":
             return None
         if seen is None:
             raise ConfigError(f"ShieldConfig.seen_only = {rule!r}: filter() needs the seen-free space (seen=)")
-        if rule == "always" or recovering or self.backing_m.get(robot, 0.0) > 0.0:
+        if rule == "always" or self.backing_m.get(robot, 0.0) > 0.0:
             return seen, robot
         left = self.recovering.get(robot, 0)
         if left <= 0:
@@ -218,7 +216,6 @@ class SafetyShield:
         remembered: np.ndarray | None = None,
         robot: int = 0,
         seen: SeenSpace | None = None,
-        recovering: bool = False,
     ) -> tuple[float, float]:
         """The command to send instead of ``command``.
 
@@ -233,11 +230,9 @@ class SafetyShield:
             robot: which robot of a batch this is (a back-up in progress is kept per robot).
             seen: the robots' seen-free floor, which commands must keep the footprint over when
                 ``config.seen_only`` says so (required then).
-            recovering: the planner is in a recovery of its own (a stall's subgoals or turn in place): with
-                ``seen_only = "recovering"`` its commands keep to seen floor too.
         """
         c = self.config
-        seen_of = self._seen_rule(robot, seen, recovering)
+        seen_of = self._seen_rule(robot, seen)
         points = scan_points(scan, self.angles, self.range_max)
         if remembered is not None:
             points = np.concatenate([points, np.asarray(remembered, dtype=np.float64).reshape(-1, 2)])
