@@ -60,11 +60,11 @@ def test_mcnemar_p_is_the_exact_two_sided_binomial_tail():
 
 
 def test_different_methods_pair_within_one_run(tmp_path):
-    results = [_trial("dmr1", 0, "stuck", STRAIGHT), _trial("dmr1", 0, "success", TURNED, method="agninav-subgoal")]
+    results = [_trial("dmr1", 0, "stuck", STRAIGHT), _trial("dmr1", 0, "success", TURNED, method="agninav-no-recovery")]
     run = _write_run(tmp_path / "r", results)
-    pairs = pair_trials(results, results, "agninav", "agninav-subgoal")
+    pairs = pair_trials(results, results, "agninav", "agninav-no-recovery")
     assert len(pairs) == 1 and pairs[0].changed and pairs[0].diverged_at == 2
-    assert "+1 / -0" in compare_runs(run, run, [("agninav", "agninav-subgoal")])
+    assert "+1 / -0" in compare_runs(run, run, [("agninav", "agninav-no-recovery")])
 
 
 def test_bad_runs_are_refused_naming_the_file_or_value(tmp_path, runs, capsys):

@@ -671,6 +671,10 @@ def test_the_built_in_policies_load_and_command_within_the_limits(fov):
     assert DclpPlanner.default(fov, shield=None).shield is None
     with pytest.raises(InputError, match="shield = 'on'"):
         DclpPlanner.default(fov, shield="on")
+    # the stall recoveries are on as deployed, off on request
+    assert planner.subgoal is not None and DclpPlanner.default(fov, subgoal=None).subgoal is None
+    with pytest.raises(InputError, match="subgoal = 'on'"):
+        DclpPlanner.default(fov, subgoal="on")
 
 
 def test_training_checkpoints_resumes_and_moves_to_another_field_of_view(tmp_path):

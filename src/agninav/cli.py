@@ -535,7 +535,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         for item in args.pair:
             method_a, sep, method_b = item.partition(":")
             if not (sep and method_a and method_b):
-                raise AgniNavError(f"--pair {item!r}: expected METHOD_A:METHOD_B, e.g. agninav:agninav-subgoal")
+                raise AgniNavError(f"--pair {item!r}: expected METHOD_A:METHOD_B, e.g. agninav:agninav-no-recovery")
             pairs.append((method_a, method_b))
     if args.out:
         check_output_path(args.out, overwrite=args.overwrite, inputs=[args.run_a, args.run_b])
@@ -870,8 +870,9 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument(
         "--subgoal",
         action="store_true",
-        help="give a stalled robot subgoals over its scan memory where the straight line to the goal is blocked "
-        "(agninav.planner.subgoal; off by default in deployment, the benchmark's agninav-subgoal)",
+        help="the stall recoveries of the deployed planner: a stalled or held robot is given subgoals over its "
+        "scan memory where the straight line to the goal is blocked, and first turned in place toward them "
+        "(agninav.planner.subgoal; on in deployment and the benchmark, off in this 2D evaluation by default)",
     )
     for world_options in (pt, pe):
         world_options.add_argument(

@@ -81,8 +81,10 @@ class MethodSpec:
     """For a depth network: ``colmin`` or ``centerrow``."""
     mismatch: str = ""
     """Configuration-mismatch control: ``h_max`` or ``footprint`` of another robot given to a correct robot."""
-    subgoal: bool = False
-    """The planner steers toward subgoals over its scan memory when stalled (:mod:`agninav.planner.subgoal`)."""
+    subgoal: bool = True
+    """The planner's stall recoveries, as deployed (:class:`agninav.planner.dclp.DclpPlanner`): a stalled or held
+    robot is given subgoals over its scan memory (:mod:`agninav.planner.subgoal`) and first turned in place
+    toward them; False for the ablation."""
     about: str = ""
 
 
@@ -98,8 +100,10 @@ METHODS = {
     "agninav-unshielded": MethodSpec(
         "network", planner="dclp-unshielded", about="ablation: I2S + DRL-DCLP without the safety shield"
     ),
-    "agninav-subgoal": MethodSpec(
-        "network", subgoal=True, about="variant: I2S + DRL-DCLP with subgoals over its scan memory when stalled"
+    "agninav-no-recovery": MethodSpec(
+        "network",
+        subgoal=False,
+        about="ablation: I2S + DRL-DCLP without the stall recoveries (subgoals over the memory, the turn in place)",
     ),
     "agninav-no-backup": MethodSpec(
         "network", planner="dclp-no-backup", about="ablation: I2S + DRL-DCLP, the shield not backing a held robot up"
@@ -254,12 +258,22 @@ def camera_fov_deg(profile: RobotProfile) -> float:
 def planner_config(profile: RobotProfile, trial: TrialConfig, lidar: bool = False) -> EnvConfig:
     """The deployed planner's :class:`~agninav.planner.env.EnvConfig` for a robot: its camera's field of view,
     the scan memory's see-through rule and the camera's floor blind range (none for the planar LiDAR, which
-    sees everything at its height)."""
+    sees everything at its height), and the deployed memory (:data:`DEPLOYED_MEMORY`)."""
     from agninav.planner.env import SEE_THROUGH_M, EnvConfig
     from agninav.scan import floor_blind_range
 
     blind = 0.0 if lidar else min(floor_blind_range(trial_camera(profile, trial)), EnvConfig.range_max)
-    return EnvConfig(fov_deg=camera_fov_deg(profile), memory_see_through_m=SEE_THROUGH_M, view_blind_m=blind)
+    return EnvConfig(
+        fov_deg=camera_fov_deg(profile), memory_see_through_m=SEE_THROUGH_M, view_blind_m=blind, **DEPLOYED_MEMORY
+    )
+
+
+DEPLOYED_MEMORY = {"memory_steps": 100, "memory_keyframe_deg": 10.0}
+"""The deployed planner's scan memory: 100 keyframes, a turn of 10 deg making a new one (the training world's:
+50 and 5 deg). A stalled robot turns in place (its recoveries), and every 5 deg turned pushed an old keyframe
+out: a wide robot that had turned 250 deg beside a low box forgot it, then swung a corner into it. Measured
+with perfect depth on seed 0, on the same 136 and 71 trials: 1 collision against 5, 0 against 3, the
+successes within one (docs/benchmark.md)."""
 
 
 def mismatched(profile: RobotProfile, kind: str) -> Embodiment:

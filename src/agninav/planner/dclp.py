@@ -284,9 +284,9 @@ class DclpPlanner(LocalPlanner):
 
     The safety shield (:mod:`agninav.planner.shield`) is on unless ``shield=None``; ``"auto"`` (the default)
     picks :func:`default_shield` for ``config.fov_deg``: the shield backs a held robot up, behind a camera
-    over floor its scans showed free. Subgoals over the scan memory (:mod:`agninav.planner.subgoal`) are off
-    unless ``subgoal`` is given (e.g. ``SubgoalConfig()``): with a perception network's memory they cost
-    collisions in the closed loop (docs/benchmark.md).
+    over floor its scans showed free. The stall recoveries (:mod:`agninav.planner.subgoal`: subgoals over the
+    scan memory for a stalled or held robot, first a turn in place toward them) are on unless
+    ``subgoal=None``; ``"auto"`` (the default) is ``SubgoalConfig()``.
     """
 
     def __init__(
@@ -294,12 +294,16 @@ class DclpPlanner(LocalPlanner):
         model: SAC,
         config: EnvConfig,
         shield: ShieldConfig | Literal["auto"] | None = "auto",
-        subgoal: SubgoalConfig | None = None,
+        subgoal: SubgoalConfig | Literal["auto"] | None = "auto",
     ) -> None:
         if isinstance(shield, str):
             if shield != "auto":
                 raise InputError(f'shield = {shield!r}: give a ShieldConfig, None (no shield) or "auto"')
             shield = default_shield(config.fov_deg)
+        if isinstance(subgoal, str):
+            if subgoal != "auto":
+                raise InputError(f'subgoal = {subgoal!r}: give a SubgoalConfig, None (no recoveries) or "auto"')
+            subgoal = SubgoalConfig()
         super().__init__(config, shield, subgoal)
         self.model = model
 
@@ -308,7 +312,7 @@ class DclpPlanner(LocalPlanner):
         cls,
         fov_deg: float = 80.0,
         shield: ShieldConfig | Literal["auto"] | None = "auto",
-        subgoal: SubgoalConfig | None = None,
+        subgoal: SubgoalConfig | Literal["auto"] | None = "auto",
     ) -> DclpPlanner:
         """The built-in policy for a ``fov_deg`` scan (see :func:`default_policy_path`)."""
         return cls.load(default_policy_path(fov_deg), EnvConfig(fov_deg=fov_deg), shield, subgoal)
@@ -319,7 +323,7 @@ class DclpPlanner(LocalPlanner):
         path: str | os.PathLike,
         config: EnvConfig,
         shield: ShieldConfig | Literal["auto"] | None = "auto",
-        subgoal: SubgoalConfig | None = None,
+        subgoal: SubgoalConfig | Literal["auto"] | None = "auto",
     ) -> DclpPlanner:
         """Load a policy saved by ``agninav planner train`` (SB3 zip)."""
         model = load_sac(path)
