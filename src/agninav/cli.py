@@ -918,9 +918,9 @@ def build_parser() -> argparse.ArgumentParser:
             default="never",
             choices=("never", "recovering", "always"),  # agninav.planner.shield.SEEN_RULES, not imported for --help
             help="with --shield: when commands must keep the footprint over floor the scans showed free in the "
-            "last 20 s (what a forward camera never saw may hold an obstacle; agninav.planner.seen): never "
-            "(default), recovering (during a back-up and 3 s after it; the value when the flag is given alone, "
-            "deployed behind a camera) or always",
+            "last 5 m driven, at most 60 s (what a forward camera never saw may hold an obstacle; "
+            "agninav.planner.seen): never (default), recovering (during a back-up and 3 s after it; the value "
+            "when the flag is given alone, deployed behind a camera) or always",
         )
     p.set_defaults(func=_cmd_planner)
 
