@@ -586,7 +586,7 @@ def test_deployment_planners_follow_the_safety_rules(kind):
 
         planner = DclpPlanner(make_sac(SB3BatchedEnv(BatchedNavEnv(2, config)), config, seed=0), config)
         assert planner.shield is not None  # deployed behind the safety shield unless told otherwise
-        assert planner.subgoal is None  # memory subgoals only when asked for
+        assert planner.subgoal is not None  # with the stall recoveries unless told otherwise
     else:
         planner = DWALocalPlanner(config)
     scan = np.full(64, 3.0)
