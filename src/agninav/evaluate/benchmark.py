@@ -273,7 +273,7 @@ DEPLOYED_MEMORY = {"memory_steps": 100, "memory_keyframe_deg": 10.0}
 50 and 5 deg). A stalled robot turns in place (its recoveries), and every 5 deg turned pushed an old keyframe
 out: a wide robot that had turned 250 deg beside a low box forgot it, then swung a corner into it. Measured
 with perfect depth on seed 0, on the same 136 and 71 trials: 1 collision against 5, 0 against 3, the
-successes within one (docs/benchmark.md)."""
+successes within one (docs/results/closed-loop-2026-12-22-ceiling.md)."""
 
 
 def mismatched(profile: RobotProfile, kind: str) -> Embodiment:
@@ -287,6 +287,13 @@ def mismatched(profile: RobotProfile, kind: str) -> Embodiment:
     same = (e.l1, e.l2, e.half_width) == (small.l1, small.l2, small.half_width)
     source = load_robot("dmr3").embodiment if same else small
     return replace(e, l1=source.l1, l2=source.l2, half_width=source.half_width)
+
+
+def method_planner(method: str, profile: RobotProfile, config: BenchmarkConfig, trial: TrialConfig):
+    """The planner ``method`` drives ``profile`` with (cached in this process, reset by each trial)."""
+    spec = METHODS[method]
+    env = planner_config(profile, trial, lidar=spec.scan == "lidar")
+    return _planner(spec.planner, config.policy, env, spec.subgoal)
 
 
 def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None = None) -> TrialResult:
@@ -315,7 +322,7 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
         _scene(item.route.scene_index, config.seed),
         _renderer(trial.image_size),
         source,
-        _planner(spec.planner, config.policy, planner_config(profile, trial, lidar=spec.scan == "lidar"), spec.subgoal),
+        method_planner(item.method, profile, config, trial),
         method=item.method,
         config=trial,
         given=given,

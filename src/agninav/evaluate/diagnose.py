@@ -143,8 +143,8 @@ def collision_seen(world: CollisionWorld, obstacle: int, pose: Pose2D, embodimen
     return bool((shapely.distance(shapely.points(points_world), contact) <= SEEN_NEAR_M).any())
 
 
-def diagnose_trial(args: tuple[dict, BenchmarkConfig]) -> dict:
-    """Replay one failed trial (a results line) and return its :class:`Diagnosis` as a dict."""
+def diagnose_trial(args: tuple[dict, BenchmarkConfig]) -> Diagnosis:
+    """Replay one failed trial (a results line) and return its :class:`Diagnosis`."""
     result, config = args
     robot, method, index = result["robot"], result["method"], result["index"]
     seed = config.seed
@@ -152,11 +152,8 @@ def diagnose_trial(args: tuple[dict, BenchmarkConfig]) -> dict:
         cause, replayed = "route", True
     else:
         profile = load_robot(robot)
-        spec = benchmark.METHODS[method]
         trial = config.trial_config()
-        planner = benchmark._planner(
-            spec.planner, config.policy, benchmark.planner_config(profile, trial, spec.scan == "lidar"), spec.subgoal
-        )
+        planner = benchmark.method_planner(method, profile, config, trial)
         planner.decisions = []
         try:
             replay = benchmark.run_item(WorkItem(robot, method, _route(robot, index, config)), config)
@@ -180,7 +177,7 @@ def diagnose_trial(args: tuple[dict, BenchmarkConfig]) -> dict:
         result = {**result, "outcome": replay.outcome, "collision_with": replay.collision_with,
                   "stopped_near": replay.stopped_near}  # fmt: skip
     obstacle = result["collision_with"] if result["outcome"] == "collision" else result.get("stopped_near", "")
-    return Diagnosis(robot, method, index, result["outcome"], cause, obstacle, replayed).__dict__
+    return Diagnosis(robot, method, index, result["outcome"], cause, obstacle, replayed)
 
 
 def load_run_config(run: str | Path) -> BenchmarkConfig:
@@ -207,11 +204,9 @@ def diagnose_run(run: str | Path, methods: tuple[str, ...] = (), workers: int = 
     runnable = benchmark.exported(config)
     jobs = [(r, runnable) for r in failed]
     if workers == 1:
-        rows = [diagnose_trial(job) for job in jobs]
-    else:
-        with multiprocessing.get_context("spawn").Pool(workers, initializer=benchmark._init_process) as pool:
-            rows = pool.map(diagnose_trial, jobs)
-    return [Diagnosis(**row) for row in rows]
+        return [diagnose_trial(job) for job in jobs]
+    with multiprocessing.get_context("spawn").Pool(workers, initializer=benchmark._init_process) as pool:
+        return pool.map(diagnose_trial, jobs)
 
 
 def diagnosis_report(diagnoses: list[Diagnosis], run: str | Path) -> str:

@@ -101,8 +101,13 @@ def passable(world: CollisionWorld, scene: Scene, embodiment: Embodiment) -> tup
 
 
 def plan_route(
-    scene: Scene, world: CollisionWorld, embodiment: Embodiment, rng: np.random.Generator, index: int, blind_m=0.0
-):
+    scene: Scene,
+    world: CollisionWorld,
+    embodiment: Embodiment,
+    rng: np.random.Generator,
+    index: int,
+    blind_m: float = 0.0,
+) -> Route | None:
     """A route for ``embodiment`` in ``scene`` (see the module docstring; ``blind_m``: the camera's floor blind
     range, metres), or None when the scene has none."""
     x0, y0, _, _ = scene.bounds

@@ -71,8 +71,6 @@ class LocalPlanner:
         self.subgoal = None if subgoal is None else SubgoalPlanner(subgoal, config.dt)
         self._warned: set[str] = set()
         self._started = False
-        self._held = False
-        """The shield backed the robot up at the previous step (the subgoals then plan at once)."""
         self._spin_steps = 0
         """Control steps left of a turn in place toward the (sub)goal (a stall's recovery)."""
         self._bearing = 0.0
@@ -83,7 +81,7 @@ class LocalPlanner:
     def reset(self) -> None:
         """Forget the scan memory (a new start pose)."""
         self.memory.clear()
-        self._started = self._held = False
+        self._started = False
         self._spin_steps = 0
         if self.shield is not None:
             self.shield.reset()
@@ -137,7 +135,8 @@ class LocalPlanner:
             )
         if self.subgoal is not None:
             stalled_before = self.subgoal.following > 0
-            goal = self.subgoal.guide(self.memory.points(0), goal, fp, held=self._held)
+            held = self.shield is not None and self.shield.backing_m.get(0, 0.0) > 0.0  # backing up since the last step
+            goal = self.subgoal.guide(self.memory.points(0), goal, fp, held=held)
             if self.subgoal.following and not stalled_before:  # a stall begins: turn toward the way first?
                 sg = self.subgoal.config
                 if abs(math.atan2(goal[1], goal[0])) > math.radians(sg.spin_above_deg):
@@ -185,7 +184,6 @@ class LocalPlanner:
             remembered = self.memory.points(0)
             backing = self.shield.backing_m.get(0, 0.0)
             v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen)
-            self._held = self.shield.backing_m.get(0, 0.0) > 0.0
             if spinning and abs(w) < 0.5 * abs(window[1]):  # the shield refuses the turn: the policy takes over
                 self._spin_steps = 0
         if self.decisions is not None:

@@ -216,12 +216,13 @@ class ScanMemory:
         x, y = r * np.cos(angles)[None, :], r * np.sin(angles)[None, :]
         # A scan in place of the last keyframe keeps that keyframe's nearer points: a robot at rest whose camera
         # bobs (a gait) saw a cable in one frame and not the next, and must not forget it.
-        old_x, old_y = self.x[rows[:, None], idx], self.y[rows[:, None], idx]
-        keep = ~keyframe[:, None] & self.valid[rows[:, None], idx] & (~hit | (old_x**2 + old_y**2 < r**2))
-        self.x[rows[:, None], idx] = np.where(keep, old_x, x)
-        self.y[rows[:, None], idx] = np.where(keep, old_y, y)
-        self.valid[rows[:, None], idx] = hit | keep
-        self.misses[rows[:, None], idx] = np.where(keep, self.misses[rows[:, None], idx], 0)
+        slots = rows[:, None], idx
+        old_x, old_y = self.x[slots], self.y[slots]
+        keep = ~keyframe[:, None] & self.valid[slots] & (~hit | (old_x**2 + old_y**2 < r**2))
+        self.x[slots] = np.where(keep, old_x, x)
+        self.y[slots] = np.where(keep, old_y, y)
+        self.valid[slots] = hit | keep
+        self.misses[slots] = np.where(keep, self.misses[slots], 0)
         self.slot[rows] = (self.slot[rows] + 1) % self.steps
 
     def clear_footprint(self, footprint: np.ndarray, rows: np.ndarray | None = None) -> None:
