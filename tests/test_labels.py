@@ -14,6 +14,7 @@ from agninav.data.sample import Box
 from agninav.errors import InputError
 from agninav.labels import (
     FREE,
+    FREE_THRESHOLD_MARGIN_M,
     OBSTACLE,
     UNKNOWN,
     EmptyDepthError,
@@ -265,14 +266,14 @@ def test_store_answers_like_column_min(scene, z_cam, h_max):
     cam = small_camera(z_cam)
     depth, ground = render(cam, scene)
     params = LabelParams()
-    store = LabelStore.from_frame(depth, ground, cam, params, free_resolution=0.002)
+    store = LabelStore.from_frame(depth, ground, cam, params)
     direct = column_min(depth, ground, cam, h_max)
     answer = store.query(h_max)
     same = answer.state == direct.state
     # The store may be more cautious (unknown) just above a column's free threshold, never less; there
     # its z reads NaN (unknown) where column_min's reads +inf (free).
     assert ((answer.state == UNKNOWN) & (direct.state == FREE) | same).all()
-    assert (same | (store.free_from_h - h_max > -0.002)).all()
+    assert (same | (store.free_from_h - h_max > -FREE_THRESHOLD_MARGIN_M)).all()
     for name in ("z", "x", "range", "blind_depth"):
         np.testing.assert_allclose(getattr(answer, name)[same], getattr(direct, name)[same], rtol=1e-6, atol=1e-6)
 

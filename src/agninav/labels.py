@@ -389,72 +389,135 @@ def center_row(
 # ---------------------------------------------------------------------------------------------------------
 # Breakpoint store: labels for any H_max from a per-column summary, without the depth.
 
+FREE_THRESHOLD_MARGIN_M = 1e-6
+"""How far above its exact visibility threshold the store first calls a column free, metres: the kernel's
+rounding at the threshold itself must never make the store call free what :func:`column_min` does not."""
+
 
 @numba.njit(cache=True, nogil=True)
-def _append_running_min_steps(keys, values, out_keys, out_values, n):  # pragma: no cover
-    """Append (key, running minimum of values) in ascending key order wherever the minimum drops.
+def _staircase_insert(keys, values, n, key, value):  # pragma: no cover
+    """Insert (key, value) into the staircase keys[:n] (ascending) / values[:n] (strictly descending), the
+    steps of the running minimum of the values in key order; return the new length.
 
-    Equal keys collapse into one step. Writes from index n of the outputs and returns the new count.
+    A point is dropped when an earlier-or-equal key already has a value at most its own; a kept point removes
+    the later steps it makes redundant. Equal keys keep the smaller value.
     """
-    start = n
-    best = np.inf
-    for i in np.argsort(keys, kind="mergesort"):
-        if values[i] < best:
-            best = values[i]
-            if n > start and out_keys[n - 1] == keys[i]:
-                out_values[n - 1] = best
-            else:
-                out_keys[n] = keys[i]
-                out_values[n] = best
-                n += 1
+    lo, hi = 0, n  # i = number of keys <= key
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if keys[mid] <= key:
+            lo = mid + 1
+        else:
+            hi = mid
+    i = lo
+    if i > 0 and values[i - 1] <= value:
+        return n
+    if i > 0 and keys[i - 1] == key:
+        i -= 1  # same key, smaller value: replaces it
+    j = i
+    while j < n and values[j] >= value:
+        j += 1  # later steps no lower than the new one are redundant
+    if j == i:  # nothing redundant: make room
+        for m in range(n, i, -1):
+            keys[m] = keys[m - 1]
+            values[m] = values[m - 1]
+        n += 1
+    elif j > i + 1:  # steps i..j-1 give way to one
+        for m in range(j, n):
+            keys[m - (j - i - 1)] = keys[m]
+            values[m - (j - i - 1)] = values[m]
+        n -= j - i - 1
+    keys[i] = key
+    values[i] = value
     return n
 
 
 @numba.njit(cache=True, nogil=True)
 def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h_limit):  # pragma: no cover
-    """Per column: obstacle breakpoints (h ascending, z strictly descending) and blind-depth breakpoints
-    (entry height ascending, ray slope strictly ascending), as flat arrays with column offsets."""
+    """Per column, in one bottom-up walk: obstacle breakpoints (h ascending, z strictly descending),
+    blind-depth breakpoints (entry height ascending, ray slope strictly ascending), as flat arrays with
+    column offsets; whether it has a valid pixel; its counts of valid and of invalid non-ground pixels; and
+    the smallest H at which its band is observed out to r_max (+inf: never up to h_limit).
+
+    Observed out to r_max. A ray of slope s > 0 that ends at L = min(d, z_cam / s) covers the forward depths
+    [E / s, L] of the band, E = z_cam - H > 0. Bottom-up (s descending) the kernel of :func:`column_min`
+    grows one stretch from the first ray that enters the band and ends it at the first gap; only the rays
+    whose L exceeds every L before them matter (the others lie inside one of them). Between two such rays j
+    and j+1 there is no gap while E <= L_j s_{j+1}; the first one enters the band while E <= L_1 s_1; the
+    stretch reaches r_max at the first one with L >= r_max. So the band is observed for every E up to the
+    least of these terms. (The kernel can also see the band when the bottom rays have left it and a later
+    chain reaches r_max; that happens only further from z_cam, where this threshold is the cautious end.)
+    For H >= z_cam every ray enters at depth 0: the band is observed when a ray at or below the horizon ends
+    at r_max or beyond, or else from H = z_cam + r_max |s| for the shallowest upward ray with d >= r_max.
+    """
     rows, cols = depth.shape
-    cand_h = np.empty((cols, rows))
-    cand_d = np.empty((cols, rows))
-    n_cand = np.zeros(cols, np.int64)
-    ray_h = np.empty((cols, rows))
-    ray_s = np.empty((cols, rows))
-    n_ray = np.zeros(cols, np.int64)
-    has_valid = np.zeros(cols, np.bool_)
-    for v in range(rows):
-        slope = (v - cy) / fy
-        for u in range(cols):
-            d = np.float64(np.float32(depth[v, u] * to_metres))
-            if not (d > 0.0 and d < np.inf):
-                continue
-            has_valid[u] = True
-            if slope > 0.0:
-                # The ray enters the band [0, H] before it ends iff H >= the height where it ends.
-                ray_h[u, n_ray[u]] = max(0.0, z_cam - slope * d)
-                ray_s[u, n_ray[u]] = slope
-                n_ray[u] += 1
-            if ground[v, u] or d < r_min or d > r_max:
-                continue
-            h = z_cam - slope * d
-            if 0.0 <= h <= h_limit:
-                cand_h[u, n_cand[u]] = h
-                cand_d[u, n_cand[u]] = d
-                n_cand[u] += 1
     obst_off = np.zeros(cols + 1, np.int64)
     blind_off = np.zeros(cols + 1, np.int64)
     obst_h = np.empty(cols * rows)
     obst_z = np.empty(cols * rows)
     blind_h = np.empty(cols * rows)
     blind_s = np.empty(cols * rows)
+    has_valid = np.zeros(cols, np.bool_)
+    n_valid = np.zeros(cols, np.int64)
+    n_invalid_obstacle = np.zeros(cols, np.int64)
+    observed_from = np.full(cols, np.inf)
+    cand_h, cand_d = np.empty(rows + 1), np.empty(rows + 1)
+    slopes = (np.arange(rows) - cy) / fy
     no, nb = 0, 0
     for u in range(cols):
-        no = _append_running_min_steps(cand_h[u, : n_cand[u]], cand_d[u, : n_cand[u]], obst_h, obst_z, no)
+        n_cand = 0
+        lowest_end = np.inf  # of the rays so far: the blind-depth steps are where it drops
+        longest = -np.inf  # of the rays so far below the horizon, L; e: the threshold E so far
+        e, reaches = 0.0, False
+        flat_reach = -np.inf  # farthest a ray at or below the horizon ends (bands reaching up to z_cam)
+        up_slope = np.inf  # shallowest upward ray ending beyond r_max
+        for v in range(rows - 1, -1, -1):
+            slope = slopes[v]
+            d = np.float64(np.float32(depth[v, u] * to_metres))
+            if not (d > 0.0 and d < np.inf):
+                n_invalid_obstacle[u] += not ground[v, u]
+                continue
+            n_valid[u] += 1
+            if slope > 0.0:
+                # The ray enters the band [0, H] before it ends iff H >= the height where it ends; of the
+                # rays present at H the steepest (the first bottom-up) sets the blind depth.
+                end_h = max(0.0, z_cam - slope * d)
+                if end_h < lowest_end:
+                    lowest_end = end_h
+                    blind_h[nb] = end_h
+                    blind_s[nb] = slope
+                    nb += 1
+                ell = min(d, z_cam / slope)
+                if ell > longest and not reaches:
+                    e = ell * slope if longest == -np.inf else min(e, longest * slope)
+                    longest = ell
+                    reaches = ell >= r_max
+                flat_reach = max(flat_reach, ell)
+            elif slope == 0.0:
+                flat_reach = max(flat_reach, d)
+            elif d >= r_max:
+                up_slope = min(up_slope, -slope)
+            if ground[v, u] or d < r_min or d > r_max:
+                continue
+            h = z_cam - slope * d
+            if 0.0 <= h <= h_limit:
+                n_cand = _staircase_insert(cand_h, cand_d, n_cand, h, d)
+        has_valid[u] = n_valid[u] > 0
+        if reaches:
+            observed_from[u] = z_cam - e
+        elif flat_reach >= r_max:
+            observed_from[u] = z_cam
+        elif up_slope < np.inf:
+            observed_from[u] = z_cam + r_max * up_slope
+        obst_h[no : no + n_cand] = cand_h[:n_cand]
+        obst_z[no : no + n_cand] = cand_d[:n_cand]
+        no += n_cand
         obst_off[u + 1] = no
-        # The steepest present ray sets the blind depth: a running maximum, kept as a minimum of -slope.
-        nb = _append_running_min_steps(ray_h[u, : n_ray[u]], -ray_s[u, : n_ray[u]], blind_h, blind_s, nb)
+        # Found steepest first (entry height descending): stored ascending.
+        start = blind_off[u]
+        blind_h[start:nb] = blind_h[start:nb][::-1].copy()
+        blind_s[start:nb] = blind_s[start:nb][::-1].copy()
         blind_off[u + 1] = nb
-    blind_s = -blind_s
     return (
         obst_h[:no].copy(),
         obst_z[:no].copy(),
@@ -463,6 +526,9 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
         blind_s[:nb].copy(),
         blind_off,
         has_valid,
+        n_valid,
+        n_invalid_obstacle,
+        observed_from,
     )
 
 
@@ -515,10 +581,11 @@ class LabelStore:
 
     z_u(H) is a non-increasing step function of H: the store keeps, per column, the heights at which it
     steps down and the new depth, and answers z_u, x_u and the blind depth exactly in O(log n) per
-    column. Whether a column without obstacles is *free* depends on visibility, which only grows with
-    H; the store keeps the smallest H (found by bisection to ``free_resolution``, rounded up) at which
-    the column passes the visibility and coverage tests, so it may call a column unknown within one
-    resolution step above that threshold where :func:`column_min` calls it free, never the reverse.
+    column. Whether a column without obstacles is *free* depends on visibility, which grows with H; the
+    store keeps the smallest H at which the column passes the visibility and coverage tests, computed
+    exactly from the column's rays (:func:`_free_threshold`) and raised by ``FREE_THRESHOLD_MARGIN_M``, so
+    it may call a column unknown within that margin above the threshold where :func:`column_min` calls
+    it free, never the reverse.
 
     Build with :meth:`from_frame`; query with :meth:`query`. Arrays are flat with column offsets.
     """
@@ -542,8 +609,6 @@ class LabelStore:
         ground_mask: np.ndarray,
         camera: CalibratedCamera,
         params: LabelParams | None = None,
-        *,
-        free_resolution: float = 0.002,
     ) -> LabelStore:
         """Summarise one frame (same inputs as :func:`column_min`) for queries at any H_max in (0, 3] m."""
         params = params or LabelParams()
@@ -551,26 +616,12 @@ class LabelStore:
         depth, ground_mask, camera, rows = _level_frame(depth, ground_mask, camera)
         k, z_cam = camera.intrinsics, camera.mount.z_cam
         to_metres = 1.0 / depth_metres_divisor(depth)
-        arrays = _breakpoints_kernel(
+        *arrays, n_valid, n_inv, observed_from = _breakpoints_kernel(
             depth, to_metres, ground_mask, k.fy, k.cy, z_cam, params.r_min, params.r_max, H_MAX_LIMIT_M
         )
-
-        def free_at(h_columns: np.ndarray) -> np.ndarray:
-            z, blind, reach, n_valid, n_inv, _ = _column_min_kernel(
-                depth, to_metres, ground_mask, k.fy, k.cy, z_cam, h_columns, params.r_min, params.r_max
-            )
-            observed = _classify(np.full_like(z, np.inf), blind, reach, n_valid, n_inv, rows, params)
-            return observed == FREE
-
-        lo = np.zeros(k.width)
-        hi = np.full(k.width, H_MAX_LIMIT_M)
-        ever_free = free_at(hi)
-        while np.max(hi - lo) > free_resolution:
-            mid = 0.5 * (lo + hi)
-            ok = free_at(mid)
-            hi = np.where(ok, mid, hi)
-            lo = np.where(ok, lo, mid)
-        free_from = np.where(ever_free, hi, np.inf)
+        covered = (n_valid >= params.eta_d * rows) & (n_inv <= params.eta_o * rows)
+        free_from = observed_from + FREE_THRESHOLD_MARGIN_M
+        free_from = np.where(covered & (free_from <= H_MAX_LIMIT_M), free_from, np.inf)
         return cls(camera, *arrays, free_from_h=free_from)
 
     def query(self, h_max: float) -> ScanLabels:
