@@ -7,7 +7,13 @@ import pytest
 
 from agninav.planner.env import EnvConfig
 from agninav.planner.evaluate import fixed_episodes, run
-from agninav.planner.rollout import footprint_clearance, footprint_distances, hold_then_brake_rollout, rollouts_clear
+from agninav.planner.rollout import (
+    footprint_clearance,
+    footprint_distances,
+    hold_then_brake_rollout,
+    rollouts_clear,
+    rollouts_min_clearance,
+)
 from agninav.planner.shield import SafetyShield, ShieldConfig
 
 LIMITS = np.array([1.0, 2.0, 1.0, 4.0])  # v_max, w_max, a_max, alpha_max
@@ -193,7 +199,7 @@ def test_a_robot_boxed_in_front_and_back_does_not_reverse():
 def test_the_early_exit_rollout_check_gives_the_dense_verdicts_even_at_the_margin():
     rng = np.random.default_rng(0)
     for _ in range(200):
-        points = rng.uniform(-1.5, 1.5, (int(rng.integers(0, 40)), 2))
+        points = rng.uniform(-2.5, 2.5, (int(rng.integers(0, 40)), 2))  # near and far: skipped ones too
         x, y = rng.uniform(-0.3, 0.3, (2, 7, 5))
         yaw = rng.uniform(-3.0, 3.0, (7, 5))
         footprint = tuple(rng.uniform(0.1, 0.6, 3))
@@ -202,3 +208,15 @@ def test_the_early_exit_rollout_check_gives_the_dense_verdicts_even_at_the_margi
         for margins in (rng.uniform(0.0, 0.3, len(points)), distances[0, 0], np.nextafter(distances[3, 2], -np.inf)):
             dense = (distances > margins).all(axis=(1, 2))
             np.testing.assert_array_equal(rollouts_clear(points, x, y, yaw, footprint, margins), dense)
+
+
+def test_the_least_clearance_of_each_rollout_is_the_dense_one_value_for_value():
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        points = rng.uniform(-2.5, 2.5, (int(rng.integers(1, 60)), 2))
+        x, y = rng.uniform(-0.5, 0.5, (2, 9, 6))
+        yaw = rng.uniform(-3.0, 3.0, (9, 6))
+        footprint = tuple(rng.uniform(0.1, 0.6, 3))
+        margins = np.where(rng.random(len(points)) < 0.1, -np.inf, rng.uniform(-0.05, 0.3, len(points)))
+        dense = (footprint_distances(points, x, y, yaw, footprint) - margins).min(axis=(1, 2))
+        np.testing.assert_array_equal(rollouts_min_clearance(points, x, y, yaw, footprint, margins), dense)

@@ -102,27 +102,79 @@ def _clearances(points, x, y, yaw, footprint, margins, first_contact: bool) -> n
 
 @numba.njit(cache=True)
 def _rollout_clearances(points, x, y, c, s, l1, l2, half_w, margins, first_contact):
-    # The arithmetic of footprint_distances, element by element, so that the verdicts are identical.
-    n_rollouts, n_poses = x.shape
+    # No point of the rectangle is farther than `reach` from the base origin, so (distance - margin) of a
+    # point is at least its distance to the pose minus reach + margin. Terms that this bound puts above what
+    # could still change the result (the least so far, or 0 for a verdict) are skipped: per rollout the
+    # points far from the bounding box of its poses, per pose those far from it. The point nearest that
+    # box goes first, so that its clearance makes the bound bite at once.
+    n_rollouts = x.shape[0]
     least = np.full(n_rollouts, np.inf)
+    reach = math.hypot(max(l1, l2), half_w) + 1e-9  # the 1e-9 m outweighs the rounding of the bound
+    bound = np.empty(points.shape[0])
     for i in range(n_rollouts):
-        for t in range(n_poses):
-            for p in range(points.shape[0]):
-                dx = points[p, 0] - x[i, t]
-                dy = points[p, 1] - y[i, t]
-                px = c[i, t] * dx + s[i, t] * dy
-                py = -s[i, t] * dx + c[i, t] * dy
-                beyond_x = max(px - l1, -l2 - px)
-                beyond_y = abs(py) - half_w
-                if beyond_x <= 0.0 and beyond_y <= 0.0:
-                    distance = max(beyond_x, beyond_y)
-                else:
-                    distance = math.hypot(max(beyond_x, 0.0), max(beyond_y, 0.0))
-                least[i] = min(least[i], distance - margins[p])
-                if first_contact and not least[i] > 0.0:
-                    break
+        x_lo, x_hi, y_lo, y_hi = x[i].min(), x[i].max(), y[i].min(), y[i].max()
+        first = -1
+        for p in range(points.shape[0]):
+            gap_x = max(x_lo - points[p, 0], points[p, 0] - x_hi, 0.0)
+            gap_y = max(y_lo - points[p, 1], points[p, 1] - y_hi, 0.0)
+            bound[p] = math.sqrt(gap_x * gap_x + gap_y * gap_y) - reach - margins[p]
+            if first < 0 or bound[p] < bound[first]:
+                first = p
+        if first < 0:
+            continue  # no points
+        for k in range(points.shape[0] + 1):
+            p = first if k == 0 else k - 1
+            if k > 0 and p == first:
+                continue
+            above = 0.0 if first_contact else least[i]
+            if bound[p] > above:
+                continue
+            least[i] = min(
+                least[i],
+                _point_clearance(
+                    points[p, 0],
+                    points[p, 1],
+                    x[i],
+                    y[i],
+                    c[i],
+                    s[i],
+                    l1,
+                    l2,
+                    half_w,
+                    margins[p],
+                    reach,
+                    above,
+                    first_contact,
+                ),
+            )
             if first_contact and not least[i] > 0.0:
                 break
+    return least
+
+
+@numba.njit(cache=True)
+def _point_clearance(px, py, x, y, c, s, l1, l2, half_w, margin, reach, above, first_contact):
+    """The least (distance - margin) of one point to the footprint over the poses (x, y, cos yaw, sin yaw),
+    skipping poses where it cannot come to ``above`` or below; with first_contact, up to the first <= 0."""
+    least = np.inf
+    pad = above + reach + margin  # a pose farther than this from the point gives a term above `above`
+    for t in range(len(x)):
+        # The arithmetic of footprint_distances, element by element, so that the verdicts are identical.
+        dx = px - x[t]
+        dy = py - y[t]
+        if pad < np.inf and dx * dx + dy * dy > pad * pad:
+            continue
+        ux = c[t] * dx + s[t] * dy
+        uy = -s[t] * dx + c[t] * dy
+        beyond_x = max(ux - l1, -l2 - ux)
+        beyond_y = abs(uy) - half_w
+        if beyond_x <= 0.0 and beyond_y <= 0.0:
+            distance = max(beyond_x, beyond_y)
+        else:
+            distance = math.hypot(max(beyond_x, 0.0), max(beyond_y, 0.0))
+        least = min(least, distance - margin)
+        if first_contact and not least > 0.0:
+            break
     return least
 
 
