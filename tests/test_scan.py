@@ -162,3 +162,61 @@ def test_predictions_below_tau_are_no_return():
     assert np.isnan(x[2])
     with pytest.raises(InputError, match="equal 1-D"):
         columns_from_prediction([0.1], [1.0, 2.0], [0.9, 0.5])
+
+
+def wedge_rule_scan(x, z, blind, cam, n_cells, range_min, range_max):
+    """The LaserScan cell rule written out with numpy over all columns at once, for comparison."""
+    k, x_cam = cam.intrinsics, cam.mount.x_cam
+    lateral = (column_edges(cam, len(z)) - k.cx) / k.fx
+    mid = (lateral[:-1] + lateral[1:]) / 2
+    obstacle = np.isfinite(z)
+    depth = np.where(obstacle, z, 1e9)
+    bx, by = depth + x_cam, -np.where(obstacle, x, mid * depth)
+    half = (
+        np.abs(np.arctan2(-lateral[:-1] * depth, depth + x_cam) - np.arctan2(-lateral[1:] * depth, depth + x_cam)) / 2
+    )
+    centre = np.arctan2(by, bx)
+    r = np.hypot(bx, by)
+    key = np.where(obstacle, np.where(r > range_max, np.inf, np.where(r < range_min, -np.inf, r)), z)
+    key = np.where(np.isnan(key), 1e30, key)
+    b_range = np.where(np.isfinite(blind), np.hypot(blind + x_cam, mid * blind), -np.inf)
+    fov_min, fov_max = camera_fov(cam)
+    inc = (fov_max - fov_min) / n_cells
+    first = np.clip(np.floor((centre - half - fov_min) / inc), 0, n_cells - 1).astype(int)
+    last = np.maximum(np.clip(np.ceil((centre + half - fov_min) / inc) - 1, 0, n_cells - 1).astype(int), first)
+    ranges, blind_ranges = np.full(n_cells, np.nan), np.full(n_cells, np.nan)
+    for c in range(n_cells):
+        inside = (first <= c) & (c <= last)
+        if inside.any():
+            nearest = key[inside].min()
+            ranges[c] = np.nan if nearest == 1e30 else nearest
+            farthest = b_range[inside].max()
+            blind_ranges[c] = farthest if np.isfinite(farthest) else np.nan
+    return ranges.astype(np.float32), blind_ranges.astype(np.float32)
+
+
+@given(
+    columns=st.integers(4, 64),
+    cells=st.integers(1, 80),
+    x_cam=st.floats(-0.2, 0.3),
+    values=st.lists(
+        st.one_of(st.floats(0.05, 12.0), st.just(np.inf), st.just(np.nan), st.just(-np.inf)), min_size=64, max_size=64
+    ),
+    lateral=st.lists(st.floats(-0.3, 0.3), min_size=64, max_size=64),
+    blind=st.lists(st.one_of(st.floats(0.1, 3.0), st.just(np.nan)), min_size=64, max_size=64),
+)
+def test_laser_scan_cells_follow_the_wedge_rule(columns, cells, x_cam, values, lateral, blind):
+    cam = small_camera(0.5, width=columns * 2, height=12, x_cam=x_cam)
+    z = np.array(values[:columns])
+    x = np.where(np.isfinite(z), np.array(lateral[:columns]) * np.where(np.isfinite(z), z, 0.0), np.nan)
+    b = np.array(blind[:columns])
+    scan = columns_to_laser_scan(x, z, cam, blind_depth=b, n_cells=cells, range_min=0.1, range_max=8.0)
+    ranges, blind_ranges = wedge_rule_scan(x, z, b, cam, cells, 0.1, 8.0)
+    np.testing.assert_array_equal(scan.ranges, ranges)
+    np.testing.assert_array_equal(scan.blind_ranges, blind_ranges)
+
+
+def test_blind_depth_must_match_the_columns():
+    cam = small_camera(0.5, width=8, height=6)
+    with pytest.raises(InputError, match="blind_depth"):
+        columns_to_laser_scan(np.zeros(8), np.ones(8), cam, blind_depth=np.ones(7))

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from agninav.config import CalibratedCamera
@@ -136,29 +137,90 @@ def columns_from_prediction(
     return np.where(keep, x, np.nan), np.where(keep, z, np.where(np.isnan(validity), np.nan, np.inf))
 
 
-def _interval_reduce(lo, hi, values, start, inc, n, reduce):
-    """Reduce ``values`` of sources spanning angle intervals [lo, hi) into n uniform cells from ``start``.
-
-    Returns the reduced cell values and the number of sources per cell.
-    """
-    i0 = np.clip(np.floor((lo - start) / inc), 0, n - 1).astype(np.intp)
-    i1 = np.clip(np.ceil((hi - start) / inc) - 1, 0, n - 1).astype(np.intp)
-    i1 = np.maximum(i1, i0)
-    span = i1 - i0 + 1
-    source = np.repeat(np.arange(len(lo)), span)
-    offset = np.arange(span.sum()) - np.repeat(np.cumsum(span) - span, span)
-    cell = i0[source] + offset
-    out = np.full(n, np.inf if reduce is np.minimum else -np.inf)
-    reduce.at(out, cell, values[source])
-    return out, np.bincount(cell, minlength=n)
+@numba.njit(cache=True, nogil=True)
+def _cell_span(lo, hi, start, inc, n):  # pragma: no cover
+    """First and last of n uniform cells from ``start`` (width ``inc``) that the angle interval [lo, hi)
+    overlaps; an interval that overlaps none goes to the nearest end cell."""
+    first = min(max(math.floor((lo - start) / inc), 0), n - 1)
+    return first, max(min(max(math.ceil((hi - start) / inc) - 1, 0), n - 1), first)
 
 
-def _encode(ranges: np.ndarray) -> np.ndarray:
-    return np.where(np.isnan(ranges), _UNKNOWN_KEY, ranges)
+@numba.njit(cache=True, nogil=True)
+def _laser_scan_cells(
+    x, z, blind_depth, width, cx, fx, x_cam, range_min, range_max, start, inc, n_cells, free_as_range_max
+):  # pragma: no cover
+    """(ranges, blind_ranges) of the LaserScan cells, float32, by the rules of :func:`columns_to_laser_scan`.
+
+    Column i spans the pixel edges i W / n_columns - 0.5 and the next (as ``column_edges``). An obstacle's
+    wedge is the angle those edges subtend at its point's depth, centred on the point; a column without one
+    takes the wedge seen from far away."""
+    n_columns = len(z)
+    step = width / n_columns  # the edges as np.linspace makes them, value for value
+    cell_keys = np.full(n_cells, np.inf)
+    blind = np.full(n_cells, -np.inf)
+    counts = np.zeros(n_cells, np.int64)
+    lateral_right = (-0.5 - cx) / fx  # x / z of the column's edges
+    for i in range(n_columns):
+        lateral_left = lateral_right
+        edge = (i + 1) * step - 0.5 if i + 1 < n_columns else width - 0.5
+        lateral_right = (edge - cx) / fx
+        mid = (lateral_left + lateral_right) / 2
+        obstacle = np.isfinite(z[i])
+        depth = z[i] if obstacle else 1e9
+        bx, by = depth + x_cam, -(x[i] if obstacle else mid * depth)
+        centre = math.atan2(by, bx)
+        left = math.atan2(-lateral_left * depth, depth + x_cam)
+        half = abs(left - math.atan2(-lateral_right * depth, depth + x_cam)) / 2.0
+        if obstacle:
+            r = math.hypot(bx, by)
+            key = np.inf if r > range_max else (-np.inf if r < range_min else r)
+        else:
+            key = _UNKNOWN_KEY if np.isnan(z[i]) else z[i]
+        b = blind_depth[i]
+        b_range = math.hypot(b + x_cam, mid * b) if np.isfinite(b) else -np.inf
+        first, last = _cell_span(centre - half, centre + half, start, inc, n_cells)
+        for c in range(first, last + 1):
+            cell_keys[c] = min(cell_keys[c], key)
+            blind[c] = max(blind[c], b_range)
+            counts[c] += 1
+    ranges = np.empty(n_cells, np.float32)
+    blind_ranges = np.empty(n_cells, np.float32)
+    for c in range(n_cells):
+        key = cell_keys[c]
+        if key == _UNKNOWN_KEY or counts[c] == 0:
+            ranges[c] = np.nan
+        else:
+            ranges[c] = range_max if free_as_range_max and key == np.inf else key
+        blind_ranges[c] = blind[c] if np.isfinite(blind[c]) else np.nan
+    return ranges, blind_ranges
 
 
-def _decode(keys: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    return np.where((keys == _UNKNOWN_KEY) | (counts == 0), np.nan, keys)
+@numba.njit(cache=True, nogil=True)
+def _planner_bins(cell_ranges, cell_min, cell_inc, range_min, range_max, start, inc, k):  # pragma: no cover
+    """(ranges float32, observed) of the planner's k bins, by the rules of :func:`planner_scan`."""
+    keys = np.full(k, np.inf)
+    counts = np.zeros(k, np.int64)
+    half = cell_inc / 2
+    for j in range(len(cell_ranges)):
+        a = cell_min + cell_inc * j
+        r = np.float64(cell_ranges[j])
+        key = _UNKNOWN_KEY if np.isnan(r) else r
+        first, last = _cell_span(a - half, a + half, start, inc, k)
+        for b in range(first, last + 1):
+            keys[b] = min(keys[b], key)
+            counts[b] += 1
+    ranges = np.empty(k, np.float32)
+    observed = np.empty(k, np.bool_)
+    for b in range(k):
+        key = keys[b]
+        observed[b] = key != _UNKNOWN_KEY and counts[b] > 0
+        if not observed[b] or key == np.inf:
+            ranges[b] = range_max
+        elif key == -np.inf:
+            ranges[b] = range_min
+        else:
+            ranges[b] = min(max(key, range_min), range_max)
+    return ranges, observed
 
 
 def columns_to_laser_scan(
@@ -189,7 +251,7 @@ def columns_to_laser_scan(
         frame_id, scan_time: copied to the record.
 
     Raises:
-        InputError: mismatched lengths, an unknown ``no_return`` or bad range limits.
+        InputError: mismatched lengths (x, z, blind_depth), an unknown ``no_return`` or bad range limits.
     """
     check_range_limits(range_min, range_max)
     x = np.asarray(x, dtype=np.float64)
@@ -202,41 +264,35 @@ def columns_to_laser_scan(
     n_cells = n_columns if n_cells is None else int(n_cells)
     if n_cells < 1:
         raise InputError(f"n_cells = {n_cells}: must be >= 1")
-    k, x_cam = camera.intrinsics, camera.mount.x_cam
-    edges = column_edges(camera, n_columns)
-    lateral = (edges - k.cx) / k.fx  # x / z of each pixel edge
-    obstacle = np.isfinite(z)
-    with np.errstate(invalid="ignore"):
-        depth = np.where(obstacle, z, 1e9)  # non-obstacles take the wedge seen from far away
-        bx, by = depth + x_cam, -np.where(obstacle, x, (lateral[:-1] + lateral[1:]) / 2 * depth)
-        centre = np.arctan2(by, bx)
-        left = np.arctan2(-lateral[:-1] * depth, depth + x_cam)
-        right = np.arctan2(-lateral[1:] * depth, depth + x_cam)
-        half = np.abs(left - right) / 2.0
-        r = np.hypot(bx, by)
-    ranges = np.where(obstacle, np.where(r > range_max, np.inf, np.where(r < range_min, -np.inf, r)), z)
+    k = camera.intrinsics
+    blind_depth = np.full(n_columns, np.nan) if blind_depth is None else np.asarray(blind_depth, dtype=np.float64)
+    if blind_depth.shape != z.shape:
+        raise InputError(f"blind_depth must have the shape of z, {z.shape}, got {blind_depth.shape}")
     fov_min, fov_max = camera_fov(camera)
     inc = (fov_max - fov_min) / n_cells
-    cells, counts = _interval_reduce(centre - half, centre + half, _encode(ranges), fov_min, inc, n_cells, np.minimum)
-    cell_ranges = _decode(cells, counts)
-    if no_return == "range_max":
-        cell_ranges = np.where(cell_ranges == np.inf, range_max, cell_ranges)
-    if blind_depth is None:
-        blind = np.full(n_cells, np.nan)
-    else:
-        b = np.asarray(blind_depth, dtype=np.float64)
-        b_lat = (lateral[:-1] + lateral[1:]) / 2 * b
-        b_range = np.where(np.isfinite(b), np.hypot(b + x_cam, b_lat), -np.inf)
-        blind, _ = _interval_reduce(centre - half, centre + half, b_range, fov_min, inc, n_cells, np.maximum)
-        blind = np.where(np.isfinite(blind), blind, np.nan)
+    ranges, blind_ranges = _laser_scan_cells(
+        x,
+        z,
+        blind_depth,
+        float(k.width),
+        k.cx,
+        k.fx,
+        camera.mount.x_cam,
+        range_min,
+        range_max,
+        fov_min,
+        inc,
+        n_cells,
+        no_return == "range_max",
+    )
     return LaserScan(
         angle_min=fov_min + inc / 2,
         angle_max=fov_max - inc / 2,
         angle_increment=inc,
         range_min=range_min,
         range_max=range_max,
-        ranges=cell_ranges.astype(np.float32),
-        blind_ranges=blind.astype(np.float32),
+        ranges=ranges,
+        blind_ranges=blind_ranges,
         frame_id=frame_id,
         scan_time=scan_time,
     )
@@ -259,16 +315,11 @@ def planner_scan(scan: LaserScan, k: int = PLANNER_BINS) -> PlannerScan:
     half = scan.angle_increment / 2
     fov_min, fov_max = scan.angle_min - half, scan.angle_max + half
     inc = (fov_max - fov_min) / k
-    a = scan.angles
-    keys, counts = _interval_reduce(
-        a - half, a + half, _encode(scan.ranges.astype(np.float64)), fov_min, inc, k, np.minimum
+    ranges, observed = _planner_bins(
+        scan.ranges, scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max, fov_min, inc, k
     )
-    bins = _decode(keys, counts)
-    observed = np.isfinite(bins) | (bins == np.inf) | (bins == -np.inf)
-    ranges = np.where(bins == -np.inf, scan.range_min, bins)
-    ranges = np.where(np.isfinite(ranges), np.clip(ranges, scan.range_min, scan.range_max), scan.range_max)
     return PlannerScan(
-        ranges=ranges.astype(np.float32),
+        ranges=ranges,
         observed=observed,
         angle_min=fov_min + inc / 2,
         angle_increment=inc,
