@@ -1,10 +1,13 @@
-"""Label-generation speed on 640x480 frames, against the per-column Python reference in the same run.
+"""Label-generation and scan-conversion speed on 640x480 frames, as ratios against baselines of the same run.
 
     .venv/bin/python benchmarks/bench_labels.py [--repeats 3] [--seconds 1.0]
 
-Prints a markdown table (mean +- std over repeats). Everything runs on one core: numba kernels are
-single-threaded and BLAS threads are pinned to 1 before numpy loads. Frames are the built-in sample
-room seen from the DMR1, DMR4 and DMR5 cameras.
+Prints a markdown table (mean +- std over repeats, the rows interleaved within each repeat so that a
+machine's drift moves them together) with each row's ratio to its baseline and the goal of issue 41:
+``column_min`` against one ``np.min(axis=0)`` pass over the same depth array (float32 metres, uint16 mm),
+and the breakpoint store and the scan conversion against ``column_min``. Everything runs on one core:
+numba kernels are single-threaded and BLAS threads are pinned to 1 before numpy loads. Frames are the
+built-in sample room seen from the DMR1, DMR4 and DMR5 cameras.
 """
 
 from __future__ import annotations
@@ -66,7 +69,7 @@ def main() -> None:
     def kernel_only(i):
         f, h = pick(i)
         m = f.camera.mount
-        return _column_min_kernel(f.depth, 1.0, f.ground_mask, k.fy, k.cy, m.z_cam, np.full(k.width, h), 0.1, 5.0)
+        return _column_min_kernel(f.depth, 1.0, f.ground_mask, k.fy, k.cy, m.z_cam, h, 0.1, 5.0)
 
     def reference(i):
         f, h = pick(i)
@@ -87,27 +90,45 @@ def main() -> None:
     def to_scans(i):
         return planner_scan(labels_to_laser_scan(labels[i % 3], frames[i % 3].camera))
 
+    def min_f32(i):
+        return frames[i % 3].depth.min(axis=0)
+
+    def min_u16(i):
+        return depth_mm[i % 3].min(axis=0)
+
+    f32, u16, store_ref = "np.min(axis=0), float32 m", "np.min(axis=0), uint16 mm", "column_min, float32 m (API)"
+    # (name, call, unit, baseline row, goal ratio)
     rows = [
-        ("column_min, float32 m (API)", colmin_f32, "frames/s"),
-        ("column_min, uint16 mm (API)", colmin_u16, "frames/s"),
-        ("column_min kernel alone", kernel_only, "frames/s"),
-        ("per-column Python reference", reference, "frames/s"),
-        ("center_row (1 row)", baseline, "frames/s"),
-        ("LabelStore.from_frame (build)", store_build, "frames/s"),
-        ("LabelStore.query (all 640 columns)", store_query, "queries/s"),
-        ("LaserScan + 64-bin planner scan", to_scans, "frames/s"),
+        (f32, min_f32, "passes/s", None, None),
+        (u16, min_u16, "passes/s", None, None),
+        ("column_min, float32 m (API)", colmin_f32, "frames/s", f32, 4.0),
+        ("column_min, uint16 mm (API)", colmin_u16, "frames/s", u16, 4.0),
+        ("column_min kernel alone, float32 m", kernel_only, "frames/s", f32, None),
+        ("per-column Python reference", reference, "frames/s", None, None),
+        ("center_row (1 row)", baseline, "frames/s", store_ref, None),
+        ("LabelStore.from_frame (build)", store_build, "frames/s", store_ref, 5.0),
+        ("LabelStore.query (all 640 columns)", store_query, "queries/s", store_ref, 0.2),
+        ("LaserScan + 64-bin planner scan", to_scans, "frames/s", store_ref, 0.1),
     ]
-    results = {}
-    for name, fn, _unit in rows:
-        seconds = args.seconds * (3 if fn is reference else 1)
-        results[name] = [rate(fn, seconds) for _ in range(args.repeats)]
+    results: dict[str, list[float]] = {name: [] for name, *_ in rows}
+    for _ in range(args.repeats):
+        for name, fn, *_ in rows:
+            results[name].append(rate(fn, args.seconds * (3 if fn is reference else 1)))
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     print(f"640x480 frames, one core, {args.repeats} repeats x {args.seconds:.1f} s, commit {commit or 'unknown'}\n")
-    print("| measurement | rate | per call |\n|---|---|---|")
-    for name, _, unit in rows:
-        values = results[name]
-        mean, std = statistics.mean(values), statistics.pstdev(values)
-        print(f"| {name} | {mean:,.0f} +- {std:,.0f} {unit} | {1e3 / mean:.3f} ms |")
+    print("| measurement | rate | per call | ratio to | ratio | goal |\n|---|---|---|---|---|---|")
+    per_call = {name: 1e3 / statistics.mean(values) for name, values in results.items()}
+    for name, _, unit, base, goal in rows:
+        mean, std = statistics.mean(results[name]), statistics.pstdev(results[name])
+        ratio = f"{per_call[name] / per_call[base]:.2f}x" if base else ""
+        met = (
+            ""
+            if goal is None
+            else f"<= {goal:g}x " + ("(met)" if per_call[name] / per_call[base] <= goal else "(not met)")
+        )
+        print(
+            f"| {name} | {mean:,.0f} +- {std:,.0f} {unit} | {per_call[name]:.3f} ms | {base or ''} | {ratio} | {met} |"
+        )
     ref = statistics.mean(results["per-column Python reference"])
     fast = statistics.mean(results["column_min, float32 m (API)"])
     print(f"\ncolumn_min speed-up over the reference: {fast / ref:,.0f}x")

@@ -163,7 +163,8 @@ def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_
 
     Bottom-up, the rays of a level camera come in order of increasing band-entry depth, so the first
     interval that does not touch the running stretch ends the contiguous stretch from the blind depth.
-    The inner loop is branch-free over columns so that it vectorises.
+    The inner loop is branch-free over columns so that it vectorises. A camera above the band sees none
+    of it at or above the horizon: those rows only add to the counts.
     """
     rows, cols = depth.shape
     z = np.full(cols, np.inf)
@@ -177,8 +178,18 @@ def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_
     entry_height = z_cam - h_max
     for v in range(rows - 1, -1, -1):
         slope = (v - cy) / fy
+        if above and slope <= 0.0:
+            for u in range(cols):
+                d = np.float64(np.float32(depth[v, u] * to_metres))
+                valid = (d > 0.0) & (d < np.inf)
+                n_valid[u] += valid
+                n_invalid_obstacle[u] += (not valid) & (not ground[v, u])
+            continue
         inv_slope = 1.0 / slope if slope != 0.0 else np.inf
-        down_cap = z_cam * inv_slope if slope > 0.0 else np.inf
+        # This row's rays are inside the band [0, H_max] from depth `enter` to min(d, leave_cap).
+        enter = (entry_height * inv_slope if slope > 0.0 else np.inf) if above else 0.0
+        # Down: where the ray meets the floor; up: where it leaves the band through H_max.
+        leave_cap = z_cam * inv_slope if slope > 0.0 else (entry_height * inv_slope if slope < 0.0 else np.inf)
         for u in range(cols):
             d = np.float64(np.float32(depth[v, u] * to_metres))
             g = ground[v, u]
@@ -187,18 +198,12 @@ def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_
             n_invalid_obstacle[u] += (not valid) & (not g)
             # Obstacle candidate (Eq. 8): non-ground, depth in range, height in [0, H_max].
             h = z_cam - slope * d
-            candidate = valid & (not g) & (d >= r_min) & (d <= r_max) & (h >= 0.0) & (h <= h_max[u])
+            candidate = valid & (not g) & (d >= r_min) & (d <= r_max) & (h >= 0.0) & (h <= h_max)
             # Strictly nearer: of equal depths the lowest row (met first) sets z and is the attributed row.
             nearer = candidate & (d < z[u])
             z[u] = d if nearer else z[u]
             row[u] = v if nearer else row[u]
-            # Depth interval [enter, leave] over which this ray is inside the band.
-            if slope > 0.0:
-                enter = entry_height[u] * inv_slope if above[u] else 0.0
-                leave = min(d, down_cap)
-            else:
-                enter = np.inf if above[u] else 0.0
-                leave = min(d, entry_height[u] * inv_slope) if slope < 0.0 else d
+            leave = min(d, leave_cap)
             present = valid & (enter <= leave) & open_stretch[u]
             first = present & (blind[u] == np.inf)
             joins = present & (enter <= reach[u])
@@ -209,11 +214,10 @@ def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_
 
 
 def _kernel_at(depth, ground_mask, camera: CalibratedCamera, h_max: float, r_min: float, r_max: float):
-    """:func:`_column_min_kernel` over a level frame at one H_max for every column."""
+    """:func:`_column_min_kernel` over a level frame at one H_max."""
     k = camera.intrinsics
     to_metres = 1.0 / depth_metres_divisor(depth)
-    h_columns = np.full(k.width, h_max)
-    return _column_min_kernel(depth, to_metres, ground_mask, k.fy, k.cy, camera.mount.z_cam, h_columns, r_min, r_max)
+    return _column_min_kernel(depth, to_metres, ground_mask, k.fy, k.cy, camera.mount.z_cam, h_max, r_min, r_max)
 
 
 def _classify(z, blind, reach, n_valid, n_invalid_obstacle, rows, params: LabelParams):
