@@ -23,6 +23,7 @@ import subprocess  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 
+import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 from agninav.config import load_robot  # noqa: E402
@@ -31,6 +32,23 @@ from agninav.data.sample import render_sample_frame  # noqa: E402
 from agninav.labels import LabelStore, _column_min_kernel, center_row, column_min  # noqa: E402
 from agninav.reference import column_min_reference  # noqa: E402
 from agninav.scan import labels_to_laser_scan, planner_scan  # noqa: E402
+
+
+@numba.njit(cache=True, nogil=True)
+def candidate_min(depth, ground, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
+    """Eq. 8 alone: the nearest non-ground depth in range whose height is in [0, H_max], per column (float32
+    metres) -- no visibility, no counts, no attributed row. What column_min costs at least per pixel."""
+    rows, cols = depth.shape
+    z = np.full(cols, np.inf, np.float32)
+    for v in range(rows):
+        slope = np.float32((v - cy) / fy)
+        lo = np.float32(z_cam - h_max)  # h >= 0 and h <= H_max as bounds on slope * d
+        for u in range(cols):
+            d = depth[v, u]
+            sd = slope * d
+            ok = (not ground[v, u]) & (d >= r_min) & (d <= r_max) & (sd >= lo) & (sd <= z_cam)
+            z[u] = min(z[u], d) if ok else z[u]
+    return z
 
 
 def rate(fn: Callable[[int], object], seconds: float) -> float:
@@ -71,6 +89,11 @@ def main() -> None:
         m = f.camera.mount
         return _column_min_kernel(f.depth, 1.0, f.ground_mask, k.fy, k.cy, m.z_cam, h, 0.1, 5.0)
 
+    def bound(i):
+        f, h = pick(i)
+        m = f.camera.mount
+        return candidate_min(f.depth, f.ground_mask, k.fy, k.cy, np.float32(m.z_cam), np.float32(h), 0.1, 5.0)
+
     def reference(i):
         f, h = pick(i)
         return column_min_reference(f.depth, f.ground_mask, f.camera, h)
@@ -104,6 +127,7 @@ def main() -> None:
         ("column_min, float32 m (API)", colmin_f32, "frames/s", f32, 4.0),
         ("column_min, uint16 mm (API)", colmin_u16, "frames/s", u16, 4.0),
         ("column_min kernel alone, float32 m", kernel_only, "frames/s", f32, None),
+        ("Eq. 8 minimum alone (no visibility, no counts), float32 m", bound, "frames/s", f32, None),
         ("per-column Python reference", reference, "frames/s", None, None),
         ("center_row (1 row)", baseline, "frames/s", store_ref, None),
         ("LabelStore.from_frame (build)", store_build, "frames/s", store_ref, 5.0),
