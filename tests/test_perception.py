@@ -16,6 +16,7 @@ from agninav.errors import ConfigError, InputError
 from agninav.perception.checkpoint import load_model, save_model
 from agninav.perception.config import BackboneConfig, I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
+from agninav.perception.device import torch_device
 from agninav.perception.model import I2S
 from agninav.perception.train import TrainArgs, height_dependent, scan_losses, train
 from conftest import small_camera
@@ -189,7 +190,7 @@ def test_resume_repeats_the_uninterrupted_run(sample_data, tmp_path, monkeypatch
         train(TrainArgs(out=str(tmp_path / "resumed"), **args))
     monkeypatch.setattr(training, "validate", validate)
     assert yaml.safe_load((tmp_path / "resumed" / "state.yaml").read_text())["epoch"] == 1
-    train(TrainArgs(out=str(tmp_path / "resumed"), resume=True, **args))
+    train(TrainArgs(out=str(tmp_path / "resumed"), resume=True, device="cpu", **args))  # the device may change
     a, b = load_model(tmp_path / "straight"), load_model(tmp_path / "resumed")
     for key, value in a.state_dict().items():
         torch.testing.assert_close(value, b.state_dict()[key], rtol=0, atol=1e-6)
@@ -459,3 +460,19 @@ def test_a_dataset_wider_than_the_network_trains_with_labels_grouped_by_azimuth(
     assert item["validity"].shape[-1] == config.columns == 168
     assert item["image"].shape[-2:] == (config.image_height, config.image_width)
     assert item["validity"].sum() > 0 and item["supervised"].sum() > 0
+
+
+def test_device_names_are_checked_and_a_missing_gpu_is_a_clear_error(monkeypatch, sample_data, tmp_path):
+    with pytest.raises(ConfigError, match="gpu"):
+        TrainArgs(data=str(sample_data), out=str(tmp_path / "x"), device="gpu")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert torch_device("auto") == torch.device("cpu")
+    assert torch_device("cpu") == torch.device("cpu")
+    with pytest.raises(ConfigError, match="no CUDA device"):
+        torch_device("cuda")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    assert torch_device("auto") == torch.device("cuda")
+    assert torch_device("cuda:0") == torch.device("cuda", 0)
+    with pytest.raises(ConfigError, match="1 CUDA device"):
+        torch_device("cuda:3")

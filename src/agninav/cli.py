@@ -343,6 +343,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             resume=args.resume,
             overwrite=args.overwrite,
             init_from=str(default_model_path()) if args.init_from == "default" else args.init_from or "",
+            device=args.device,
         )
     )
     print(
@@ -358,7 +359,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from agninav.perception.evaluate import evaluate, plot_sweep
     from agninav.perception.predict import I2SPredictor
 
-    predictor = I2SPredictor.load(args.model, rule=args.rule)
+    predictor = I2SPredictor.load(args.model, rule=args.rule, device=args.device)
     Dataset(args.data)  # a bad dataset is reported before --out is made
     out = Path(args.out)
     job = job_options(args, CLI_ONLY)
@@ -569,6 +570,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print("\n".join(lines))
     print(f"\noutputs in {args.out}/ (dataset/, pictures/, labels_h0.42.npz, synth/, closed_loop/)")
     return 0
+
+
+def _add_device(parser: argparse.ArgumentParser, what: str) -> None:
+    """The --device option of a command that runs a PyTorch model."""
+    parser.add_argument(
+        "--device",
+        default="auto",
+        metavar="DEVICE",
+        help=f"where to {what}: auto (a CUDA GPU when there is one, else the CPU), cpu, cuda or cuda:N (default auto)",
+    )
 
 
 def _add_overwrite(parser: argparse.ArgumentParser, what: str = "replace what an existing --out holds") -> None:
@@ -966,6 +977,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
+    _add_device(p, "train")
     p.add_argument("--resume", action="store_true", help="continue the run in --out (the same options it began with)")
     _add_overwrite(p)
     p.add_argument(
@@ -1011,6 +1023,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ep.add_argument("--out", default="runs/perception-eval", metavar="DIR", help="where the table and picture go")
     _add_overwrite(ep)
+    _add_device(ep, "run a PyTorch model (an .onnx one runs on onnxruntime's CPU provider)")
     ep.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_evaluate)
 

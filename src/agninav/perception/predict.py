@@ -93,13 +93,21 @@ class I2SPredictor:
         cls, path: str | os.PathLike, *, device: str = "cpu", tau: float = 0.5, threads: int = 0, rule: str = "colmin"
     ) -> I2SPredictor:
         """A predictor for a run folder, a ``model.safetensors``, an exported ``.onnx`` file, or ``default``
-        (the built-in model, :func:`default_model_path`)."""
+        (the built-in model, :func:`default_model_path`). ``device`` (auto, cpu, cuda, cuda:N) places a PyTorch
+        model; an ``.onnx`` one runs on onnxruntime's CPU provider.
+
+        Raises:
+            InputError: a model that cannot be read. ConfigError: a device this machine does not have.
+        """
         path = default_model_path() if str(path) == "default" else Path(path)
         if path.suffix == ".onnx":
             return cls._onnx(path, tau, threads, rule)
         import torch
 
         from agninav.perception.checkpoint import load_model
+        from agninav.perception.device import torch_device
+
+        device = torch_device(device)
 
         if threads:
             torch.set_num_threads(threads)

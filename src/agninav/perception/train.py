@@ -42,6 +42,7 @@ from agninav.output import claim_output_dir, job_options
 from agninav.perception.checkpoint import load_model_state, model_files, save_model
 from agninav.perception.config import I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
+from agninav.perception.device import check_device_name, torch_device
 from agninav.perception.model import I2S, DepthNet, build_model
 
 log = logging.getLogger(__name__)
@@ -86,10 +87,14 @@ class TrainArgs:
     init_from: str = ""
     """Start from the weights of a trained model (a run folder or model directory) whose configuration equals
     this run's, with a fresh optimizer and learning-rate schedule: to go on training on more data."""
+    device: str = "auto"
+    """Where to train: ``auto`` (the first CUDA device when there is one, else the CPU), ``cpu``, ``cuda`` or
+    ``cuda:N``; with torchrun on CUDA each process takes its LOCAL_RANK's device. A resumed run may change it."""
 
     def __post_init__(self) -> None:
         if self.resume and self.init_from:
             raise ConfigError("resume and init_from exclude each other: a resumed run keeps its own weights")
+        check_device_name(self.device)
         if self.curriculum not in CURRICULA:
             raise ConfigError(f"curriculum = {self.curriculum!r}: must be one of {CURRICULA}")
         if self.labels not in ("colmin", "centerrow"):
@@ -211,7 +216,7 @@ def train(args: TrainArgs) -> Path:
     """Train (or resume) an I2S model; returns the run folder."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
-    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    device = torch_device(args.device)
     if world > 1:
         torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
         if device.type == "cuda":
@@ -226,7 +231,7 @@ def train(args: TrainArgs) -> Path:
         resume=args.resume,
         overwrite=args.overwrite,
         inputs=[args.data],
-        volatile=("workers",),
+        volatile=("workers", "device"),
     )
     if args.resume:
         if rank == 0:
