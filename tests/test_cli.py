@@ -71,9 +71,12 @@ def test_sample_then_labels_with_pictures(tmp_path, capsys):
     assert labels.meta["h_max"] == 0.95 and labels.meta["strategy"] == "colmin"
     assert sorted(p.name for p in (tmp_path / "labels_plots").glob("*.png")) == ["dmr1.png", "dmr5.png"]
     assert (tmp_path / "labels_plots" / "dmr5.png").stat().st_size > 20_000
-    assert main(["labels", str(data), "--strategy", "center-row", "--scan-height", "3", "-q"]) == 0
+    assert main(["labels", str(data), "--rule", "centerrow", "--scan-height", "3", "-q"]) == 0
     baseline = load_labels(data / "labels_center-row_center_row3.npz")
-    assert np.isnan(baseline.labels("dmr1").h_max)
+    assert np.isnan(baseline.labels("dmr1").h_max) and baseline.meta["strategy"] == "center-row"
+    # The earlier spelling still works.
+    assert main(["labels", str(data), "--strategy", "center-row", "--scan-height", "2", "-q"]) == 0
+    assert load_labels(data / "labels_center-row_center_row2.npz").meta["scan_height"] == 2
     assert "obstacle" in capsys.readouterr().out
 
 

@@ -59,15 +59,16 @@ def _cmd_labels(args: argparse.Namespace) -> int:
     if args.robot:
         embodiment = load_robot(args.robot).embodiment
     h_max = args.h_max if args.h_max is not None else (embodiment.h_max if embodiment else None)
-    if args.strategy == "colmin" and h_max is None:
-        raise AgniNavError("give --robot NAME or --h-max METRES for the colmin strategy")
-    if args.strategy == "center-row" and args.h_max is not None:
-        raise AgniNavError("--h-max is a rule of the colmin strategy: the center-row baseline has no height")
+    if args.rule == "colmin" and h_max is None:
+        raise AgniNavError("give --robot NAME or --h-max METRES for --rule colmin")
+    if args.rule == "centerrow" and args.h_max is not None:
+        raise AgniNavError("--h-max is a parameter of --rule colmin: the center-row baseline has no height")
+    strategy = "colmin" if args.rule == "colmin" else "center-row"  # the label file's name for it
     dataset = Dataset(args.dataset)
     params = LabelParams(r_min=args.r_min, r_max=args.r_max, eta_d=args.eta_d, eta_o=args.eta_o)
-    job = LabelJob(h_max=h_max, strategy=args.strategy, params=params, scan_height=args.scan_height, strict=args.strict)
-    suffix = f"h{h_max:.2f}" if args.strategy == "colmin" else f"center_row{args.scan_height}"
-    out = Path(args.out) if args.out else Path(args.dataset) / f"labels_{args.strategy}_{suffix}.npz"
+    job = LabelJob(h_max=h_max, strategy=strategy, params=params, scan_height=args.scan_height, strict=args.strict)
+    suffix = f"h{h_max:.2f}" if strategy == "colmin" else f"center_row{args.scan_height}"
+    out = Path(args.out) if args.out else Path(args.dataset) / f"labels_{strategy}_{suffix}.npz"
     check_output_path(out, overwrite=args.overwrite, inputs=[args.dataset])
     plot_dir = None
     if args.plot:
@@ -94,6 +95,24 @@ def _floats(text: str) -> tuple[float, ...]:
         return tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+LABEL_RULES = ("colmin", "centerrow")
+"""The column rules, one spelling for every command (``--rule``): the paper's column-min, or the center-row
+baseline of depthimage_to_laserscan."""
+
+
+def _add_rule(parser: argparse.ArgumentParser, old_name: str | None, help_text: str) -> None:
+    """The --rule option; ``old_name`` is the option's earlier name, still accepted (as is ``center-row``)."""
+
+    def rule(text: str) -> str:
+        text = "centerrow" if text == "center-row" else text
+        if text not in LABEL_RULES:
+            raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(LABEL_RULES)})")
+        return text
+
+    names = ("--rule",) if old_name is None else ("--rule", old_name)
+    parser.add_argument(*names, dest="rule", type=rule, default="colmin", metavar="{colmin,centerrow}", help=help_text)
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -336,7 +355,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             curriculum=args.curriculum,
             heights=args.heights,
             fixed_h_max=args.fixed_h_max,
-            labels=args.labels,
+            labels=args.rule,
             height_weight=args.height_weight,
             limit_frames=args.limit_frames,
             workers=args.workers,
@@ -649,12 +668,11 @@ def build_parser() -> argparse.ArgumentParser:
     who = p.add_mutually_exclusive_group()
     who.add_argument("--robot", metavar="NAME|FILE", help="take H_max (and the footprint for pictures) from a profile")
     who.add_argument("--h-max", type=float, metavar="M", help="collision-relevant height H_max, metres, in (0, 3]")
-    p.add_argument(
+    _add_rule(
+        p,
         "--strategy",
-        choices=("colmin", "center-row"),
-        default="colmin",
-        help="colmin: nearest obstacle in [0, H_max] over the whole column (default); "
-        "center-row: rows around c_y only, like depthimage_to_laserscan",
+        "colmin: nearest obstacle in [0, H_max] over the whole column (default); "
+        "centerrow: rows around c_y only, like depthimage_to_laserscan (--strategy center-row: the old spelling)",
     )
     p.add_argument("--scan-height", type=int, default=1, metavar="ROWS", help="rows of the center-row band (default 1)")
     for option, metavar, what in (
@@ -964,9 +982,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="H_max per sample: auto (bin edges or pairs, by head), pair, fixed (single-height ablation)",
     )
     p.add_argument("--fixed-h-max", type=float, default=0.60, help="H_max of --heights fixed, m (default 0.60)")
-    p.add_argument(
-        "--labels", default="colmin", choices=("colmin", "centerrow"), help="label rule (centerrow: the ablation)"
-    )
+    _add_rule(p, "--labels", "label rule (default colmin; centerrow: the label ablation; --labels: the old name)")
     p.add_argument(
         "--height-weight",
         type=float,
@@ -1015,12 +1031,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="heights to evaluate, m (default 0.30,0.45,0.60,0.75,0.85)",
     )
     ep.add_argument("--limit", type=int, default=0, help="evaluate only the first N frames")
-    ep.add_argument(
-        "--rule",
-        default="colmin",
-        choices=("colmin", "centerrow"),
-        help="for a depth-baseline model: depth -> scan rule (depth-colmin or depth-centerrow)",
-    )
+    _add_rule(ep, None, "for a depth-baseline model: depth -> scan rule (depth-colmin or depth-centerrow)")
     ep.add_argument("--out", default="runs/perception-eval", metavar="DIR", help="where the table and picture go")
     _add_overwrite(ep)
     _add_device(ep, "run a PyTorch model (an .onnx one runs on onnxruntime's CPU provider)")
