@@ -242,3 +242,11 @@ def test_synth_stats_and_import_from_the_command_line(tmp_path, capsys):
         == 2
     )
     assert "give --robot NAME|FILE or --z-cam" in capsys.readouterr().err
+
+
+def test_verbose_goes_before_or_after_the_sub_command():
+    parser = build_parser()
+    assert parser.parse_args(["-v", "robots"]).verbose
+    assert parser.parse_args(["robots", "-v"]).verbose
+    assert parser.parse_args(["planner", "evaluate", "--verbose"]).verbose
+    assert not parser.parse_args(["robots"]).verbose
