@@ -250,3 +250,22 @@ def test_verbose_goes_before_or_after_the_sub_command():
     assert parser.parse_args(["robots", "-v"]).verbose
     assert parser.parse_args(["planner", "evaluate", "--verbose"]).verbose
     assert not parser.parse_args(["robots"]).verbose
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["synth", "--out", "x"],
+        ["synth", "stats", "x"],
+        ["labels", "x"],
+        ["import", "folder", "x", "--out", "y", "--calibration", "c.yaml"],
+        ["train", "--data", "x", "--out", "y"],
+        ["evaluate", "perception", "--model", "x", "--data", "y"],
+        ["planner", "train", "--out", "x"],
+        ["planner", "evaluate"],
+        ["benchmark"],
+        ["ros", "bag", "x", "--out", "y", "--image-topic", "/image"],
+    ],
+)
+def test_every_command_with_a_progress_bar_takes_quiet(command):
+    assert build_parser().parse_args([*command, "-q"]).quiet

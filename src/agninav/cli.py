@@ -254,7 +254,8 @@ def _cmd_planner(args: argparse.Namespace) -> int:
                 resume=args.resume,
                 overwrite=args.overwrite,
                 init_from=args.init_from or "",
-            )
+            ),
+            progress=not args.quiet,
         )
         print(f"policy: {run_dir / 'policy.zip'}; TensorBoard: tensorboard --logdir {run_dir / 'tb'}")
         return 0
@@ -313,7 +314,7 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         "|---|---|---|---|---|---|",
     ]
     for name, planner in planners.items():
-        result = run(planner, episodes, config, subgoal)
+        result = run(planner, episodes, config, subgoal, progress="" if args.quiet else name)
         rates = " | ".join(f"{result.rate(o):.0%}" for o in OUTCOMES)
         lo, hi = bootstrap_interval([r.outcome == "success" for r in result.results])
         summary.append(f"| {name} | {len(episodes)} | {rates} | {lo:.0%}-{hi:.0%} |")
@@ -363,7 +364,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             init_from=str(default_model_path()) if args.init_from == "default" else args.init_from or "",
             device=args.device,
-        )
+        ),
+        progress=not args.quiet,
     )
     print(
         f"model: {run / 'model.safetensors'} (+ config.yaml); history: {run / 'history.yaml'}; "
@@ -480,6 +482,7 @@ def _cmd_ros_bag(args: argparse.Namespace) -> int:
         info_topic=args.info_topic or "",
         imu_topic=args.imu_topic or "",
         debug=not args.no_debug,
+        progress=not args.quiet,
         overwrite=args.overwrite,
     )
     print(report.summary())
@@ -539,7 +542,7 @@ def _benchmark_config(args: argparse.Namespace):
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from agninav.evaluate.benchmark import run_benchmark
 
-    tables = run_benchmark(_benchmark_config(args))
+    tables = run_benchmark(_benchmark_config(args), progress=not args.quiet)
     print(tables.read_text())
     print(f"tables: {tables}; results: {tables.parent / 'results.jsonl'}; galleries: {tables.parent}/gallery_*.png")
     return 0
@@ -599,6 +602,11 @@ def _add_device(parser: argparse.ArgumentParser, what: str) -> None:
         metavar="DEVICE",
         help=f"where to {what}: auto (a CUDA GPU when there is one, else the CPU), cpu, cuda or cuda:N (default auto)",
     )
+
+
+def _add_quiet(parser: argparse.ArgumentParser) -> None:
+    """The -q flag of a command that shows a progress bar."""
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
 def _add_overwrite(parser: argparse.ArgumentParser, what: str = "replace what an existing --out holds") -> None:
@@ -703,7 +711,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", action="store_true", help="also write one PNG per frame (scan over image, top-down)")
     p.add_argument("--plot-dir", metavar="DIR", help="where the PNGs go (default: beside the label file)")
     p.add_argument("--strict", action="store_true", help="fail on a frame without any valid depth")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_labels)
 
     p = sub.add_parser(
@@ -751,7 +759,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
     p.add_argument("--motion-blur", action="store_true", help="allow random horizontal motion blur")
     p.add_argument("--shadow-size", type=int, default=1024, help="shadow map size (default 1024)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_quiet(p)
     synth_sub = p.add_subparsers(
         dest="synth_command", metavar="stats", help="`synth stats DIR`: dataset table and contact sheet"
     )
@@ -765,7 +773,7 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--sheet", metavar="PNG", help="contact sheet path (default DATASET/contact_sheet.png)")
     ps.add_argument("--per-height", type=int, default=2, help="frames per camera height on the sheet (default 2)")
     ps.add_argument("--seed", type=int, default=0, help="seed of the frame choice (default 0)")
-    ps.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_quiet(ps)
     p.set_defaults(func=_cmd_synth)
 
     p = sub.add_parser(
@@ -815,7 +823,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_overwrite(q)
         q.add_argument("--scene-id", default="", help="scene id of every frame (default: the recording's name)")
         q.add_argument("--split", default="train", choices=("train", "val", "test"), help="split (default train)")
-        q.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+        _add_quiet(q)
     for q in (pf, pb):  # NYU's labelled frames are paired already
         q.add_argument(
             "--sync-tolerance",
@@ -864,6 +872,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue the run in --out: the same options it began with, but --steps may be raised",
     )
     _add_overwrite(pt)
+    _add_quiet(pt)
     pt.add_argument(
         "--standard-first",
         action="store_true",
@@ -905,6 +914,7 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--seed", type=int, default=12345, help="test-set seed (default 12345)")
     pe.add_argument("--out", default="runs/planner-eval", metavar="DIR", help="where tables and pictures go")
     _add_overwrite(pe)
+    _add_quiet(pe)
     pe.add_argument(
         "--subgoal",
         action="store_true",
@@ -1003,6 +1013,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
     _add_device(p, "train")
+    _add_quiet(p)
     p.add_argument("--resume", action="store_true", help="continue the run in --out (the same options it began with)")
     _add_overwrite(p)
     p.add_argument(
@@ -1039,12 +1050,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="M,M,...",
         help="heights to evaluate, m (default 0.30,0.45,0.60,0.75,0.85)",
     )
-    ep.add_argument("--limit", type=int, default=0, help="evaluate only the first N frames")
+    ep.add_argument(
+        "--limit-frames", "--limit", dest="limit", type=int, default=0, help="evaluate only the first N frames"
+    )
     _add_rule(ep, None, "for a depth-baseline model: depth -> scan rule (depth-colmin or depth-centerrow)")
     ep.add_argument("--out", default="runs/perception-eval", metavar="DIR", help="where the table and picture go")
     _add_overwrite(ep)
     _add_device(ep, "run a PyTorch model (an .onnx one runs on onnxruntime's CPU provider)")
-    ep.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_quiet(ep)
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser(
@@ -1083,6 +1096,7 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--info-topic", help="CameraInfo topic (default: the profile's intrinsics)")
     pb.add_argument("--imu-topic", help="Imu topic (used when the profile rectifies with the IMU)")
     pb.add_argument("--no-debug", action="store_true", help="do not write /agninav/debug_image")
+    _add_quiet(pb)
     pb.set_defaults(func=_cmd_ros_bag)
     pn = ros_sub.add_parser(
         "node",
@@ -1134,6 +1148,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_overwrite(p)
     p.add_argument("--out", default="runs/benchmark", metavar="DIR", help="output folder (default runs/benchmark)")
+    _add_quiet(p)
     p.set_defaults(func=_cmd_benchmark)
 
     p = sub.add_parser(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -259,7 +260,9 @@ def export_onnx(model_path: str | os.PathLike, out: str | os.PathLike, *, fp16: 
         torch.tensor([[c.image_width / 2, c.image_width / 2, c.image_width / 2 - 0.5, c.image_height / 2 - 0.5, 0.5]]),
     )
     out = Path(out)
-    with atomic_output(out) as tmp:
+    with atomic_output(out) as tmp, warnings.catch_warnings():
+        # The tracer warns where the model branches on shapes; the graph is for the config's one image size.
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
         torch.onnx.export(
             _Scan().eval(),
             example,

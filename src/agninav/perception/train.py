@@ -212,8 +212,8 @@ def load_training_state(run: Path, model: I2S, optimizer: torch.optim.Optimizer)
     return state
 
 
-def train(args: TrainArgs) -> Path:
-    """Train (or resume) an I2S model; returns the run folder."""
+def train(args: TrainArgs, *, progress: bool = True) -> Path:
+    """Train (or resume) an I2S model; returns the run folder. ``progress``: show progress bars (first process)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
     device = torch_device(args.device)
@@ -245,7 +245,7 @@ def train(args: TrainArgs) -> Path:
         config = preset(args.preset)
     torch.manual_seed(args.seed)
     heights = _height_sampler(args, config)
-    common = {"limit": args.limit_frames, "progress": rank == 0, "label_rule": args.labels}
+    common = {"limit": args.limit_frames, "progress": progress and rank == 0, "label_rule": args.labels}
     train_set = ScanSamples(args.data, "train", config, heights, augment=True, seed=args.seed, **common)
     val_set = ScanSamples(args.data, "val", config, heights, seed=args.seed + 1, **common)
     if not args.resume and rank == 0:
@@ -297,7 +297,7 @@ def train(args: TrainArgs) -> Path:
         w_depth, w_scan = curriculum_weights(args.curriculum, (epoch + 0.5) / args.epochs)
         net.train()
         sums, count, started = dict.fromkeys(("depth", "loss"), 0.0), 0, time.perf_counter()
-        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{args.epochs}", unit="batch", disable=rank != 0)
+        bar = tqdm(loader, desc=f"epoch {epoch + 1}/{args.epochs}", unit="batch", disable=not progress or rank != 0)
         for batch in bar:
             batch = {k: v.to(device) for k, v in batch.items()}
             with torch.autocast(device.type, enabled=device.type == "cuda"):
@@ -330,7 +330,8 @@ def train(args: TrainArgs) -> Path:
             state["epoch"] = epoch + 1
             save_training_state(run, model, optimizer, state)
             _write_yaml(run / "history.yaml", history)
-            log.info("epoch %d: %s", epoch + 1, history[-1])
+            shown = ", ".join(f"{k} {v:.4g}" for k, v in history[-1].items() if k != "epoch")
+            log.info("epoch %d/%d: %s", epoch + 1, args.epochs, shown)
         else:
             state["epoch"] = epoch + 1
     if writer is not None:

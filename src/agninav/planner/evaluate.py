@@ -94,9 +94,15 @@ def run(
     episodes: list[tuple[int, int, int]],
     config: EnvConfig,
     subgoal: SubgoalConfig | None = None,
+    *,
+    progress: str = "",
 ) -> Evaluation:
     """Run every episode to its end (success, collision or timeout) and collect the results; with
-    ``subgoal`` the planner steers toward subgoals over its memory (:mod:`agninav.planner.subgoal`)."""
+    ``subgoal`` the planner steers toward subgoals over its memory (:mod:`agninav.planner.subgoal`).
+    ``progress``: a progress bar of the finished episodes with this title (none when empty)."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(episodes), desc=progress, unit="episode", disable=not progress)
     env = BatchedNavEnv(len(episodes), config)
     obs = env.reset(episodes)
     subgoals = None if subgoal is None else [SubgoalPlanner(subgoal, config.dt) for _ in range(env.n)]
@@ -124,8 +130,10 @@ def run(
                 env.footprint[i].copy(),
                 env.goal[i].copy(),
             )
+        bar.update(int(((success | collision | timeout) & ~done).sum()))
         done |= success | collision | timeout
         obs = env.observe()
+    bar.close()
     evaluation.results = [r for r in results if r is not None]
     return evaluation
 

@@ -93,10 +93,17 @@ class _Progress(BaseCallback):
     """Progress bar, periodic evaluation with curriculum advancement, TensorBoard scalars, checkpoints."""
 
     def __init__(
-        self, args: TrainArgs, run_dir: Path, env: BatchedNavEnv, curriculum: Curriculum, deployed: EnvConfig
+        self,
+        args: TrainArgs,
+        run_dir: Path,
+        env: BatchedNavEnv,
+        curriculum: Curriculum,
+        deployed: EnvConfig,
+        progress: bool = True,
     ) -> None:
         super().__init__()
         self.args, self.run_dir, self.env, self.curriculum = args, run_dir, env, curriculum
+        self.progress = progress
         self.deployed = deployed
         self.bar = None
         self.next_eval = self.next_keep = 0
@@ -108,7 +115,9 @@ class _Progress(BaseCallback):
         self.next_eval = self.num_timesteps + self.args.eval_every
         if self.args.keep_every:
             self.next_keep = self._next_multiple_of_keep_every()
-        self.bar = tqdm(total=self.args.steps, initial=self.num_timesteps, desc="planner", unit="step")
+        self.bar = tqdm(
+            total=self.args.steps, initial=self.num_timesteps, desc="planner", unit="step", disable=not self.progress
+        )
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
@@ -175,8 +184,8 @@ def set_scan_angles(model: SAC, config: EnvConfig) -> None:
         extractor.cos_a.copy_(torch.cos(angles))
 
 
-def train(args: TrainArgs) -> Path:
-    """Train (or resume) a DRL-DCLP policy; returns the run folder."""
+def train(args: TrainArgs, *, progress: bool = True) -> Path:
+    """Train (or resume) a DRL-DCLP policy; returns the run folder. ``progress``: show a progress bar."""
     if args.standard_first and not (args.low_lying or args.doorway_share or args.table_share):
         raise ConfigError(
             "standard_first: give low_lying, doorway_share or table_share (the deployed world's extra obstacles)"
@@ -223,7 +232,7 @@ def train(args: TrainArgs) -> Path:
         model.num_timesteps = 0
     else:
         model = make_sac(vec, config, seed=args.seed, tensorboard_log=str(run_dir / "tb"))
-    callback = _Progress(args, run_dir, env, curriculum, deployed)
+    callback = _Progress(args, run_dir, env, curriculum, deployed, progress)
     remaining = max(0, args.steps - model.num_timesteps)
     model.learn(total_timesteps=remaining, callback=callback, reset_num_timesteps=not args.resume, tb_log_name="sac")
     save_checkpoint(model, run_dir, curriculum)
