@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.ticker import FuncFormatter
 
 from agninav.atomic import atomic_output
 from agninav.config import CalibratedCamera, Embodiment
@@ -74,7 +75,9 @@ def draw_top_down(ax: Axes, scan: LaserScan, camera: CalibratedCamera, embodimen
     ax.set_aspect("equal")
     ax.set_xlim(-far * 0.8, far * 0.8)
     ax.set_ylim(-0.6, far)
-    ax.set_xlabel("y (m, left is left)")
+    # The plot's x runs to the right, i.e. along -y: the ticks are labelled with y itself (left positive).
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{0.0 - value:g}"))
+    ax.set_xlabel("y, left (m)")
     ax.set_ylabel("x forward (m)")
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=6)
