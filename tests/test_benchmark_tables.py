@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 
+import numpy as np
 import pytest
 
 from agninav.errors import ConfigError
@@ -67,3 +68,10 @@ def test_an_unknown_planner_or_scan_source_is_refused_not_run_unshielded():
         MethodSpec("network", planner="dclp-unshieled")
     with pytest.raises(ConfigError, match="scan = 'depth'"):
         MethodSpec("depth")
+
+
+def test_one_trial_has_no_interval(tmp_path):
+    assert all(np.isnan(bootstrap_interval([True])))
+    config = BenchmarkConfig(out=str(tmp_path), robots=("dmr1",), methods=("agninav",), trials=1)
+    text = write_reports([_trial("agninav", 0, "success")], config).read_text()
+    assert "| dmr1 | agninav | 1/1 [n/a] | 0/1 [n/a] | 0/1 [n/a] |" in text

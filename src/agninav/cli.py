@@ -317,7 +317,8 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         result = run(planner, episodes, config, subgoal, progress="" if args.quiet else name)
         rates = " | ".join(f"{result.rate(o):.0%}" for o in OUTCOMES)
         lo, hi = bootstrap_interval([r.outcome == "success" for r in result.results])
-        summary.append(f"| {name} | {len(episodes)} | {rates} | {lo:.0%}-{hi:.0%} |")
+        interval = "n/a" if np.isnan(lo) else f"{lo:.0%}-{hi:.0%}"
+        summary.append(f"| {name} | {len(episodes)} | {rates} | {interval} |")
         table = result.table(name)
         world = (", low-lying obstacles" if args.low_lying else "") + (", safety shield" if args.shield else "")
         world += " with back-up" if args.backup else ""

@@ -566,7 +566,8 @@ def failure_causes(results: list[dict]) -> dict[str, dict[str, int]]:
 
 
 def _pct(count: int, n: int, ci: tuple[float, float]) -> str:
-    return f"{count}/{n} [{100 * ci[0]:.0f}-{100 * ci[1]:.0f} %]"
+    interval = "n/a" if np.isnan(ci[0]) else f"{100 * ci[0]:.0f}-{100 * ci[1]:.0f} %"
+    return f"{count}/{n} [{interval}]"
 
 
 def write_reports(results: list[dict], config: BenchmarkConfig) -> Path:

@@ -11,10 +11,11 @@ def bootstrap_interval(
     """Percentile bootstrap interval of the mean of ``hits`` (one bool or 0/1 per trial).
 
     The trials are resampled with replacement ``resamples`` times (B = 10,000 by default); the interval holds
-    the central ``level`` share of the resampled means. An empty sample gives (nan, nan).
+    the central ``level`` share of the resampled means. Fewer than two trials give (nan, nan): one trial has no
+    spread to resample, and its "interval" would be the point itself.
     """
     hits = np.asarray(hits, dtype=np.float64)
-    if hits.size == 0:
+    if hits.size < 2:
         return float("nan"), float("nan")
     rng = np.random.default_rng(seed)
     means = rng.choice(hits, size=(resamples, hits.size), replace=True).mean(axis=1)
