@@ -508,10 +508,8 @@ def _cmd_ros_node(args: argparse.Namespace) -> int:
         run_rclpy(core, args.duration)
         print(core.summary())
         return 0
-    logging.getLogger(__name__).info(
-        "scan node on CycloneDDS (domain %d): %s -> %s", args.domain_id, params.image_topic, params.scan_topic
-    )
-    DdsTransport(core, domain_id=args.domain_id).spin(args.duration)  # Ctrl-C and SIGTERM end it cleanly
+    banner = f"scan node on CycloneDDS (domain {args.domain_id}): {params.image_topic} -> {params.scan_topic}"
+    DdsTransport(core, domain_id=args.domain_id).spin(args.duration, banner=banner)  # Ctrl-C, SIGTERM end it
     print(core.summary())
     return 0
 

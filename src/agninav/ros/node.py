@@ -373,15 +373,17 @@ class DdsTransport:
                 _dds_scan(payload, stamp) if isinstance(payload, LaserScan) else _dds_image(payload, stamp)
             )
 
-    def spin(self, duration_s: float = math.inf, period_s: float = 0.005) -> None:
-        """Run for ``duration_s`` seconds (forever by default); Ctrl-C or SIGTERM end it cleanly."""
+    def spin(self, duration_s: float = math.inf, period_s: float = 0.005, banner: str = "") -> None:
+        """Run for ``duration_s`` seconds (forever by default); Ctrl-C or SIGTERM end it cleanly, after the
+        step in progress. ``banner`` is logged once the signals are taken over (the node is ready)."""
         end = time.monotonic() + duration_s
-        with _stop_on_sigterm():
-            try:
-                while time.monotonic() < end:
-                    self.spin_once()
-                    time.sleep(period_s)
-            except KeyboardInterrupt:
+        with _stop_requested() as stop:
+            if banner:
+                log.info(banner)
+            while time.monotonic() < end and not stop.is_set():
+                self.spin_once()
+                time.sleep(period_s)
+            if stop.is_set():
                 log.info("stopping on request")
 
 
@@ -391,6 +393,22 @@ def _valid(samples: list) -> list:
     from cyclonedds.internal import InvalidSample
 
     return [s for s in samples if not isinstance(s, InvalidSample)]
+
+
+@contextmanager
+def _stop_requested() -> Iterator[threading.Event]:
+    """An event that SIGINT (Ctrl-C) and SIGTERM set while the block runs (main thread only). A flag, not an
+    exception: a KeyboardInterrupt that lands in a finaliser is ignored by Python, and the node would go on."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {signum: signal.signal(signum, lambda *_: stop.set()) for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 @contextmanager
