@@ -440,7 +440,7 @@ def _staircase_insert(keys, values, n, key, value):  # pragma: no cover
 def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h_limit):  # pragma: no cover
     """Per column, in one bottom-up walk: obstacle breakpoints (h ascending, z strictly descending),
     blind-depth breakpoints (entry height ascending, ray slope strictly ascending), as flat arrays with
-    column offsets; whether it has a valid pixel; its counts of valid and of invalid non-ground pixels; and
+    column offsets; its counts of valid and of invalid non-ground pixels; and
     the smallest H at which its band is observed out to r_max (+inf: never up to h_limit).
 
     Observed out to r_max. A ray of slope s > 0 that ends at L = min(d, z_cam / s) covers the forward depths
@@ -461,7 +461,6 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
     obst_z = np.empty(cols * rows)
     blind_h = np.empty(cols * rows)
     blind_s = np.empty(cols * rows)
-    has_valid = np.zeros(cols, np.bool_)
     n_valid = np.zeros(cols, np.int64)
     n_invalid_obstacle = np.zeros(cols, np.int64)
     observed_from = np.full(cols, np.inf)
@@ -506,7 +505,6 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
             h = z_cam - slope * d
             if 0.0 <= h <= h_limit:
                 n_cand = _staircase_insert(cand_h, cand_d, n_cand, h, d)
-        has_valid[u] = n_valid[u] > 0
         if reaches:
             observed_from[u] = z_cam - e
         elif flat_reach >= r_max:
@@ -529,7 +527,6 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
         blind_h[:nb].copy(),
         blind_s[:nb].copy(),
         blind_off,
-        has_valid,
         n_valid,
         n_invalid_obstacle,
         observed_from,
@@ -626,7 +623,7 @@ class LabelStore:
         covered = (n_valid >= params.eta_d * rows) & (n_inv <= params.eta_o * rows)
         free_from = observed_from + FREE_THRESHOLD_MARGIN_M
         free_from = np.where(covered & (free_from <= H_MAX_LIMIT_M), free_from, np.inf)
-        return cls(camera, *arrays, free_from_h=free_from)
+        return cls(camera, *arrays, has_valid=n_valid > 0, free_from_h=free_from)
 
     def query(self, h_max: float) -> ScanLabels:
         """Labels for ``h_max`` (metres, in (0, 3]), as :func:`column_min` would give them."""
