@@ -27,7 +27,7 @@ import signal
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -376,15 +376,12 @@ class DdsTransport:
     def spin(self, duration_s: float = math.inf, period_s: float = 0.005, banner: str = "") -> None:
         """Run for ``duration_s`` seconds (forever by default); Ctrl-C or SIGTERM end it cleanly, after the
         step in progress. ``banner`` is logged once the signals are taken over (the node is ready)."""
-        end = time.monotonic() + duration_s
-        with _stop_requested() as stop:
-            if banner:
-                log.info(banner)
-            while time.monotonic() < end and not stop.is_set():
-                self.spin_once()
-                time.sleep(period_s)
-            if stop.is_set():
-                log.info("stopping on request")
+
+        def step() -> None:
+            self.spin_once()
+            time.sleep(period_s)
+
+        _spin(step, duration_s, banner=banner)
 
 
 def _valid(samples: list) -> list:
@@ -393,6 +390,20 @@ def _valid(samples: list) -> list:
     from cyclonedds.internal import InvalidSample
 
     return [s for s in samples if not isinstance(s, InvalidSample)]
+
+
+def _spin(step: Callable[[], None], duration_s: float, banner: str = "", ok: Callable[[], bool] = lambda: True) -> None:
+    """Call ``step`` until ``duration_s`` has passed, ``ok()`` is false, or SIGINT / SIGTERM arrive (both
+    transports' loop). A signal sets a flag (:func:`_stop_requested`): the step in progress finishes, then the
+    loop ends and the caller prints the summary. ``banner`` is logged once the signals are taken over."""
+    end = time.monotonic() + duration_s
+    with _stop_requested() as stop:
+        if banner:
+            log.info(banner)
+        while time.monotonic() < end and not stop.is_set() and ok():
+            step()
+        if stop.is_set():
+            log.info("stopping on request")
 
 
 @contextmanager
@@ -411,23 +422,6 @@ def _stop_requested() -> Iterator[threading.Event]:
             signal.signal(signum, handler)
 
 
-@contextmanager
-def _stop_on_sigterm() -> Iterator[None]:
-    """SIGTERM (``kill``, a launch system, docker stop) ends a spin as Ctrl-C does (main thread only)."""
-
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def rclpy_available() -> bool:
     try:
         import rclpy  # noqa: F401
@@ -436,16 +430,22 @@ def rclpy_available() -> bool:
     return True
 
 
-def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:  # pragma: no cover - needs ROS 2
-    """The node as an rclpy node (a ROS 2 installation): the same core, ROS 2's own QoS profiles."""
+def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:
+    """The node as an rclpy node (a ROS 2 installation): the same core, ROS 2's own QoS profiles.
+
+    rclpy installs no signal handlers of its own (``SignalHandlerOptions.NO``): Ctrl-C and SIGTERM set the
+    same stop flag as on the DDS transport, so the step in progress finishes and the caller prints the summary.
+    """
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image, Imu
     from sensor_msgs.msg import LaserScan as RosLaserScan
 
-    rclpy.init()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(NODE_NAME)
     core.clock = lambda: node.get_clock().now().nanoseconds * 1e-9
+    core.last_image = core.clock()  # the watchdog counts from the node's start on the ROS clock (sim time too)
     p = core.params
     reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     publishers = {
@@ -485,15 +485,16 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:  # prag
         node.create_subscription(CameraInfo, p.info_topic, core.on_info, qos_profile_sensor_data)
     if p.imu_topic:
         node.create_subscription(Imu, p.imu_topic, core.on_imu, qos_profile_sensor_data)
-    end = time.monotonic() + duration_s
-    with _stop_on_sigterm():
-        try:
-            while rclpy.ok() and time.monotonic() < end:
-                rclpy.spin_once(node, timeout_sec=0.005)
-                publish(core.tick())
-                publish(core.infer())
-        except KeyboardInterrupt:
-            log.info("stopping on request")
-        finally:
-            node.destroy_node()
-            rclpy.try_shutdown()
+
+    def step() -> None:
+        rclpy.spin_once(node, timeout_sec=0.005)
+        publish(core.tick())
+        publish(core.infer())
+
+    try:
+        _spin(
+            step, duration_s, banner=f"scan node {NODE_NAME} on rclpy: {p.image_topic} -> {p.scan_topic}", ok=rclpy.ok
+        )
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
