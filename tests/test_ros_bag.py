@@ -52,23 +52,62 @@ def write_camera_bag(path, *, storage="mcap", bad=()):
             w.write(rgb_c, stamp + 1000, ts.serialize_cdr(msg, "sensor_msgs/msg/Image"))
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_bag_gets_scans_and_debug_images_beside_its_inputs(tmp_path, storage, capsys):
+def _read_mcap(path) -> dict[str, list]:
+    """Every message of an MCAP file by topic, decoded by mcap-ros2-support (an independent reader)."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
+    messages: dict[str, list] = {}
+    with open(path, "rb") as f:
+        for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            messages.setdefault(channel.topic, []).append(msg)
+    return messages
+
+
+def _read_db3(path) -> dict[str, list]:
+    """Every message of a rosbag2 sqlite3 file by topic: Python's sqlite3 for the tables, mcap-ros2-support's
+    CDR decoder for the messages (no rosbags)."""
+    import sqlite3
+
+    from mcap_ros2._dynamic import generate_dynamic
+
+    db = sqlite3.connect(path)
+    try:
+        defs = dict(db.execute("SELECT topic_type, encoded_message_definition FROM message_definitions"))
+        topics = {i: (name, kind) for i, name, kind in db.execute("SELECT id, name, type FROM topics")}
+        messages: dict[str, list] = {}
+        for topic_id, data in db.execute("SELECT topic_id, data FROM messages ORDER BY timestamp"):
+            name, kind = topics[topic_id]
+            decode = generate_dynamic(kind, defs[kind])[kind]
+            messages.setdefault(name, []).append(decode(data))
+    finally:
+        db.close()
+    return messages
+
+
+@pytest.mark.parametrize(
+    ("storage", "distro", "written", "version"),
+    [("mcap", "humble", "out.db3", 8), ("sqlite3", "jazzy", "out.mcap", 9)],
+    ids=["mcap-to-humble", "sqlite3-to-jazzy"],
+)
+def test_bag_gets_scans_and_debug_images_beside_its_inputs(tmp_path, storage, distro, written, version, capsys):
+    import yaml
 
     write_camera_bag(tmp_path / "in", storage=storage)
     argv = ["ros", "bag", str(tmp_path / "in"), "--out", str(tmp_path / "out"), "--robot", "dmr4"]
     argv += ["--image-topic", "/camera/image_raw", "--info-topic", "/camera/camera_info", "--imu-topic", "/imu"]
-    assert main(argv) == 0
-    assert "wrote 5 scans" in capsys.readouterr().out
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["metadata.yaml", "out.mcap"]
-    assert "out.mcap" in (tmp_path / "out" / "metadata.yaml").read_text()
-    mcap = next((tmp_path / "out").glob("*.mcap"))
-    messages = {}
-    with open(mcap, "rb") as f:  # an independent reader of the written file
-        for _, channel, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
-            messages.setdefault(channel.topic, []).append(msg)
+    assert main([*argv, "--distro", distro]) == 0
+    out = capsys.readouterr().out
+    assert "wrote 5 scans" in out and f"out/{written}" in out
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["metadata.yaml", written]  # not the staging name
+    info = yaml.safe_load((tmp_path / "out" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["version"] == version and info["relative_file_paths"] == [written]
+    assert info["storage_identifier"] == ("sqlite3" if distro == "humble" else "mcap")
+    qos = [t["topic_metadata"]["offered_qos_profiles"] for t in info["topics_with_message_count"]]
+    # rosbag2 before version 9 (Humble, Iron) decodes offered_qos_profiles as a string; version 9 writes a list.
+    assert all(isinstance(q, str if version == 8 else list) for q in qos), qos
+    read = _read_db3 if written.endswith(".db3") else _read_mcap
+    messages = read(tmp_path / "out" / written)
     assert {k: len(v) for k, v in messages.items()} == {
         "/camera/image_raw": 5,
         "/camera/camera_info": 1,
@@ -83,6 +122,31 @@ def test_bag_gets_scans_and_debug_images_beside_its_inputs(tmp_path, storage, ca
     assert np.isfinite(np.asarray(scan.ranges)).any()  # the sample room's table and walls are in view
     debug = messages["/agninav/debug_image"][0]
     assert (debug.width, debug.height, debug.encoding) == (168, 126, "rgb8")
+
+
+def test_the_distro_choices_of_the_cli_are_the_bag_formats(tmp_path):
+    from agninav.cli import build_parser
+    from agninav.errors import ConfigError
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.bag import BAG_FORMATS, DEFAULT_DISTRO, process_bag
+
+    args = build_parser().parse_args(["ros", "bag", "in", "--out", "out", "--image-topic", "/i"])
+    assert args.distro == DEFAULT_DISTRO
+    for distro in BAG_FORMATS:
+        assert build_parser().parse_args(["ros", "bag", "in", "--out", "o", "--image-topic", "/i", "--distro", distro])
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["ros", "bag", "in", "--out", "o", "--image-topic", "/i", "--distro", "foxy"])
+    write_camera_bag(tmp_path / "in")
+    with pytest.raises(ConfigError, match="'foxy'.*humble"):
+        process_bag(
+            tmp_path / "in",
+            tmp_path / "out",
+            robot=load_robot("dmr4"),
+            predictor=I2SPredictor.load("default"),
+            image_topic="/camera/image_raw",
+            distro="foxy",
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
 
 
 def test_unusable_images_are_counted_and_the_rest_processed(tmp_path):
@@ -137,5 +201,31 @@ def test_a_damaged_bag_or_a_topic_of_the_wrong_type_is_one_line_and_writes_nothi
     argv = _bag_argv(tmp_path, "--image-topic", "/camera/image_raw", "--info-topic", "/camera/camera_info")
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "Traceback" not in err and "in: " in err, err
+    assert err.count("\n") == 1 and "Traceback" not in err and "in: damaged bag, stopped reading in.mcap" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]  # no output, no staging folder
+
+
+@pytest.mark.parametrize("damage", ["length", "huge", "text", "offset"])
+def test_a_damaged_summary_section_is_one_line_naming_the_file_and_writes_nothing(tmp_path, capsys, damage):
+    write_camera_bag(tmp_path / "in")
+    mcap = next((tmp_path / "in").glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    # MCAP ends with the footer record (opcode 2, length 8, summary start, summary offset start, CRC) and the magic.
+    footer = len(data) - 8 - (1 + 8 + 20)
+    assert data[footer] == 2
+    summary = struct.unpack_from("<Q", data, footer + 9)[0]
+    if damage == "length":  # the first summary record's length (rosbags: OverflowError)
+        data[summary + 1 : summary + 9] = b"\xff" * 8
+    elif damage == "huge":  # its opcode and length flipped (rosbags: MemoryError, without a message)
+        data[summary : summary + 8] = bytes(b ^ 0xFF for b in data[summary : summary + 8])
+    elif damage == "text":  # bytes inside a summary record: undecodable names
+        data[summary + 20 : summary + 28] = bytes(b ^ 0xFF for b in data[summary + 20 : summary + 28])
+    else:  # the footer points past the end of the file
+        struct.pack_into("<Q", data, footer + 9, len(data) + 100)
+    mcap.write_bytes(bytes(data))
+    argv = _bag_argv(tmp_path, "--image-topic", "/camera/image_raw")
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert "cannot open the bag (" in err and "()" not in err and mcap.name in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]  # no output, no staging folder

@@ -485,9 +485,10 @@ def _cmd_ros_bag(args: argparse.Namespace) -> int:
         debug=not args.no_debug,
         progress=not args.quiet,
         overwrite=args.overwrite,
+        distro=args.distro,
     )
     print(report.summary())
-    print(f"bag: {args.out} (MCAP; open in Foxglove, or `ros2 bag play {args.out}`)")
+    print(f"bag: {args.out}/{report.storage_file} (for ROS 2 {args.distro}: `ros2 bag play {args.out}`)")
     return 0
 
 
@@ -1082,7 +1083,7 @@ def build_parser() -> argparse.ArgumentParser:
         "bag",
         help="run perception on a rosbag2 and write a new MCAP bag with /scan added",
         description="Read a rosbag2 (MCAP or sqlite3) with a camera topic (+ CameraInfo, + Imu for robots that "
-        "rectify), run I2S on every image and write an MCAP bag (version 8) holding every input message plus "
+        "rectify), run I2S on every image and write a bag for --distro holding every input message plus "
         "/scan (sensor_msgs/LaserScan, base_link) and /agninav/debug_image. Unusable images are logged, counted "
         "and skipped.",
     )
@@ -1095,6 +1096,13 @@ def build_parser() -> argparse.ArgumentParser:
     pb.add_argument("--info-topic", help="CameraInfo topic (default: the profile's intrinsics)")
     pb.add_argument("--imu-topic", help="Imu topic (used when the profile rectifies with the IMU)")
     pb.add_argument("--no-debug", action="store_true", help="do not write /agninav/debug_image")
+    pb.add_argument(
+        "--distro",
+        default="humble",
+        choices=("humble", "iron", "jazzy", "kilted", "rolling"),
+        help="the ROS 2 distribution to write for: humble = sqlite3, version 8; iron = MCAP, 8; later = MCAP, 9 "
+        "(default humble; docs/ros.md)",
+    )
     _add_quiet(pb)
     pb.set_defaults(func=_cmd_ros_bag)
     pn = ros_sub.add_parser(

@@ -2,12 +2,13 @@
 
 The input (MCAP or sqlite3, read with ``rosbags``) holds a camera topic (sensor_msgs Image or
 CompressedImage), optionally CameraInfo (else the robot profile's intrinsics) and, for robots whose profile
-rectifies with the IMU, an Imu topic (the nearest sample's roll and pitch level each image). The output is an
-MCAP bag (rosbag2 version 8, readable by Humble) with every input message copied unchanged, plus
-``/scan`` (sensor_msgs/LaserScan in ``base_link``, stamped like its image) and, optionally,
-``/agninav/debug_image`` (the boundary drawn on the network input). Messages that cannot be used (an
-unsupported encoding, a size that does not match CameraInfo, a non-finite IMU) are logged and counted,
-and processing goes on with the next one. The output appears complete or not at all.
+rectifies with the IMU, an Imu topic (the nearest sample's roll and pitch level each image). The output is a
+rosbag2 in the storage and metadata version of the chosen ROS 2 distribution (:data:`BAG_FORMATS`) with every
+input message copied unchanged, plus ``/scan`` (sensor_msgs/LaserScan in ``base_link``, stamped like its
+image) and, optionally, ``/agninav/debug_image`` (the boundary drawn on the network input). Messages that
+cannot be used (an unsupported encoding, a size that does not match CameraInfo, a non-finite IMU) are logged
+and counted, and processing goes on with the next one. A damaged bag or a topic of the wrong type is one
+:class:`~agninav.errors.DatasetError` line. The output appears complete or not at all.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from tqdm import tqdm
 
 from agninav.config import CalibratedCamera, PinholeCamera, RobotProfile
 from agninav.data.importers import UnusableMessage, decode_colour, quaternion_roll_pitch
-from agninav.errors import DatasetError, InputError
+from agninav.errors import ConfigError, DatasetError, InputError
 from agninav.output import check_output_path
 from agninav.ros.messages import debug_image, image_message, laser_scan_message, typestore
 
@@ -35,6 +36,20 @@ log = logging.getLogger(__name__)
 
 SCAN_TOPIC = "/scan"
 DEBUG_TOPIC = "/agninav/debug_image"
+
+BAG_FORMATS: dict[str, tuple[str, int]] = {
+    "humble": ("sqlite3", 8),
+    "iron": ("mcap", 8),
+    "jazzy": ("mcap", 9),
+    "kilted": ("mcap", 9),
+    "rolling": ("mcap", 9),
+}
+"""ROS 2 distribution -> (storage plugin, rosbag2 metadata version) written for it. Humble's default storage is
+sqlite3 (MCAP there needs the extra ros-humble-rosbag2-storage-mcap); MCAP is the default from rosbag2 0.19
+(Iron) on. Version 9 (rosbag2 0.25, Jazzy) writes ``offered_qos_profiles`` as a YAML list where earlier
+decoders read a string, so Humble and Iron get version 8, the oldest ``rosbags`` writes. docs/ros.md says what
+of this was verified."""
+DEFAULT_DISTRO = "humble"
 
 
 @dataclass
@@ -44,6 +59,8 @@ class BagReport:
     scans: int = 0
     copied: int = 0
     skipped: Counter = field(default_factory=Counter)
+    storage_file: str = ""
+    """The written bag's storage file (``OUT.db3`` or ``OUT.mcap``), relative to the bag folder."""
 
     def summary(self) -> str:
         lines = [f"wrote {self.scans} scans; copied {self.copied} input messages"]
@@ -66,13 +83,17 @@ def process_bag(
     debug: bool = True,
     progress: bool = True,
     overwrite: bool = False,
+    distro: str = DEFAULT_DISTRO,
 ) -> BagReport:
     """Run ``predictor`` (an :class:`agninav.perception.predict.I2SPredictor`) on every image of ``bag``.
 
-    The new bag is written beside ``out`` and renamed into place only when complete.
+    The new bag is written beside ``out`` and renamed into place only when complete, in the storage and
+    metadata version that ROS 2 ``distro`` reads (:data:`BAG_FORMATS`).
 
     Raises:
-        DatasetError: an unreadable bag, or a named topic it does not have (the message lists its topics).
+        ConfigError: an unknown ``distro``.
+        DatasetError: an unreadable or damaged bag, a named topic it does not have (the message lists its
+            topics) or of the wrong type.
         OutputError: ``out`` is the input, or exists and ``overwrite`` is not given.
         InputError: no image gave a scan (the message gives the reasons the images were skipped for).
     """
@@ -80,14 +101,22 @@ def process_bag(
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     bag, out = Path(bag), Path(out)
+    if distro not in BAG_FORMATS:
+        raise ConfigError(f"--distro {distro!r}: expected one of {', '.join(BAG_FORMATS)}")
+    storage, version = BAG_FORMATS[distro]
     check_output_path(out, folder=True, overwrite=overwrite, inputs=[bag])
     ts = typestore()
     try:
         reader = AnyReader([bag], default_typestore=ts)
         reader.open()
+    except MemoryError:  # a damaged length field in the MCAP summary makes rosbags allocate without bound
+        raise DatasetError(
+            f"{bag}: cannot open the bag (MemoryError: a length field larger than memory): {_files(bag)} damaged?"
+        ) from None
     except Exception as exc:  # rosbags raises several types for unreadable bags
-        raise DatasetError(f"{bag}: cannot read bag ({_reason(exc)})") from None
-    # The bag is written as STAGING/OUT, so that its file is named OUT.mcap, and renamed into place when complete.
+        raise DatasetError(f"{bag}: cannot open the bag ({_describe(exc)}): {_files(bag)} damaged?") from None
+    # The bag is written as STAGING/OUT, so that its file is named OUT.db3 / OUT.mcap, and renamed into place when
+    # complete.
     staging = out.with_name(f".{out.name}.partial")
     shutil.rmtree(staging, ignore_errors=True)
     report = BagReport()
@@ -120,7 +149,8 @@ def process_bag(
         camera = CalibratedCamera(intrinsics, robot.camera.mount)
         h_max = robot.embodiment.h_max
         staging.mkdir(parents=True)
-        with Writer(staging / out.name, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+        plugin = StoragePlugin.SQLITE3 if storage == "sqlite3" else StoragePlugin.MCAP
+        with Writer(staging / out.name, version=version, storage_plugin=plugin) as writer:
             copies = {}
             for c in reader.connections:
                 known = c.msgtype in ts.types
@@ -177,6 +207,8 @@ def process_bag(
         raise
     finally:
         reader.close()
+    (written,) = (p.name for p in (staging / out.name).iterdir() if p.name != "metadata.yaml")
+    report.storage_file = written
     shutil.rmtree(out, ignore_errors=True)  # there only with overwrite
     (staging / out.name).replace(out)
     staging.rmdir()
@@ -185,6 +217,19 @@ def process_bag(
 
 def _reason(exc: Exception) -> str:
     return str(exc) or type(exc).__name__
+
+
+def _describe(exc: Exception) -> str:
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
+def _files(bag: Path, metadata: bool = True) -> str:
+    """The files of a bag that can be damaged, for an error message: its storage files (and metadata.yaml)."""
+    if not bag.is_dir():
+        return bag.name
+    suffixes = (".mcap", ".db3", ".yaml") if metadata else (".mcap", ".db3")
+    names = sorted(p.name for p in bag.iterdir() if p.suffix in suffixes)
+    return " or ".join(names) if names else "its files"
 
 
 def _intact(messages: Iterator, bag: Path) -> Iterator:
@@ -196,5 +241,6 @@ def _intact(messages: Iterator, bag: Path) -> Iterator:
         except StopIteration:
             return
         except Exception as exc:
-            raise DatasetError(f"{bag}: damaged bag, stopped reading ({type(exc).__name__}: {_reason(exc)})") from None
+            files = _files(bag, metadata=False)
+            raise DatasetError(f"{bag}: damaged bag, stopped reading {files} ({_describe(exc)})") from None
         yield item
