@@ -229,3 +229,89 @@ def test_a_damaged_summary_section_is_one_line_naming_the_file_and_writes_nothin
     assert err.count("\n") == 1 and "Traceback" not in err, err
     assert "cannot open the bag (" in err and "()" not in err and mcap.name in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]  # no output, no staging folder
+
+
+def test_topics_of_types_of_their_own_and_their_qos_are_copied(tmp_path):
+    """A type the typestore does not know (defined in the bag) is copied with its definition, and every topic
+    keeps its offered QoS (a latched topic must replay latched)."""
+    import yaml
+    from rosbags.highlevel import AnyReader
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_types_from_msg
+
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.bag import process_bag
+    from agninav.ros.messages import typestore
+
+    write_camera_bag(tmp_path / "cam")
+    ts = typestore()
+    ts.register(get_types_from_msg("int32 wheel_ticks\nstring note\n", "my_robot_msgs/msg/Odo"))
+    zero = QosTime(0, 0)
+    latched = Qos(
+        QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL, zero, zero,
+        QosLiveliness.AUTOMATIC, zero, False,
+    )  # fmt: skip
+    with AnyReader([tmp_path / "cam"]) as r, Writer(tmp_path / "in", version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=ts) for c in r.connections}
+        odo = w.add_connection("/odo", "my_robot_msgs/msg/Odo", typestore=ts, offered_qos_profiles=[latched])
+        for c, t, raw in r.messages():
+            w.write(conns[c.id], t, raw)
+        w.write(odo, 2_000, ts.serialize_cdr(ts.types["my_robot_msgs/msg/Odo"](wheel_ticks=42, note="x"), odo.msgtype))
+    report = process_bag(
+        tmp_path / "in",
+        tmp_path / "out",
+        robot=load_robot("dmr4"),
+        predictor=I2SPredictor.load("default"),
+        image_topic="/camera/image_raw",
+        info_topic="/camera/camera_info",
+        progress=False,
+        distro="iron",  # MCAP: read back below with an independent reader
+    )
+    assert report.scans == 5 and report.copied == 5 + 1 + 5 + 1 and not report.not_copied
+    ((msg,),) = [v for k, v in _read_mcap(tmp_path / "out" / "out.mcap").items() if k == "/odo"]
+    assert (msg.wheel_ticks, msg.note) == (42, "x")
+    info = yaml.safe_load((tmp_path / "out" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    (odo_meta,) = [
+        t["topic_metadata"] for t in info["topics_with_message_count"] if t["topic_metadata"]["name"] == "/odo"
+    ]
+    (qos,) = yaml.safe_load(odo_meta["offered_qos_profiles"])  # version 8: a YAML string
+    assert qos["durability"] == QosDurability.TRANSIENT_LOCAL.value and qos["depth"] == 1
+
+
+def test_a_topic_whose_type_the_bag_does_not_define_is_left_out_and_said_so(tmp_path, capsys):
+    import sqlite3
+
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_types_from_msg
+
+    from agninav.ros.messages import typestore
+
+    write_camera_bag(tmp_path / "cam")
+    ts = typestore()
+    ts.register(get_types_from_msg("int32 wheel_ticks\n", "my_robot_msgs/msg/Odo"))
+    with (
+        AnyReader([tmp_path / "cam"]) as r,
+        Writer(tmp_path / "in", version=8, storage_plugin=StoragePlugin.SQLITE3) as w,
+    ):
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, typestore=ts) for c in r.connections}
+        odo = w.add_connection("/odo", "my_robot_msgs/msg/Odo", typestore=ts)
+        for c, t, raw in r.messages():
+            w.write(conns[c.id], t, raw)
+        w.write(odo, 2_000, ts.serialize_cdr(ts.types["my_robot_msgs/msg/Odo"](wheel_ticks=1), odo.msgtype))
+    db = sqlite3.connect(tmp_path / "in" / "in.db3")  # as in a bag recorded without message definitions
+    db.execute("DELETE FROM message_definitions WHERE topic_type = 'my_robot_msgs/msg/Odo'")
+    db.commit()
+    db.close()
+    argv = _bag_argv(tmp_path, "--image-topic", "/camera/image_raw", "--info-topic", "/camera/camera_info", "-q")
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "copied 11 input messages" in out and "not copied: /odo (my_robot_msgs/msg/Odo" in out, out
+    assert set(_read_db3(tmp_path / "out" / "out.db3")) == {
+        "/camera/image_raw",
+        "/camera/camera_info",
+        "/imu",
+        "/scan",
+        "/agninav/debug_image",
+    }

@@ -59,11 +59,17 @@ class BagReport:
     scans: int = 0
     copied: int = 0
     skipped: Counter = field(default_factory=Counter)
+    not_copied: dict[str, str] = field(default_factory=dict)
+    """Input topics left out (topic -> type): the bag holds no definition of their type."""
     storage_file: str = ""
     """The written bag's storage file (``OUT.db3`` or ``OUT.mcap``), relative to the bag folder."""
 
     def summary(self) -> str:
         lines = [f"wrote {self.scans} scans; copied {self.copied} input messages"]
+        lines += [
+            f"not copied: {topic} ({kind}: no definition of the type in the bag)"
+            for topic, kind in self.not_copied.items()
+        ]
         return "\n".join(lines + [f"skipped {n} images: {reason}" for reason, n in self.skipped.most_common()])
 
 
@@ -153,17 +159,26 @@ def process_bag(
         with Writer(staging / out.name, version=version, storage_plugin=plugin) as writer:
             copies = {}
             for c in reader.connections:
-                known = c.msgtype in ts.types
-                copies[c.id] = writer.add_connection(
-                    c.topic, c.msgtype, typestore=ts if known else None, msgdef=None if known else c.msgdef.data
-                )
+                qos = getattr(c.ext, "offered_qos_profiles", ())  # e.g. a latched /tf_static replays as latched
+                if c.msgtype in ts.types:
+                    copies[c.id] = writer.add_connection(c.topic, c.msgtype, typestore=ts, offered_qos_profiles=qos)
+                elif c.msgdef.data and c.digest:  # a type of its own, defined in the bag
+                    copies[c.id] = writer.add_connection(
+                        c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest, offered_qos_profiles=qos
+                    )
+                else:  # no definition to write it with (an sqlite3 bag recorded without definitions)
+                    report.not_copied[c.topic] = c.msgtype
+                    log.warning(
+                        "%s: %s (%s) not copied: the bag holds no definition of its type", bag, c.topic, c.msgtype
+                    )
             scan_conn = writer.add_connection(SCAN_TOPIC, "sensor_msgs/msg/LaserScan", typestore=ts)
             debug_conn = writer.add_connection(DEBUG_TOPIC, "sensor_msgs/msg/Image", typestore=ts) if debug else None
             total = sum(c.msgcount for c in reader.connections)
             messages = _intact(reader.messages(), bag)
             for conn, timestamp, raw in tqdm(messages, total=total, desc="bag", disable=not progress):
-                writer.write(copies[conn.id], timestamp, raw)
-                report.copied += 1
+                if conn.id in copies:
+                    writer.write(copies[conn.id], timestamp, raw)
+                    report.copied += 1
                 if conn.topic != image_topic:
                     continue
                 try:
