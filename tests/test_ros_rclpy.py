@@ -117,3 +117,41 @@ def test_rclpy_transport_stops_on_the_flag_after_the_step_in_progress(monkeypatc
     assert len(scans[0].ranges) == len(scans[1].ranges) == 168 and scans[1].header.frame_id == "base_link"
     assert core.published == 1 and core.unknown_published == 1
     assert "images in 1, scans out 1 (+ 1 all-NaN)" in core.summary()
+
+
+def test_the_shipped_launch_description_runs_a_command_the_cli_accepts(monkeypatch):
+    """``agninav_scan.launch.py`` against stand-in ``launch`` modules: its arguments, and a command line that
+    ``agninav`` parses into the ros node with those arguments (SIGTERM given time to print the summary)."""
+    import runpy
+    from pathlib import Path
+
+    from agninav.cli import build_parser
+
+    class Recorder:
+        def __init__(self, *args, **kwargs) -> None:
+            self.args, self.kwargs = args, kwargs
+
+    class LaunchConfiguration(Recorder):
+        pass
+
+    launch = types.ModuleType("launch")
+    launch.LaunchDescription = Recorder
+    actions = types.ModuleType("launch.actions")
+    actions.DeclareLaunchArgument = type("DeclareLaunchArgument", (Recorder,), {})
+    actions.ExecuteProcess = type("ExecuteProcess", (Recorder,), {})
+    substitutions = types.ModuleType("launch.substitutions")
+    substitutions.LaunchConfiguration = LaunchConfiguration
+    for name, module in {"launch": launch, "launch.actions": actions, "launch.substitutions": substitutions}.items():
+        monkeypatch.setitem(sys.modules, name, module)
+    path = Path(__file__).parents[1] / "src" / "agninav" / "ros" / "launch" / "agninav_scan.launch.py"
+    description = runpy.run_path(str(path))["generate_launch_description"]()
+    (entities,) = description.args
+    declared = {e.args[0]: e.kwargs for e in entities if isinstance(e, actions.DeclareLaunchArgument)}
+    (process,) = [e for e in entities if isinstance(e, actions.ExecuteProcess)]
+    assert set(declared) == {"robot", "params"} and declared["robot"]["default_value"] == "dmr1"
+    values = {"robot": "dmr4", "params": "agninav_scan.yaml"}
+    cmd = [values[p.args[0]] if isinstance(p, LaunchConfiguration) else p for p in process.kwargs["cmd"]]
+    assert cmd[0] == "agninav"
+    args = build_parser().parse_args(cmd[1:])
+    assert (args.ros_command, args.robot, args.params) == ("node", "dmr4", "agninav_scan.yaml")
+    assert float(process.kwargs["sigterm_timeout"]) >= 2.0
