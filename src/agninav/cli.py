@@ -1081,7 +1081,7 @@ def build_parser() -> argparse.ArgumentParser:
     ros_sub = p.add_subparsers(dest="ros_command", required=True, metavar="node|bag", help="what to do")
     pb = ros_sub.add_parser(
         "bag",
-        help="run perception on a rosbag2 and write a new MCAP bag with /scan added",
+        help="run perception on a rosbag2 and write a new bag (for --distro) with /scan added",
         description="Read a rosbag2 (MCAP or sqlite3) with a camera topic (+ CameraInfo, + Imu for robots that "
         "rectify), run I2S on every image and write a bag for --distro holding every input message plus "
         "/scan (sensor_msgs/LaserScan, base_link) and /agninav/debug_image. Unusable images are logged, counted "
