@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
+from agninav.errors import ConfigError
 from agninav.planner.env import OBS, EnvConfig
 from agninav.planner.local import LocalPlanner
 from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner
@@ -49,6 +51,19 @@ def test_a_gap_narrower_than_the_robot_is_no_way():
     assert math.atan2(sub[1], sub[0]) < 0
 
 
+def test_the_path_keeps_to_room_the_body_can_turn_in_where_the_way_round_is_not_much_longer():
+    # two gaps in a wall across the way: 0.81 m at y = -0.8 (the 0.6 m wide body fits, its corners' 0.72 m
+    # circle does not) and 1.2 m at y = +1.6, neither on the straight line to the goal
+    wall = np.concatenate([_wall(1.5, -5.0, -1.205), _wall(1.5, -0.395, 1.0), _wall(1.5, 2.2, 5.0)])
+    goal = np.array([3.0, 0.0])
+    roomy = SubgoalPlanner().subgoal(wall, goal, FOOTPRINT)
+    assert roomy[1] > 0  # the wide gap
+    tight = SubgoalPlanner(SubgoalConfig(turn_cost=1.0)).subgoal(wall, goal, FOOTPRINT)
+    assert tight[1] < 0  # planned with the half width alone: the shorter way through the narrow gap
+    # the subgoal's length is the path's in metres, not its cost: about 2 x 2.2 m by the wide gap
+    assert 4.2 < np.hypot(*roomy) < 5.0
+
+
 def test_a_robot_standing_close_beside_a_wall_still_finds_the_way():
     planner = SubgoalPlanner()
     side = np.stack([np.arange(-2.0, 2.0, 0.02), np.full(200, 0.33)], -1)  # 3 cm from its left side
@@ -83,6 +98,20 @@ def test_guide_plans_only_for_a_stalled_robot_until_it_has_made_progress():
     assert (
         not any(diverted[:10]) and all(diverted[10:40]) and not diverted[40]
     )  # at most follow_s = 3 s, then the goal again
+
+
+def test_replanning_always_gives_a_moving_robot_the_way_around_and_the_clear_line_the_goal():
+    config = SubgoalConfig(stall_s=1.0, progress_m=0.5, replan="always")
+    guide = SubgoalPlanner(config, dt=0.1)
+    wall = _wall(1.5, -1.0, 3.0)
+    goal = np.array([3.0, 0.0])
+    for step in range(30):  # coming nearer all the time, never stalled, yet led around the wall from the start
+        shift = np.array([1.0 - 0.06 * step, 0.0])
+        assert guide.guide(wall + shift, goal + shift, FOOTPRINT)[1] < 0
+        assert guide.following == 0
+    assert np.array_equal(guide.guide(np.zeros((0, 2)), goal, FOOTPRINT), goal)  # a clear line: the goal itself
+    with pytest.raises(ConfigError, match="replan"):
+        SubgoalConfig(replan="sometimes")
 
 
 def test_the_deployed_planner_gives_its_stalled_policy_the_subgoal_of_what_it_remembers():

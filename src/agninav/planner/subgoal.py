@@ -21,7 +21,10 @@ safety shield has just held (it had to back the robot up: the policy drove into 
 does not fit, and left to itself drives straight back in). It then follows subgoals until it is
 ``progress_m`` nearer the goal than when they began, or for at most ``follow_s``, and goes back to the goal
 itself. The grid's cells are 5 cm and a path keeps the shield's margin beyond W/2, so a gap the shield
-would hold the robot in is no way.
+would hold the robot in is no way. Where the body fits only driving straight (nearer an obstacle than the
+circle its corners sweep turning in place), a metre of path costs ``turn_cost`` metres, as nav2's costmap
+inflates between the inscribed and the circumscribed radius: a long or wide body is led the way round rather
+than into a corner it cannot turn out of (the closed loop's DMR2 at the end of a cable, docs/results).
 """
 
 from __future__ import annotations
@@ -29,11 +32,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Literal
 
 import cv2
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
+
+from agninav.errors import ConfigError
 
 _NEIGHBOURS = ((0, 1), (1, 0), (1, 1), (1, -1))
 """Half of the 8-neighbourhood (the graph is undirected)."""
@@ -50,6 +56,11 @@ class SubgoalConfig:
     clearance_m: float = 0.03
     """Room a path keeps beyond the robot's half width W/2 (and half a cell), metres: the safety shield's
     margin (:attr:`agninav.planner.shield.ShieldConfig.margin_m`), which holds a robot that comes nearer."""
+    turn_cost: float = 5.0
+    """Cost per metre, relative to open floor, of a passable cell nearer an obstacle than the footprint's
+    circumscribed radius (its corners when it turns in place) plus ``clearance_m``: the body fits there driving
+    straight but may not turn (nav2's inscribed / circumscribed inflation). A path takes such cells only where
+    the way round open floor is this many times longer; 1 plans with the half width alone."""
     lookahead_m: float = 1.0
     """How far along the path the subgoal's direction is taken, metres."""
     stall_s: float = 5.0
@@ -66,6 +77,14 @@ class SubgoalConfig:
     """The turn in place ends when the (sub)goal is within this of the heading, degrees."""
     spin_max_s: float = 8.0
     """Longest turn in place, seconds (it also ends when the safety shield refuses it)."""
+    replan: Literal["stalled", "always"] = "stalled"
+    """When the policy is given the way around rather than the goal: ``stalled`` (a stalled or held robot, for
+    ``follow_s`` at most), or ``always`` (every step whose straight line to the goal is blocked in the grid, as
+    nav2's planner feeds its controller; the stall still starts the turn in place)."""
+
+    def __post_init__(self) -> None:
+        if self.replan not in ("stalled", "always"):
+            raise ConfigError(f"replan = {self.replan!r}: must be 'stalled' or 'always'")
 
 
 class SubgoalPlanner:
@@ -108,7 +127,7 @@ class SubgoalPlanner:
                 self.distances.append(distance)
         elif held or (len(self.distances) == self.window and self.distances[0] - distance < c.progress_m):
             self.following, self.began_at = 1, distance
-        return self.subgoal(points, goal, footprint) if self.following else goal
+        return self.subgoal(points, goal, footprint) if self.following or c.replan == "always" else goal
 
     def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(rows, columns) of the grid cells holding (P, 2) base-frame points, clipped to the grid."""
@@ -128,6 +147,10 @@ class SubgoalPlanner:
             footprint: (L1, L2, W/2), metres; the obstacle-free cells within the footprint's reach of the robot
                 are passable however near an obstacle (the robot is there and can move away).
         """
+        return self._grid(points, footprint)[0]
+
+    def _grid(self, points: np.ndarray, footprint) -> tuple[np.ndarray, np.ndarray]:
+        """(passable cells, cost per metre of each cell): see :meth:`passable` and ``turn_cost``."""
         c = self.config
         free = np.ones((self.size, self.size), np.uint8)
         points = np.asarray(points, np.float64).reshape(-1, 2)
@@ -141,7 +164,9 @@ class SubgoalPlanner:
         # within that distance of it are passable unless an obstacle is in them.
         near = np.hypot(self.cx, self.cy) < max(l1, l2, half_width) + c.clearance_m + c.cell_m
         ok |= near & (free > 0)
-        return ok
+        turning = math.hypot(max(l1, l2), half_width)
+        cost = np.where(clearance >= turning + c.clearance_m + c.cell_m / 2, 1.0, c.turn_cost)
+        return ok, cost
 
     def subgoal(self, points: np.ndarray, goal: np.ndarray, footprint) -> np.ndarray:
         """The goal to give the policy, (2,) base frame, metres (``goal`` itself when its straight line is clear
@@ -157,16 +182,18 @@ class SubgoalPlanner:
         distance = float(np.hypot(*goal))
         reach = min(distance, c.extent_m - c.cell_m)  # a goal beyond the grid is planned to via its edge
         target = goal * (reach / distance) if distance > 0 else goal
-        ok = self.passable(points, footprint)
+        ok, cost = self._grid(points, footprint)
         if self._line_clear(ok, target):
             return goal
         start, end = self._cell(0.0, 0.0), self._cell(*target)
         ok[end] = True
-        field = self._distances(ok, end)
+        field = self._distances(ok, cost, end)
         if not np.isfinite(field[start]):
             return goal
-        row, col, travelled = *start, 0.0
-        while travelled < c.lookahead_m and (row, col) != end:
+        # down the field to the goal: the direction is that of the cell lookahead_m along the path, the length
+        # the path's in metres (the field itself counts turn_cost)
+        (row, col), travelled, ahead = start, 0.0, None
+        while (row, col) != end:
             best, step = None, 0.0
             for dr in (-1, 0, 1):
                 for dc in (-1, 0, 1):
@@ -177,15 +204,18 @@ class SubgoalPlanner:
             if best is None:
                 break
             (row, col), travelled = best, travelled + step
+            if ahead is None and travelled >= c.lookahead_m:
+                ahead = row, col
+        row, col = ahead or (row, col)
         direction = np.array([self.cx[row, col], self.cy[row, col]])
-        length = float(field[start]) + (distance - reach)
+        length = travelled + (distance - reach)
         return direction / max(float(np.hypot(*direction)), 1e-9) * length
 
     def _line_clear(self, ok: np.ndarray, target: np.ndarray) -> bool:
         t = np.linspace(0.0, 1.0, max(2, int(np.hypot(*target) / (self.config.cell_m / 2))))[:, None]
         return bool(ok[self._cells(t * target)].all())
 
-    def _distances(self, ok: np.ndarray, source: tuple[int, int]) -> np.ndarray:
+    def _distances(self, ok: np.ndarray, cost: np.ndarray, source: tuple[int, int]) -> np.ndarray:
         index = np.full(ok.shape, -1, np.int64)
         index[ok] = np.arange(int(ok.sum()))
         rows, cols = np.nonzero(ok)
@@ -196,7 +226,8 @@ class SubgoalPlanner:
             keep[keep] &= ok[r[keep], k[keep]]
             heads.append(index[rows[keep], cols[keep]])
             tails.append(index[r[keep], k[keep]])
-            lengths.append(np.full(int(keep.sum()), math.hypot(dr, dc) * self.config.cell_m))
+            step = math.hypot(dr, dc) * self.config.cell_m
+            lengths.append(step * (cost[rows[keep], cols[keep]] + cost[r[keep], k[keep]]) / 2)
         n = len(rows)
         graph = coo_matrix((np.concatenate(lengths), (np.concatenate(heads), np.concatenate(tails))), shape=(n, n))
         along = dijkstra(graph.tocsr(), directed=False, indices=int(index[source]))
