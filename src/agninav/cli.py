@@ -912,7 +912,12 @@ def build_parser() -> argparse.ArgumentParser:
     pe.add_argument("--fov-deg", type=float, default=80.0, help="scan field of view the policy was trained with")
     pe.add_argument("--per-cell", type=int, default=10, help="episodes per (size group, difficulty) (default 10)")
     pe.add_argument("--seed", type=int, default=12345, help="test-set seed (default 12345)")
-    pe.add_argument("--out", default="runs/planner-eval", metavar="DIR", help="where tables and pictures go")
+    pe.add_argument(
+        "--out",
+        default="runs/planner-eval",
+        metavar="DIR",
+        help="where tables and pictures go (default runs/planner-eval)",
+    )
     _add_overwrite(pe)
     _add_quiet(pe)
     pe.add_argument(
@@ -1129,7 +1134,11 @@ def build_parser() -> argparse.ArgumentParser:
         "trials, per-stage latency, a trajectory gallery per robot. Trials run in worker processes (or on "
         "Ray); results are appended per trial, --resume continues an interrupted run.",
     )
-    p.add_argument("--robots", default="dmr1,dmr2,dmr3,dmr4,dmr5", help="comma-separated robots or profile YAMLs")
+    p.add_argument(
+        "--robots",
+        default="dmr1,dmr2,dmr3,dmr4,dmr5",
+        help="comma-separated robots or profile YAMLs (default all five)",
+    )
     p.add_argument(
         "--methods",
         help="comma-separated methods (default agninav,depth-colmin,depth-centerrow,gt-depth-colmin,lidar-2d,"
