@@ -136,6 +136,7 @@ def _cmd_synth(args: argparse.Namespace) -> int:
             "width",
             "height",
             "hfov_deg",
+            "pitch_deg",
             "pitch_std_deg",
             "roll_std_deg",
             "val_fraction",
@@ -359,6 +360,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             fixed_h_max=args.fixed_h_max,
             labels=args.rule,
             height_weight=args.height_weight,
+            input_canvas=args.input_canvas,
             limit_frames=args.limit_frames,
             workers=args.workers,
             resume=args.resume,
@@ -751,7 +753,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int, default=224, help="image width, px (default 224)")
     p.add_argument("--height", type=int, default=224, help="image height, px (default 224)")
     p.add_argument("--hfov-deg", type=float, default=80.0, help="horizontal field of view, degrees (default 80)")
-    p.add_argument("--pitch-std-deg", type=float, default=0.0, help="random camera pitch std, degrees (default 0)")
+    p.add_argument(
+        "--pitch-deg", type=float, default=0.0, help="camera mounting pitch, degrees, positive down (default 0)"
+    )
+    p.add_argument(
+        "--pitch-std-deg",
+        type=float,
+        default=0.0,
+        help="random camera pitch std about --pitch-deg, degrees (default 0)",
+    )
     p.add_argument("--roll-std-deg", type=float, default=0.0, help="random camera roll std, degrees (default 0)")
     p.add_argument("--layouts", type=_names, metavar="NAME,...", help="layouts to draw from (default: all)")
     p.add_argument("--val-fraction", type=float, default=0.1, help="share of scenes in val (default 0.1)")
@@ -1014,6 +1024,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="W",
         help="weight of the columns whose label depends on H_max (overhangs) in the scan losses (default 1: "
         "every column alike)",
+    )
+    p.add_argument(
+        "--input-canvas",
+        choices=("camera", "measured-rays"),
+        default="",
+        help="how pitched frames are levelled for the network: onto the camera's own intrinsics (camera: the "
+        "built-in model) or a canvas whose rows hold most measured rays (measured-rays); default: the preset's "
+        "or --init-from model's (docs/perception.md)",
     )
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")

@@ -14,8 +14,10 @@ because the network is trained and deployed in the level frame (paper IV-A).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import cv2
+import numba
 import numpy as np
 
 from agninav.config import CalibratedCamera, CameraMount, PinholeCamera
@@ -104,6 +106,30 @@ def level_canvas(camera: CalibratedCamera) -> PinholeCamera:
     return PinholeCamera(width=k.width, height=bottom - top + 1, fx=k.fx, fy=k.fy, cx=k.cx, cy=k.cy - top)
 
 
+HORIZON_MARGIN = 0.1
+"""Share of a network canvas's rows kept above the horizon: obstacles up to H_max ~ z_cam reach just above it."""
+
+
+def network_canvas(camera: CalibratedCamera) -> PinholeCamera:
+    """Intrinsics of the level image a network of fixed input size sees for a pitched or rolled camera: the
+    measured image's size, f and c_x, its rows the window of :func:`level_canvas` that holds the most measured
+    rays while keeping ``HORIZON_MARGIN`` of its rows above the horizon (c_y moved).
+
+    The level image of the camera's own K keeps the horizon in the middle: a camera pitched down 30 deg then
+    loses the floor and obstacles nearest ahead, and the rows above its measured image are filled with copies.
+    """
+    k = camera.intrinsics
+    if camera.mount.is_level:
+        return k
+    canvas = level_canvas(camera)
+    _, row, lands = _level_pixels(camera, canvas)
+    rays_per_row = np.bincount(row[lands], minlength=canvas.height)
+    in_window = np.convolve(rays_per_row, np.ones(k.height, np.int64), mode="valid")  # window starting at each row
+    latest_top = max(0, min(len(in_window) - 1, math.floor(canvas.cy - HORIZON_MARGIN * k.height)))
+    top = int(np.argmax(in_window[: latest_top + 1]))
+    return replace(k, cy=canvas.cy - top)
+
+
 def backproject(u: np.ndarray, v: np.ndarray, depth: np.ndarray, intrinsics: PinholeCamera) -> np.ndarray:
     """Optical-frame points of pixels (u, v) with z-depth ``depth`` (metres): (..., 3) float64 metres."""
     depth = np.asarray(depth, dtype=np.float64)
@@ -172,52 +198,118 @@ def rectify_image(
 
 
 def rectify_depth(
-    depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera, *, all_rays: bool = False
+    depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera, *, level: PinholeCamera | None = None
 ) -> tuple[np.ndarray, np.ndarray, CalibratedCamera]:
-    """Depth and ground mask of a pitched/rolled frame, resampled into the nominal level frame (of the same K
-    and size, or with ``all_rays`` on the :func:`level_canvas` that every measured ray reaches).
+    """Depth and ground mask of a pitched/rolled frame, resampled into the nominal level frame: onto the level
+    image ``level`` (default the camera's own K and size; :func:`level_canvas` is the one every measured ray
+    reaches, :func:`network_canvas` the network's).
 
-    Each level pixel takes its nearest measured pixel (no blending across depth edges) and that pixel's
-    3D point is re-expressed in the level frame, so the returned depth is the level frame's z-depth.
+    Each measured pixel's point is re-expressed in the level frame and carried to the level pixel its ray hits
+    (the nearest point wins where several land; see :func:`level_sources`), so the returned depth is the level
+    frame's z-depth and no depth edge is blended.
 
     Args:
         depth: (H, W) float z-depth in metres of the measured frame (0/NaN/inf = no measurement).
         ground_mask: (H, W) bool, True = traversable ground.
         camera: the measured frame's calibration; its mount's pitch and roll are undone.
+        level: intrinsics of the level image.
 
     Returns:
         (depth_level float32 metres with 0 = no measurement, ground_mask_level bool, levelled camera).
-        Level pixels whose ray leaves the measured image have no depth and are marked ground, so that
-        they count neither as obstacle evidence nor as invalid obstacle pixels
-        (:func:`rectify_depth_all_rays` also counts the others).
+        Level pixels that no measured ray reaches have no depth and are marked ground, so that they count
+        neither as obstacle evidence nor as invalid obstacle pixels (:func:`rectify_depth_all_rays` also counts
+        the others).
     """
     if camera.mount.is_level:
         return depth, ground_mask, camera
-    return _rectify(depth, ground_mask, camera, level_canvas(camera) if all_rays else camera.intrinsics)[:3]
+    return _rectify(depth, ground_mask, camera, level or camera.intrinsics)[:3]
 
 
 def rectify_depth_all_rays(
     depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera
 ) -> tuple[np.ndarray, np.ndarray, CalibratedCamera, np.ndarray]:
-    """:func:`rectify_depth` with ``all_rays``, and per column of the level canvas the number of pixels a measured
-    ray reaches, (W,) int: the rows the label rule's coverage fractions count (all of them for a level frame)."""
+    """:func:`rectify_depth` onto :func:`level_canvas`, and per column of the level canvas the number of pixels a
+    measured ray reaches, (W,) int: the rows the label rule's coverage fractions count (all of them for a level
+    frame)."""
     if camera.mount.is_level:
         k = camera.intrinsics
         return depth, ground_mask, camera, np.full(k.width, k.height, np.int64)
     return _rectify(depth, ground_mask, camera, level_canvas(camera))
 
 
+def level_sources(depth: np.ndarray, camera: CalibratedCamera, level: PinholeCamera) -> tuple[np.ndarray, np.ndarray]:
+    """Which measured pixel each pixel of the level image ``level`` shows, for a pitched or rolled frame.
+
+    Levelling is a rotation about the optical centre, so every measured pixel lands on one level pixel whatever
+    its depth: each measured pixel is carried forward to the level pixel its ray hits, and a level pixel that
+    several reach shows the nearest point (or a measured pixel without depth where none has depth). Where the
+    level image is finer than the measured one, a level pixel that no measured pixel lands on shows the measured
+    pixel its own ray hits, but only when that pixel's point lies in the same level column: an obstacle's edge
+    never spills into the next column, so each column holds exactly the points whose azimuth is its own.
+
+    Args:
+        depth: (H, W) z-depth of the measured frame, metres (0/NaN/inf = no measurement).
+        camera: the measured frame's calibration.
+        level: intrinsics of the level image.
+
+    Returns:
+        (source, z_level): (H_level, W_level) flat index into the measured image (-1 where no measured ray
+        reaches) and (H * W,) float64 each measured pixel's level-frame z-depth in metres (NaN without depth).
+    """
+    k = camera.intrinsics
+    r_nominal_from_measured = imu_rotation(camera.mount.pitch, camera.mount.roll).T
+    d = np.asarray(depth, dtype=np.float64)
+    d = np.where(np.isfinite(d) & (d > 0), d, np.nan)
+    u, v = pixel_grid(k)
+    z_level = (backproject(u, v, d, k) @ r_nominal_from_measured[2]).ravel()
+    z_level = np.where(np.isfinite(z_level) & (z_level > 0), z_level, np.nan)
+    column, row, lands = _level_pixels(camera, level)
+    target = np.where(lands, row * level.width + column, -1).ravel()
+    source = _nearest_landing(target, np.nan_to_num(z_level, nan=np.inf), level.height * level.width)
+    ui, vi, inside = _measured_pixels(camera, level)
+    hit = vi * k.width + ui
+    same_column = inside & lands.ravel()[hit] & (column.ravel()[hit] == pixel_grid(level)[0].astype(np.intp))
+    source = source.reshape(level.height, level.width)
+    return np.where((source < 0) & same_column, hit, source), z_level
+
+
+def take_levelled(values: np.ndarray, source: np.ndarray, fill) -> np.ndarray:
+    """A measured image's per-pixel ``values`` (H, W) on the level image of :func:`level_sources`' ``source``,
+    ``fill`` where no measured ray reaches."""
+    return np.where(source >= 0, np.asarray(values).ravel()[np.maximum(source, 0)], fill)
+
+
 def _rectify(depth, ground_mask, camera: CalibratedCamera, level: PinholeCamera):
     """Depth, mask, camera and measured rows per column of a tilted frame resampled onto the level image ``level``."""
-    ui, vi, inside = _measured_pixels(camera, level)
-    d = np.asarray(depth, dtype=np.float64)[vi, ui]
-    d = np.where(inside & np.isfinite(d) & (d > 0), d, np.nan)
-    points_measured = backproject(ui, vi, d, camera.intrinsics)
-    r_nominal_from_measured = imu_rotation(camera.mount.pitch, camera.mount.roll).T
-    z_level = points_measured @ r_nominal_from_measured[2]
-    depth_level = np.where(np.isfinite(z_level) & (z_level > 0), z_level, 0.0).astype(np.float32)
-    mask_level = np.where(inside, np.asarray(ground_mask, dtype=bool)[vi, ui], True)
-    return depth_level, mask_level, CalibratedCamera(level, camera.levelled().mount), inside.sum(axis=0)
+    source, z_level = level_sources(depth, camera, level)
+    depth_level = take_levelled(np.nan_to_num(z_level, nan=0.0), source, 0.0).astype(np.float32)
+    mask_level = take_levelled(np.asarray(ground_mask, dtype=bool), source, True)
+    return depth_level, mask_level, CalibratedCamera(level, camera.levelled().mount), (source >= 0).sum(axis=0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _nearest_landing(target: np.ndarray, z: np.ndarray, size: int) -> np.ndarray:
+    """(size,) per level pixel the measured pixel (flat index) landing on it (``target``, -1 = off the image) with
+    the smallest ``z`` (inf = no depth, kept only where nothing nearer lands), -1 where none lands."""
+    source = np.full(size, -1, np.intp)
+    for i in range(target.size):
+        t = target[i]
+        if t >= 0 and (source[t] < 0 or z[i] < z[source[t]]):
+            source[t] = i
+    return source
+
+
+def _level_pixels(camera: CalibratedCamera, level: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every measured pixel: the level pixel (column, row as indices) its ray hits, and whether that lies on
+    the level image ``level``, each (H, W)."""
+    h = rectification_homography(camera.intrinsics, camera.mount.pitch, camera.mount.roll, level)
+    u, v = pixel_grid(camera.intrinsics)
+    dst = np.stack([u, v, np.ones_like(u)], axis=-1) @ h.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ul = np.rint(dst[..., 0] / dst[..., 2])
+        vl = np.rint(dst[..., 1] / dst[..., 2])
+    lands = (dst[..., 2] > 0) & (ul >= 0) & (ul < level.width) & (vl >= 0) & (vl < level.height)
+    return np.where(lands, ul, 0).astype(np.intp), np.where(lands, vl, 0).astype(np.intp), lands
 
 
 def _measured_pixels(camera: CalibratedCamera, level: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

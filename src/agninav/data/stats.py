@@ -17,7 +17,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agninav.data.format import Dataset, Frame
-from agninav.geometry import rectify_depth, rectify_image
+from agninav.geometry import level_canvas, level_sources, rectify_depth, take_levelled
 from agninav.labels import OBSTACLE, LabelParams, column_min, column_min_rows
 
 H_SWEEP = (0.20, 0.42, 0.60, 0.90)
@@ -71,13 +71,11 @@ def level_frame(frame: Frame):
     reaches, as the labels: :func:`agninav.geometry.level_canvas`)."""
     if frame.camera.mount.is_level:
         return frame.depth, frame.ground_mask, frame.segment, frame.camera
-    depth, mask, camera = rectify_depth(frame.depth, frame.ground_mask, frame.camera, all_rays=True)
+    depth, mask, camera = rectify_depth(frame.depth, frame.ground_mask, frame.camera, level=level_canvas(frame.camera))
     segment = frame.segment
-    if segment is not None:
-        m = frame.camera.mount
-        segment = rectify_image(
-            segment, frame.camera.intrinsics, m.pitch, m.roll, nearest=True, level=camera.intrinsics
-        )
+    if segment is not None:  # each level pixel's object is that of the measured pixel whose depth it took
+        source = level_sources(frame.depth, frame.camera, camera.intrinsics)[0]
+        segment = take_levelled(segment, source, 0).astype(segment.dtype)
     return depth, mask, segment, camera
 
 

@@ -25,6 +25,7 @@ from agninav.errors import ConfigError
 
 HEADS = ("scanformer", "columns", "depth")
 CONDITIONINGS = ("concat", "height-bins")
+INPUT_CANVASES = ("camera", "measured-rays")
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,12 @@ class I2SConfig:
     """H_max range of training; predictions outside it warn."""
     depth_max: float = 5.0
     """Largest range predicted (the labels' r_max), metres."""
+    input_canvas: str = "camera"
+    """The level image a pitched or rolled camera's frame is warped onto before it is resized to the input:
+    ``camera``, the camera's own intrinsics (horizon at its c_y: a camera pitched down loses the floor and the
+    obstacles nearest ahead; the built-in models), or ``measured-rays``, :func:`agninav.geometry.network_canvas`
+    (c_y moved so that the rows hold most measured rays; for models trained on pitched frames). Level frames are
+    the same under both."""
 
     def __post_init__(self) -> None:
         p = self.backbone.patch_size
@@ -106,6 +113,8 @@ class I2SConfig:
             raise ConfigError(f"head = {self.head!r}: must be one of {HEADS}")
         if self.conditioning not in CONDITIONINGS:
             raise ConfigError(f"conditioning = {self.conditioning!r}: must be one of {CONDITIONINGS}")
+        if self.input_canvas not in INPUT_CANVASES:
+            raise ConfigError(f"input_canvas = {self.input_canvas!r}: must be one of {INPUT_CANVASES}")
         if self.image_width % self.columns:
             raise ConfigError(f"columns = {self.columns}: must divide image_width = {self.image_width}")
         if list(self.height_bins) != sorted(self.height_bins) or not self.height_bins:

@@ -22,10 +22,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from agninav.config import CalibratedCamera
+from agninav.config import CalibratedCamera, PinholeCamera
 from agninav.data.format import Dataset
 from agninav.errors import DatasetError
-from agninav.geometry import rectify_depth, rectify_image
+from agninav.geometry import network_canvas, rectify_depth, rectify_image
 from agninav.labels import FREE, OBSTACLE, LabelParams, LabelStore, ScanLabels, center_row
 from agninav.perception.config import I2SConfig
 
@@ -42,14 +42,21 @@ def camera_vector(camera: CalibratedCamera) -> np.ndarray:
     return np.array([k.fx, k.fy, k.cx, k.cy, camera.mount.z_cam], np.float32)
 
 
+def input_canvas(camera: CalibratedCamera, config: I2SConfig) -> PinholeCamera:
+    """Intrinsics of the level image ``camera``'s frames are warped onto before the resize to the input."""
+    return network_canvas(camera) if config.input_canvas == "measured-rays" else camera.intrinsics
+
+
 def prepare_image(rgb: np.ndarray, camera: CalibratedCamera, config: I2SConfig) -> tuple[np.ndarray, CalibratedCamera]:
-    """Level (when tilted) and resize an (H, W, 3) uint8 RGB image -> (image at network size, its camera)."""
+    """Level (when tilted, onto the config's ``input_canvas``) and resize an (H, W, 3) uint8 RGB image -> (image at
+    network size, its camera)."""
     if not camera.mount.is_level:
         m = camera.mount
         # Black wedges at the borders read as near obstacles to a network trained on level frames (in the
         # closed loop FP rose from 7 % to 28 % at 3-4 deg of gait tilt); copied edge pixels do not.
-        rgb = rectify_image(rgb, camera.intrinsics, m.pitch, m.roll, replicate_border=True)
-        camera = camera.levelled()
+        level = input_canvas(camera, config)
+        rgb = rectify_image(rgb, camera.intrinsics, m.pitch, m.roll, replicate_border=True, level=level)
+        camera = CalibratedCamera(level, camera.levelled().mount)
     size = (config.image_width, config.image_height)
     if rgb.shape[1::-1] != size:
         rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
@@ -193,9 +200,10 @@ class ScanSamples(torch.utils.data.Dataset):
                 rows = center_row(level_depth, frame.camera.levelled(), r_min=params.r_min, r_max=params.r_max)
                 self.center_rows.append(group_columns(rows, config.columns))
             image, camera = prepare_image(frame.rgb, frame.camera, config)
-            depth = frame.depth
-            if not frame.camera.mount.is_level:
-                depth = rectify_depth(depth, frame.ground_mask, frame.camera)[0]
+            # The auxiliary depth target lies on the level image the network sees.
+            depth = rectify_depth(
+                frame.depth, frame.ground_mask, frame.camera, level=input_canvas(frame.camera, config)
+            )[0]
             log_depth, mask = _log_depth_map(depth, depth_size)
             self.images.append(image)
             self.cameras.append(camera_vector(camera))

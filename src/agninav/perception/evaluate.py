@@ -23,9 +23,8 @@ from agninav.atomic import atomic_output
 from agninav.data.format import Dataset
 from agninav.data.stats import column_hazards, hazard_table, level_frame
 from agninav.errors import DatasetError
-from agninav.geometry import rectify_image
 from agninav.labels import LabelParams, LabelStore, ScanLabels
-from agninav.perception.data import group_columns, nearest_in_groups
+from agninav.perception.data import group_columns, nearest_in_groups, prepare_image
 from agninav.perception.predict import I2SPredictor, Prediction
 
 HAZARDS = ("overhanging", "low-lying", "ordinary")
@@ -191,17 +190,17 @@ def plot_sweep(
         frame = dataset.frame(fid)
         store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera)
         top, ax = axes[1, col], axes[0, col]
-        # The boundaries are level-frame rows: draw them over the frame levelled as the network sees it.
-        m = frame.camera.mount
-        ax.imshow(frame.rgb if m.is_level else rectify_image(frame.rgb, frame.camera.intrinsics, m.pitch, m.roll))
-        k = frame.camera.intrinsics
+        # The boundaries are level-frame rows: draw them over the frame levelled and resized as the network sees it.
+        image, net_camera = prepare_image(frame.rgb, frame.camera, predictor.config)
+        ax.imshow(image)
+        k = net_camera.intrinsics
         for h, colour in zip(heights, colours, strict=True):
             pred = predictor.predict(frame.rgb, h, frame.camera)
             c = predictor.config
             u = (np.arange(c.columns) + 0.5) * k.width / c.columns - 0.5
             z = np.where(pred.validity >= predictor.tau, pred.z, np.nan)
             # The row where the floor at depth z meets the image: the boundary drawn over the picture.
-            v = k.cy + frame.camera.mount.z_cam * k.fy / z
+            v = k.cy + net_camera.mount.z_cam * k.fy / z
             ax.plot(u, np.clip(v, 0, k.height - 1), "-", color=colour, lw=1.2, label=f"{h:.1f} m")
             top.plot(pred.x[pred.validity >= predictor.tau], z[pred.validity >= predictor.tau], ".", ms=2, color=colour)
             labels = store.query(h)

@@ -26,7 +26,7 @@ import logging
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -40,7 +40,7 @@ from agninav.config import from_dict, load_yaml
 from agninav.errors import ConfigError
 from agninav.output import claim_output_dir, job_options
 from agninav.perception.checkpoint import load_model_state, model_files, save_model
-from agninav.perception.config import I2SConfig, preset
+from agninav.perception.config import INPUT_CANVASES, I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
 from agninav.perception.device import check_device_name, torch_device
 from agninav.perception.model import I2S, DepthNet, build_model
@@ -87,6 +87,9 @@ class TrainArgs:
     init_from: str = ""
     """Start from the weights of a trained model (a run folder or model directory) whose configuration equals
     this run's, with a fresh optimizer and learning-rate schedule: to go on training on more data."""
+    input_canvas: str = ""
+    """The model's :attr:`I2SConfig.input_canvas` (empty: the preset's, config file's or initial model's): how
+    pitched frames are levelled for the network. It changes no weight, so a model may be fine-tuned onto another."""
     device: str = "auto"
     """Where to train: ``auto`` (the first CUDA device when there is one, else the CPU), ``cpu``, ``cuda`` or
     ``cuda:N``; with torchrun on CUDA each process takes its LOCAL_RANK's device. A resumed run may change it."""
@@ -95,6 +98,8 @@ class TrainArgs:
         if self.resume and self.init_from:
             raise ConfigError("resume and init_from exclude each other: a resumed run keeps its own weights")
         check_device_name(self.device)
+        if self.input_canvas and self.input_canvas not in INPUT_CANVASES:
+            raise ConfigError(f"input_canvas = {self.input_canvas!r}: must be one of {INPUT_CANVASES}")
         if self.curriculum not in CURRICULA:
             raise ConfigError(f"curriculum = {self.curriculum!r}: must be one of {CURRICULA}")
         if self.labels not in ("colmin", "centerrow"):
@@ -243,6 +248,8 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
         config = load_yaml(I2SConfig, args.config_file)
     else:
         config = preset(args.preset)
+    if args.input_canvas and not args.resume:
+        config = replace(config, input_canvas=args.input_canvas)
     torch.manual_seed(args.seed)
     heights = _height_sampler(args, config)
     common = {"limit": args.limit_frames, "progress": progress and rank == 0, "label_rule": args.labels}

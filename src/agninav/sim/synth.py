@@ -37,6 +37,8 @@ MIN_CEILING_M = 2.4
 """The lowest ceiling the generator makes; cameras must sit below it."""
 STAND_CLEARANCE_M = 0.25
 """Half-size of the square that must be free of obstacles around a sampled camera position."""
+MAX_PITCH_DEG = 60.0
+"""Largest mounting pitch, degrees: steeper cameras see mostly floor and their level canvas grows past its limit."""
 MIN_VIEW_M = 0.8
 """Nearest obstacle allowed straight ahead of a sampled camera, so that frames do not show only a wall."""
 
@@ -55,8 +57,10 @@ class SynthConfig:
     width: int = 224
     height: int = 224
     hfov_deg: float = 80.0
+    pitch_deg: float = 0.0
+    """The camera's mounting pitch, positive down (REP-103): a camera pitched down sees the floor nearer ahead."""
     pitch_std_deg: float = 0.0
-    """Standard deviation of a random camera pitch (legged robots, the rectification path)."""
+    """Standard deviation of a random camera pitch about ``pitch_deg`` (legged robots, the rectification path)."""
     roll_std_deg: float = 0.0
     layouts: tuple[str, ...] = tuple(sorted(LAYOUTS))
     val_fraction: float = 0.1
@@ -80,6 +84,8 @@ class SynthConfig:
         for name in ("scenes", "frames_per_scene", "width", "height", "workers"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} = {getattr(self, name)}: must be >= 1")
+        if not abs(self.pitch_deg) <= MAX_PITCH_DEG:
+            raise ConfigError(f"pitch_deg = {self.pitch_deg}: must be within +-{MAX_PITCH_DEG} degrees")
         if not 10.0 <= self.hfov_deg <= 150.0:
             raise ConfigError(f"hfov_deg = {self.hfov_deg}: must be in [10, 150] degrees")
         if not (self.val_fraction >= 0 and self.test_fraction >= 0 and self.val_fraction + self.test_fraction < 1):
@@ -169,7 +175,9 @@ def render_scene(config: SynthConfig, task: SceneTask) -> int:
         pose = sample_pose(scene, world, z_cam, rng)
         mount = CameraMount(
             z_cam=z_cam,
-            pitch=math.radians(float(rng.normal(0.0, config.pitch_std_deg))) if config.pitch_std_deg else 0.0,
+            pitch=math.radians(
+                config.pitch_deg + (float(rng.normal(0.0, config.pitch_std_deg)) if config.pitch_std_deg else 0.0)
+            ),
             roll=math.radians(float(rng.normal(0.0, config.roll_std_deg))) if config.roll_std_deg else 0.0,
         )
         camera = CalibratedCamera(config.intrinsics, mount)
