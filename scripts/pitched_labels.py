@@ -4,8 +4,12 @@ own K (as before) or onto the canvas that every measured ray reaches (now).
     .venv/bin/python scripts/pitched_labels.py
 
 One ray-cast scene (a low box at 0.45-0.6 m, a post at 0.7 m, a wall at 2.5 m), an 80 x 60 camera with an 80 deg
-horizontal field of view at 0.60 m, H_max 0.42 m. The truth per level-frame column is the nearest in-band point
-among every measured pixel's 3D point in the gravity-aligned base frame (no warp). Prints a markdown table.
+horizontal field of view at 0.60 m, H_max 0.42 m. The reference per level-frame column is the nearest in-band point
+among the measured pixels' 3D points in the gravity-aligned base frame (no warp) whose azimuth rounds to that
+column. Below the horizon the level grid's columns are finer than the measured ones, so a thin face can have no
+pixel whose azimuth rounds to a column it crosses: the labels then take the face's pixel within one column, and are
+nearer than the reference (counted apart; tests/test_sim_render.py checks those columns against the exact scene).
+Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -41,8 +45,8 @@ def same_k_labels(depth: np.ndarray, ground: np.ndarray, cam: CalibratedCamera):
 def main() -> None:
     k = PinholeCamera.from_hfov(80, 60, math.radians(80))
     print(
-        "| pitch, roll (deg) | columns with an in-band obstacle | same K: obstacle / within 3 cm | all rays: obstacle"
-        " / within 3 cm |"
+        "| pitch, roll (deg) | columns with an in-band obstacle | same K: obstacle / within 3 cm / nearer | all rays:"
+        " obstacle / within 3 cm / nearer |"
     )
     print("|---|---|---|---|")
     for pitch, roll in ((15, 0), (35, 0), (35, 5)):
@@ -55,7 +59,8 @@ def main() -> None:
         for labels in (same_k_labels(depth, ground, cam), column_min(depth, ground, cam, H_MAX)):
             obstacle = labels.state[seen] == OBSTACLE
             right = obstacle & (np.abs(labels.z[seen] - expected[seen]) <= 0.03)
-            cells.append(f"{obstacle.sum()} / {right.sum()}")
+            nearer = obstacle & (labels.z[seen] < expected[seen] - 0.03)
+            cells.append(f"{obstacle.sum()} / {right.sum()} / {nearer.sum()}")
         print(f"| {pitch}, {roll} | {seen.sum()} | {cells[0]} | {cells[1]} |")
 
 

@@ -17,6 +17,7 @@ from agninav.config import CalibratedCamera, CameraMount, PinholeCamera
 from agninav.data.format import Dataset
 from agninav.data.sample import Box, ray_cast
 from agninav.labels import OBSTACLE, column_min
+from agninav.reference import nearest_in_band
 from agninav.sim.collision import CollisionWorld, Pose2D
 from agninav.sim.render import SEGMENT_FLOOR, SceneRenderer
 from agninav.sim.scene import Primitive, Scene
@@ -191,3 +192,50 @@ def test_a_missing_gl_back_end_names_what_to_install():
     assert result.returncode != 0
     assert "RenderError" in result.stderr and "MUJOCO_GL=glx" in result.stderr
     assert "libegl1 libopengl0 libgl1-mesa-dri" in result.stderr
+
+
+@pytest.mark.parametrize(("pitch_deg", "roll_deg"), [(15.0, 0.0), (35.0, 0.0), (35.0, 5.0)])
+def test_labels_of_a_pitched_camera_hold_what_the_level_one_sees_and_the_near_field(renderer, pitch_deg, roll_deg):
+    # A level camera at 0.6 m with this 60 deg vertical field of view sees the floor from 0.95 m on: the low box
+    # 0.5 m ahead is below its image. The camera at the same place pitched down sees it.
+    scene, _ = boxes_scene(
+        ("near", "low-lying", (0.5, -0.6, 0.0), (0.7, 0.2, 0.1)),
+        ("box", "ordinary", (1.6, 0.3, 0.0), (2.0, 0.9, 0.5)),
+        ("bar", "overhanging", (2.5, -1.5, 0.5), (2.6, -0.3, 0.55)),
+        *ROOM,
+    )
+    renderer.set_scene(scene)
+    world = CollisionWorld(scene)
+    level = camera(0.6)
+    mount = CameraMount(z_cam=0.6, pitch=math.radians(pitch_deg), roll=math.radians(roll_deg))
+    pitched = CalibratedCamera(level.intrinsics, mount)
+    level_view = renderer.render(level, Pose2D(0.0, 0.0, 0.0))
+    pitched_view = renderer.render(pitched, Pose2D(0.0, 0.0, 0.0))
+    k = level.intrinsics
+    angles = np.arctan2(-(np.arange(W) - k.cx) / k.fx, 1.0)
+    near_columns = np.abs(world.ray_cast((0.0, 0.0), angles, (0.0, 0.1))[0] * np.cos(angles) - 0.5) < 0.01
+    assert near_columns.sum() > 20
+    for h_max in (0.3, 0.6):
+        forward = world.ray_cast((0.0, 0.0), angles, (0.0, h_max))[0] * np.cos(angles)
+        level_labels = column_min(level_view.depth, level_view.ground_mask, level, h_max, r_max=8.0)
+        labels = column_min(pitched_view.depth, pitched_view.ground_mask, pitched, h_max, r_max=8.0)
+        # Level-frame columns are the same azimuths for both (same f_x, c_x, width).
+        assert labels.z.shape == level_labels.z.shape
+        obstacle = labels.state == OBSTACLE
+        # 3 cm, and 1 % beyond 3 m, where the rendered depth's own precision is a few centimetres.
+        right = obstacle & (np.abs(labels.z - forward) <= 0.03 + 0.01 * np.maximum(forward - 3.0, 0.0))
+        # Every column of the near box is held at its range; the level camera's labels miss them.
+        assert right[near_columns].all()
+        level_near = (level_labels.state == OBSTACLE) & (np.abs(level_labels.z - 0.5) <= 0.03)
+        assert not level_near[near_columns].any()
+        # Where the level camera sees an obstacle and the near box is not in front, both agree.
+        both = (level_labels.state == OBSTACLE) & obstacle & ~near_columns
+        assert both.sum() >= 20
+        tolerance = 0.03 + 0.01 * np.maximum(level_labels.z[both] - 3.0, 0.0)
+        # but at the edges of objects, where a pixel of either camera straddles two
+        assert (np.abs(labels.z[both] - level_labels.z[both]) > tolerance).sum() <= 2
+        # Every column where the pitched camera saw an in-band point is an obstacle at the right range, but for
+        # a straddling edge column or two.
+        seen = np.isfinite(nearest_in_band(pitched_view.depth, pitched_view.ground_mask, pitched, h_max))
+        assert obstacle[seen].all()
+        assert (seen & ~right).sum() <= 2, np.flatnonzero(seen & ~right)

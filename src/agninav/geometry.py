@@ -123,7 +123,7 @@ def network_canvas(camera: CalibratedCamera) -> PinholeCamera:
         return k
     canvas = level_canvas(camera)
     _, row, lands = _level_pixels(camera, canvas)
-    rays_per_row = np.bincount(row[lands], minlength=canvas.height)
+    rays_per_row = np.bincount(np.rint(row[lands]).astype(np.intp), minlength=canvas.height)
     in_window = np.convolve(rays_per_row, np.ones(k.height, np.int64), mode="valid")  # window starting at each row
     latest_top = max(0, min(len(in_window) - 1, math.floor(canvas.cy - HORIZON_MARGIN * k.height)))
     top = int(np.argmax(in_window[: latest_top + 1]))
@@ -244,8 +244,9 @@ def level_sources(depth: np.ndarray, camera: CalibratedCamera, level: PinholeCam
     its depth: each measured pixel is carried forward to the level pixel its ray hits, and a level pixel that
     several reach shows the nearest point (or a measured pixel without depth where none has depth). Where the
     level image is finer than the measured one, a level pixel that no measured pixel lands on shows the measured
-    pixel its own ray hits, but only when that pixel's point lies in the same level column: an obstacle's edge
-    never spills into the next column, so each column holds exactly the points whose azimuth is its own.
+    pixel its own ray hits when that pixel's azimuth lies within one column of it (the level grid's columns
+    part wider than the measured ones below the horizon: without it, a column whose azimuth falls between two
+    measured pixels would lose a thin near face and keep what lies behind it).
 
     Args:
         depth: (H, W) z-depth of the measured frame, metres (0/NaN/inf = no measurement).
@@ -263,14 +264,15 @@ def level_sources(depth: np.ndarray, camera: CalibratedCamera, level: PinholeCam
     u, v = pixel_grid(k)
     z_level = (backproject(u, v, d, k) @ r_nominal_from_measured[2]).ravel()
     z_level = np.where(np.isfinite(z_level) & (z_level > 0), z_level, np.nan)
-    column, row, lands = _level_pixels(camera, level)
+    u_level, v_level, lands = _level_pixels(camera, level)
+    column, row = np.rint(u_level).astype(np.intp), np.rint(v_level).astype(np.intp)
     target = np.where(lands, row * level.width + column, -1).ravel()
     source = _nearest_landing(target, np.nan_to_num(z_level, nan=np.inf), level.height * level.width)
     ui, vi, inside = _measured_pixels(camera, level)
     hit = vi * k.width + ui
-    same_column = inside & lands.ravel()[hit] & (column.ravel()[hit] == pixel_grid(level)[0].astype(np.intp))
+    near_column = inside & lands.ravel()[hit] & (np.abs(u_level.ravel()[hit] - pixel_grid(level)[0]) < 1.0)
     source = source.reshape(level.height, level.width)
-    return np.where((source < 0) & same_column, hit, source), z_level
+    return np.where((source < 0) & near_column, hit, source), z_level
 
 
 def take_levelled(values: np.ndarray, source: np.ndarray, fill) -> np.ndarray:
@@ -300,16 +302,17 @@ def _nearest_landing(target: np.ndarray, z: np.ndarray, size: int) -> np.ndarray
 
 
 def _level_pixels(camera: CalibratedCamera, level: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For every measured pixel: the level pixel (column, row as indices) its ray hits, and whether that lies on
-    the level image ``level``, each (H, W)."""
+    """For every measured pixel: where its ray hits the level image ``level`` (column, row in pixels, float64; 0
+    off the image) and whether it lands on a level pixel, each (H, W)."""
     h = rectification_homography(camera.intrinsics, camera.mount.pitch, camera.mount.roll, level)
     u, v = pixel_grid(camera.intrinsics)
     dst = np.stack([u, v, np.ones_like(u)], axis=-1) @ h.T
     with np.errstate(divide="ignore", invalid="ignore"):
-        ul = np.rint(dst[..., 0] / dst[..., 2])
-        vl = np.rint(dst[..., 1] / dst[..., 2])
-    lands = (dst[..., 2] > 0) & (ul >= 0) & (ul < level.width) & (vl >= 0) & (vl < level.height)
-    return np.where(lands, ul, 0).astype(np.intp), np.where(lands, vl, 0).astype(np.intp), lands
+        ul = dst[..., 0] / dst[..., 2]
+        vl = dst[..., 1] / dst[..., 2]
+        lands = (dst[..., 2] > 0) & (np.rint(ul) >= 0) & (np.rint(ul) < level.width)
+        lands &= (np.rint(vl) >= 0) & (np.rint(vl) < level.height)
+    return np.where(lands, ul, 0.0), np.where(lands, vl, 0.0), lands
 
 
 def _measured_pixels(camera: CalibratedCamera, level: PinholeCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
