@@ -321,7 +321,8 @@ def test_a_pitched_camera_keeps_the_near_obstacles_only_it_sees(pitch_deg, roll_
     near = seen & (truth < 0.9)  # below the level camera's view: it sees the floor from 1.0 m on
     assert near.sum() >= 30 and not (level_labels.state[near] == OBSTACLE).all()
     assert (labels.state[seen] == OBSTACLE).all()  # no measured in-band obstacle is lost
+    assert (labels.z[seen] <= truth[seen] + 0.03).all()  # never farther than what the camera saw
     right = np.abs(labels.z[seen] - truth[seen]) <= 0.03
-    assert right.mean() >= 0.85  # the rest: nearest-pixel resampling at object edges
+    assert right.mean() >= 0.85  # the rest hold a thin face where the reference's columns have no pixel of it
     both = (level_labels.state == OBSTACLE) & (labels.state == OBSTACLE)
     assert (labels.z[both] <= level_labels.z[both] + 0.03).all()  # never farther than what the level frame saw
