@@ -197,6 +197,18 @@ def rectify_image(
     return cv2.warpPerspective(image, h, (out.width, out.height), flags=flags, borderMode=border)
 
 
+def level_view(image: np.ndarray, camera: CalibratedCamera) -> tuple[np.ndarray, CalibratedCamera]:
+    """An image of a pitched or rolled camera warped onto :func:`level_canvas` (every measured ray kept, zero
+    where none arrives), and that canvas's camera: where level-frame labels are drawn. Level frames pass as they
+    are."""
+    if camera.mount.is_level:
+        return image, camera
+    m, canvas = camera.mount, level_canvas(camera)
+    return rectify_image(image, camera.intrinsics, m.pitch, m.roll, level=canvas), CalibratedCamera(
+        canvas, camera.levelled().mount
+    )
+
+
 def rectify_depth(
     depth: np.ndarray, ground_mask: np.ndarray, camera: CalibratedCamera, *, level: PinholeCamera | None = None
 ) -> tuple[np.ndarray, np.ndarray, CalibratedCamera]:

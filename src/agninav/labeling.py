@@ -16,7 +16,7 @@ from agninav.config import Embodiment
 from agninav.data.format import Dataset, Frame
 from agninav.data.labelfile import save_labels
 from agninav.errors import DatasetError, InputError
-from agninav.geometry import rectify_image
+from agninav.geometry import level_view
 from agninav.labels import EmptyDepthError, LabelParams, ScanLabels, center_row, check_h_max, column_min
 from agninav.scan import LaserScan, labels_to_laser_scan
 from agninav.viz import plot_labels
@@ -84,11 +84,9 @@ def plot_frame(
     embodiment: Embodiment | None,
     title: str,
 ) -> None:
-    """Picture of one frame's labels (the image is rectified to the level frame when it is tilted)."""
-    rgb, mount = frame.rgb, frame.camera.mount
-    if not mount.is_level:
-        rgb = rectify_image(rgb, frame.camera.intrinsics, mount.pitch, mount.roll)
-    plot_labels(path, rgb, labels, scan, frame.camera.levelled(), embodiment=embodiment, title=title)
+    """Picture of one frame's labels (a tilted frame's image levelled onto the canvas its labels lie on)."""
+    rgb, camera = level_view(frame.rgb, frame.camera)
+    plot_labels(path, rgb, labels, scan, camera, embodiment=embodiment, title=title)
 
 
 def label_dataset(

@@ -17,7 +17,7 @@ from matplotlib.ticker import FuncFormatter
 
 from agninav.atomic import atomic_output
 from agninav.config import CalibratedCamera, Embodiment
-from agninav.geometry import rectify_image
+from agninav.geometry import level_view
 from agninav.labels import FREE, OBSTACLE, ScanLabels
 from agninav.scan import LaserScan, camera_fov
 
@@ -115,7 +115,7 @@ def contact_sheet(
     """A grid a person can scan: per frame RGB | depth | mask | labels at two H_max (level frames).
 
     Args:
-        frames: :class:`agninav.data.Frame` objects (tilted frames are rectified for the label panels).
+        frames: :class:`agninav.data.Frame` objects (tilted frames are levelled onto the canvas of their labels, geometry.level_view).
         h_values: the two H_max of the label panels, metres.
     """
     from agninav.labels import column_min
@@ -127,12 +127,10 @@ def contact_sheet(
         row[1].imshow(np.where(frame.depth > 0, frame.depth, np.nan), cmap="turbo", vmin=0.0, vmax=8.0)
         row[2].imshow(frame.ground_mask, cmap="gray")
         mount = frame.camera.mount
-        rgb = (
-            frame.rgb if mount.is_level else rectify_image(frame.rgb, frame.camera.intrinsics, mount.pitch, mount.roll)
-        )
+        rgb, level = level_view(frame.rgb, frame.camera)
         for ax, h in zip(row[3:], h_values, strict=True):
             labels = column_min(frame.depth, frame.ground_mask, frame.camera, h)
-            draw_scan_on_image(ax, rgb, labels, frame.camera.levelled())
+            draw_scan_on_image(ax, rgb, labels, level)
             ax.get_legend().remove()
         for ax in row:
             ax.set_xticks([])
