@@ -115,7 +115,8 @@ def contact_sheet(
     """A grid a person can scan: per frame RGB | depth | mask | labels at two H_max (level frames).
 
     Args:
-        frames: :class:`agninav.data.Frame` objects (tilted frames are levelled onto the canvas of their labels, geometry.level_view).
+        frames: :class:`agninav.data.Frame` objects (tilted frames are levelled onto the canvas of their labels,
+            :func:`agninav.geometry.level_view`).
         h_values: the two H_max of the label panels, metres.
     """
     from agninav.labels import column_min
