@@ -53,6 +53,7 @@ def fit_floor(
     stride: int = 4,
     min_share: float = 0.02,
     seed: int = 0,
+    known_height: bool = True,
 ) -> FloorFit:
     """Constrained RANSAC fit of the floor plane to a depth image.
 
@@ -66,6 +67,10 @@ def fit_floor(
         stride: pixel subsampling for the fit.
         min_share: least share of the valid pixels on the plane for it to count as the floor seen.
         seed: seeds the sampling.
+        known_height: False when the camera's height is not known in advance (a recording's poses give the
+            attitude only, or nothing gives it): no height constraint, the floor is the lowest plane within
+            the angle tolerance that has enough support, and the returned offset is the camera's height above
+            it. The camera's z_cam is then not used.
 
     Returns:
         The fit, or with ``fitted`` False the calibration's nominal plane: no plane met the constraints
@@ -76,15 +81,18 @@ def fit_floor(
     d = depth[::stride, ::stride].astype(np.float64)
     valid = np.isfinite(d) & (d > 0)
     points = backproject(u[::stride, ::stride][valid], v[::stride, ::stride][valid], d[valid], camera.intrinsics)
-    # Only points that could be floor under the calibration's own tolerance take part.
-    candidates = points[np.abs(points @ up + z_cam) < height_tolerance_m + 0.2]
+    # Only points that could be floor under the calibration's own tolerance take part; without a known
+    # height every point below the camera could be.
+    near_floor = np.abs(points @ up + z_cam) < height_tolerance_m + 0.2 if known_height else points @ up < 0
+    candidates = points[near_floor]
     if len(candidates) < 3:
         return FloorFit(up, z_cam, 0.0, False)
     rng = np.random.default_rng(seed)
     cos_tol = math.cos(math.radians(angle_tolerance_deg))
 
     def admissible(n: np.ndarray, offset: float) -> bool:
-        return n @ up >= cos_tol and abs(offset - z_cam) <= height_tolerance_m
+        height_ok = abs(offset - z_cam) <= height_tolerance_m if known_height else offset > 0
+        return n @ up >= cos_tol and height_ok
 
     def ransac(points_: np.ndarray) -> tuple[np.ndarray, float, int] | None:
         best = None
