@@ -13,7 +13,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from agninav.config import Embodiment
-from agninav.data.format import Dataset, Frame
+from agninav.data.format import Dataset, Frame, depth_for_labels
 from agninav.data.labelfile import save_labels
 from agninav.errors import DatasetError, InputError
 from agninav.geometry import rectify_image
@@ -43,7 +43,7 @@ class LabelJob:
 def _colmin(frame: Frame, job: LabelJob) -> ScanLabels:
     p = job.params
     return column_min(
-        frame.depth,
+        depth_for_labels(frame),
         frame.ground_mask,
         frame.camera,
         job.h_max,

@@ -88,6 +88,26 @@ class Frame:
                 )
 
 
+FLOOR_UNKNOWN = "none"
+"""``extra["floor_fit"]`` of an imported frame with no trustworthy floor and no height to derive it from."""
+
+
+def depth_for_labels(frame: Frame) -> np.ndarray:
+    """The depth that height-conditioned labels (column-minimum, label stores) may use for ``frame``.
+
+    A frame whose floor and camera height are unknown (``extra["floor_fit"] == "none"``, from the importers)
+    cannot say which points lie in the protected band, nor which are floor: it offers no depth evidence, so
+    every column of its labels is unknown (the label rule's own meaning of "no measurement"), never free and
+    never an obstacle at a guessed height. Every other frame gives its own depth.
+
+    Returns:
+        (H, W) float32 metres: ``frame.depth``, or zeros for a frame with an unknown floor.
+    """
+    if frame.extra.get("floor_fit") == FLOOR_UNKNOWN:
+        return np.zeros_like(frame.depth)
+    return frame.depth
+
+
 def depth_to_millimetres(depth_m: np.ndarray) -> np.ndarray:
     """float metres -> uint16 millimetres (ROS 16UC1): missing values -> 0, far values clipped."""
     with np.errstate(invalid="ignore"):

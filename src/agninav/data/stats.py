@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from agninav.data.format import Dataset, Frame
+from agninav.data.format import Dataset, Frame, depth_for_labels
 from agninav.geometry import rectify_depth, rectify_image
 from agninav.labels import OBSTACLE, LabelParams, column_min, column_min_rows
 
@@ -99,7 +99,8 @@ def frame_changes(frame: Frame, hazards: list[str] | None, params: LabelParams) 
     """(changed columns per cause, obstacle columns at the top H_max per class, number of columns)."""
     depth, mask, segment, camera = level_frame(frame)
     # From the frame itself: column_min levels it, counting only the rows its rays reach.
-    labels = [column_min(frame.depth, frame.ground_mask, frame.camera, h, **asdict(params)) for h in H_SWEEP]
+    depth_labels = depth_for_labels(frame)
+    labels = [column_min(depth_labels, frame.ground_mask, frame.camera, h, **asdict(params)) for h in H_SWEEP]
 
     def cause_of(h_max: float) -> np.ndarray:
         return column_hazards(depth, mask, segment, camera, hazards, h_max, params)

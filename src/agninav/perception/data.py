@@ -23,7 +23,7 @@ import torch
 from tqdm import tqdm
 
 from agninav.config import CalibratedCamera
-from agninav.data.format import Dataset
+from agninav.data.format import Dataset, depth_for_labels
 from agninav.errors import DatasetError
 from agninav.geometry import rectify_depth, rectify_image
 from agninav.labels import FREE, OBSTACLE, LabelParams, LabelStore, ScanLabels, center_row
@@ -182,7 +182,7 @@ class ScanSamples(torch.utils.data.Dataset):
         params = params or LabelParams()
         for fid in tqdm(ids, desc=f"load {split}", unit="frame", disable=not progress):
             frame = dataset.frame(fid)
-            store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera, params)
+            store = LabelStore.from_frame(depth_for_labels(frame), frame.ground_mask, frame.camera, params)
             if store.camera.intrinsics.width < config.columns:  # labels of any wider image group by azimuth
                 raise DatasetError(
                     f"{root}/frames/{fid}.json: image width {store.camera.intrinsics.width} is below the "

@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from agninav.atomic import atomic_output
-from agninav.data.format import Dataset
+from agninav.data.format import Dataset, depth_for_labels
 from agninav.data.stats import column_hazards, hazard_table, level_frame
 from agninav.errors import DatasetError
 from agninav.geometry import rectify_image
@@ -141,7 +141,7 @@ def evaluate(
     cache: dict = {}
     for fid in tqdm(ids, desc=f"evaluate {split}", unit="frame", disable=not progress):
         frame = dataset.frame(fid)
-        store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera, params)
+        store = LabelStore.from_frame(depth_for_labels(frame), frame.ground_mask, frame.camera, params)
         depth, mask, segment, camera = level_frame(frame)
         hazards = hazard_table(dataset, frame.scene_id, cache)
         state_right = {}
@@ -189,7 +189,7 @@ def plot_sweep(
     colours = plt.cm.viridis(np.linspace(0, 1, len(heights)))
     for col, fid in enumerate(ids):
         frame = dataset.frame(fid)
-        store = LabelStore.from_frame(frame.depth, frame.ground_mask, frame.camera)
+        store = LabelStore.from_frame(depth_for_labels(frame), frame.ground_mask, frame.camera)
         top, ax = axes[1, col], axes[0, col]
         # The boundaries are level-frame rows: draw them over the frame levelled as the network sees it.
         m = frame.camera.mount
