@@ -5,7 +5,9 @@ RANSAC on back-projected depth, constrained by what we know about the robot: the
 the lowest such plane that carries at least ``min_share`` of the valid pixels (a large table top or bed
 above it is a horizontal plane too, and may carry more); the least-squares refinement must still meet both
 constraints, and a frame with no such plane has no fit. Pixels within ``inlier_m`` of the fitted plane are
-ground. Generic RANSAC (scikit-learn, Open3D) cannot take those constraints, and the fit is a few lines of
+ground. Where the camera's height is not known in advance (a recording whose poses give only the attitude, an
+accelerometer), ``known_height=False`` drops the height constraint: the floor is then the lowest large plane
+perpendicular to gravity, and the fit's offset is the camera's height above it. Generic RANSAC (scikit-learn, Open3D) cannot take those constraints, and the fit is a few lines of
 numpy, so it is written here.
 """
 
