@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -9,12 +10,15 @@ import numpy as np
 import pytest
 import yaml
 
-from agninav.config import CameraMount, to_dict
+from agninav.config import CalibratedCamera, CameraMount, to_dict
 from agninav.data.floor import fit_floor, floor_mask
-from agninav.data.format import Dataset, depth_to_millimetres
+from agninav.data.format import Dataset, depth_for_labels, depth_to_millimetres
 from agninav.data.importers import import_bag, import_folder
-from agninav.data.sample import ray_cast
+from agninav.data.poses import attitude_from_rotation, quaternion_matrix, up_vector
+from agninav.data.sample import Box, ray_cast
 from agninav.errors import DatasetError
+from agninav.geometry import OPTICAL_TO_BASE, attitude_matrix
+from agninav.labels import UNKNOWN, column_min
 from conftest import small_camera
 
 CAM = small_camera(0.6, width=80, height=60)
@@ -103,7 +107,7 @@ def test_tum_folder_pairs_by_timestamp(tmp_path):
 
 def test_a_folder_of_the_wrong_shape_is_a_clear_error(tmp_path):
     write_calibration(tmp_path / "calib.yaml")
-    with pytest.raises(DatasetError, match="neither a TUM-style folder"):
+    with pytest.raises(DatasetError, match="none of the known layouts: TUM"):
         import_folder(tmp_path, tmp_path / "out", tmp_path / "calib.yaml", progress=False)
 
 
@@ -321,3 +325,280 @@ def test_nyu_labelled_set_imports_colour_raw_depth_and_scenes(tmp_path, capsys):
         == 2
     )
     assert "not a MATLAB v7.3 (HDF5) file" in capsys.readouterr().err and not (tmp_path / "out2").exists()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Poses, TUM with groundtruth, ScanNet exports, NYU raw scene folders (issue 37)
+
+
+def wall_ahead(x_cam: float = 0.0, distance: float = 0.3) -> tuple[Box, ...]:
+    """A wall ``distance`` in front of a camera at ``x_cam``: a frame that does not see the floor."""
+    x = x_cam + distance
+    return (Box("wall", "ordinary", (x, -5.0, 0.0), (x + 0.1, 5.0, 4.0), (200, 200, 200)),)
+
+
+def _yaw(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _r_world_optical(pitch: float, roll: float, yaw: float = 0.0) -> np.ndarray:
+    """Rotation of a camera with this project's (pitch, roll), turned by ``yaw`` about a z-up world's vertical."""
+    return _yaw(yaw) @ attitude_matrix(pitch, roll) @ OPTICAL_TO_BASE
+
+
+@pytest.mark.parametrize("pitch_deg, roll_deg", [(0, 0), (20, 0), (35, 0), (35, 5), (0, 5), (-10, -5), (60, -20)])
+def test_pose_attitude_round_trips_through_attitude_matrix(pitch_deg, roll_deg):
+    pitch, roll = math.radians(pitch_deg), math.radians(roll_deg)
+    for yaw in (0.0, 0.7, -2.5):  # the heading does not change pitch or roll
+        got = attitude_from_rotation(_r_world_optical(pitch, roll, yaw), up_vector("+z"))
+        assert got == pytest.approx((pitch, roll), abs=1e-9)
+    # A y-up world (the z-up world turned so that its z axis becomes y) gives the same attitude with up = +y.
+    z_to_y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+    r = z_to_y @ _r_world_optical(pitch, roll, 0.3)
+    assert attitude_from_rotation(r, up_vector("+y")) == pytest.approx((pitch, roll), abs=1e-9)
+    assert attitude_from_rotation(r, up_vector("+z")) != pytest.approx((pitch, roll), abs=1e-3)
+
+
+def _quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of a rotation matrix (the inverse of poses.quaternion_matrix), for writing TUM poses."""
+    w = math.sqrt(max(0.0, 1 + np.trace(r))) / 2
+    if w > 1e-6:
+        return ((r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w), (r[1, 0] - r[0, 1]) / (4 * w), w)
+    raise AssertionError("test rotations stay away from 180 degrees")
+
+
+TUM_FLOOR_Z, TUM_HEIGHT, TUM_PITCH = 0.3, 1.2, math.radians(20)
+
+
+def write_tum_with_groundtruth(src, *, nan_frame=None, bad_line=False):
+    """A TUM RGB-D folder (rgb.txt, depth.txt, groundtruth.txt, factor 5000) of a camera 1.2 m above a floor that
+    lies at z = 0.3 in the motion-capture world, pitched 20 deg; frame 3 faces a wall and sees no floor. Returns
+    the true (pitch, roll) per frame id."""
+    (src / "rgb").mkdir(parents=True)
+    (src / "depth").mkdir()
+    rolls = [0.0, math.radians(5), math.radians(-3), 0.0]
+    rgb_lines, depth_lines, gt_lines = ["# colour images"], ["# depth images"], ["# timestamp tx ty tz qx qy qz qw"]
+    truth = {}
+    for i, roll in enumerate(rolls):
+        t = 1305031102.0 + i
+        cam = small_camera(TUM_HEIGHT, pitch=TUM_PITCH, roll=roll, x_cam=0.2 * i)
+        depth, hit, _ = ray_cast(cam, wall_ahead(0.2 * i)) if i == 3 else ray_cast(cam)
+        rgb = np.dstack([(hit * 37 % 255).astype(np.uint8)] * 3)
+        cv2.imwrite(str(src / "rgb" / f"{t:.6f}.png"), rgb)
+        raw = np.rint(np.where(np.isfinite(depth), depth, 0.0) * 5000).astype(np.uint16)
+        cv2.imwrite(str(src / "depth" / f"{t:.6f}.png"), raw)
+        rgb_lines.append(f"{t:.6f} rgb/{t:.6f}.png")
+        depth_lines.append(f"{t + 0.004:.6f} depth/{t:.6f}.png")
+        q = _quaternion(attitude_matrix(TUM_PITCH, roll) @ OPTICAL_TO_BASE)
+        z = TUM_FLOOR_Z + TUM_HEIGHT
+        if i == 0:  # two poses 5 ms either side, 5 cm apart: only interpolation gives the camera's true height
+            gt_lines.append(f"{t - 0.005:.4f} {0.2 * i:.4f} 0.0000 {z - 0.05:.4f} " + " ".join(f"{c:.7f}" for c in q))
+            gt_lines.append(f"{t + 0.005:.4f} {0.2 * i:.4f} 0.0000 {z + 0.05:.4f} " + " ".join(f"{c:.7f}" for c in q))
+        elif i == nan_frame:
+            gt_lines.append(f"{t + 0.001:.4f} nan nan nan nan nan nan nan")
+        else:
+            gt_lines.append(f"{t + 0.001:.4f} {0.2 * i:.4f} 0.0000 {z:.4f} " + " ".join(f"{c:.7f}" for c in q))
+        truth[f"t{t:.6f}".replace(".", "_")] = (TUM_PITCH, roll)
+    if bad_line:
+        gt_lines.insert(2, "1305031102.5 1.0 2.0")
+    for name, lines in (("rgb.txt", rgb_lines), ("depth.txt", depth_lines), ("groundtruth.txt", gt_lines)):
+        (src / name).write_text("\n".join(lines) + "\n")
+    return truth
+
+
+def test_tum_groundtruth_gives_attitude_and_height_even_without_floor_in_view(tmp_path):
+    src = tmp_path / "rgbd_dataset_freiburg1_test"
+    truth = write_tum_with_groundtruth(src, nan_frame=2)
+    write_calibration(tmp_path / "calib.yaml", depth_scale=5000.0)  # intrinsics; its z_cam 0.6 is not used
+    report = import_folder(src, tmp_path / "out", tmp_path / "calib.yaml", progress=False)
+    assert report.written == 3
+    assert report.skipped == {"non-finite pose in groundtruth.txt (tracking lost)": 1}
+    dataset = Dataset(tmp_path / "out")
+    assert len(dataset) == 3
+    for frame_id in dataset.frame_ids:
+        info = dataset.info(frame_id)
+        m = info.camera.mount
+        assert (m.pitch, m.roll) == pytest.approx(truth[frame_id], abs=1e-3)
+        assert m.z_cam == pytest.approx(TUM_HEIGHT, abs=0.01)
+        assert info.extra["attitude_source"] == "pose" and info.extra["height_source"] == "pose"
+    # Frame 3 faces a wall: no floor fit, yet its height comes from its pose and the floor level of the others.
+    blind = dataset.frame("t1305031105_000000")
+    assert blind.extra["floor_fit"] == "pose" and not blind.ground_mask.any()
+    seen = dataset.frame("t1305031102_000000")
+    assert seen.extra["floor_fit"] == "ransac" and abs(seen.extra["floor_disagreement_m"]) < 0.01
+    cam = small_camera(TUM_HEIGHT, pitch=TUM_PITCH, x_cam=0.0)
+    assert (seen.ground_mask == (ray_cast(cam)[1] == 0)).mean() > 0.97
+    assert report.floor_from_pose == 1 and "floor_fit: pose" in report.summary()
+
+
+def test_tum_groundtruth_errors_name_file_and_line_and_the_missing_intrinsics(tmp_path):
+    src = tmp_path / "tum"
+    write_tum_with_groundtruth(src, bad_line=True)
+    write_calibration(tmp_path / "calib.yaml", depth_scale=5000.0)
+    with pytest.raises(DatasetError, match=r"groundtruth.txt:3: expected 'timestamp tx ty tz qx qy qz qw'"):
+        import_folder(src, tmp_path / "out", tmp_path / "calib.yaml", progress=False)
+    with pytest.raises(DatasetError, match=r"intrinsics: give --camera fr1\|fr2\|fr3 or --calibration"):
+        import_folder(src, tmp_path / "out", progress=False)
+    assert not (tmp_path / "out").exists()
+    # Without groundtruth.txt a TUM folder has no height source: the calibration is required, and says so.
+    (src / "groundtruth.txt").unlink()
+    with pytest.raises(DatasetError, match=r"no camera height source \(no groundtruth.txt\): give --calibration"):
+        import_folder(src, tmp_path / "out", camera="fr1", progress=False)
+
+
+def test_quaternions_of_tum_poses_are_normalised_rotations():
+    r = quaternion_matrix(0.1, -0.2, 0.3, 0.9)  # not unit length, as rounded files are
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+
+
+SCANNET_HEIGHT, SCANNET_PITCH, SCANNET_FLOOR_Z = 0.8, 0.3, -0.2
+
+
+def write_scannet(src, n=4, *, lost=2, wrong_size=None):
+    """A ScanNet SensReader export: color/N.jpg at twice the depth resolution (160 x 120), depth/N.png (80 x 60
+    millimetres), pose/N.txt (4 x 4 camera-to-world, ``-inf`` where tracking was lost), intrinsic/*.txt (4 x 4)."""
+    for sub in ("color", "depth", "pose", "intrinsic"):
+        (src / sub).mkdir(parents=True, exist_ok=True)
+    k = CAM.intrinsics
+    # Twice the resolution, the same field of view: pixel centres map as u' = 2 u + 0.5.
+    k_colour = dataclasses.replace(
+        k, width=2 * k.width, height=2 * k.height, fx=2 * k.fx, fy=2 * k.fy, cx=2 * k.cx + 0.5, cy=2 * k.cy + 0.5
+    )
+    for name, kk in (("intrinsic_color.txt", k_colour), ("intrinsic_depth.txt", k)):
+        m = np.eye(4)
+        m[:3, :3] = kk.matrix
+        np.savetxt(src / "intrinsic" / name, m, fmt="%f")
+    colours = []
+    for i in range(n):
+        mount = CameraMount(z_cam=SCANNET_HEIGHT, pitch=SCANNET_PITCH, x_cam=0.15 * i)
+        depth, hit, _ = ray_cast(CalibratedCamera(k, mount))
+        _, hit_colour, _ = ray_cast(CalibratedCamera(k_colour, mount))
+        colour = np.dstack([(hit_colour * 37 % 255).astype(np.uint8)] * 3)
+        cv2.imwrite(str(src / "color" / f"{i}.jpg"), colour, [cv2.IMWRITE_JPEG_QUALITY, 100])
+        mm = depth_to_millimetres(np.where(np.isfinite(depth), depth, 0.0))
+        if i == wrong_size:
+            mm = mm[::2, ::2]
+        cv2.imwrite(str(src / "depth" / f"{i}.png"), mm)
+        pose = np.eye(4)
+        pose[:3, :3] = _r_world_optical(SCANNET_PITCH, 0.0, yaw=0.4)
+        pose[:3, 3] = (1.0 + 0.15 * i, 2.0, SCANNET_FLOOR_Z + SCANNET_HEIGHT)
+        if i == lost:
+            pose[:] = -np.inf
+        np.savetxt(src / "pose" / f"{i}.txt", pose, fmt="%f")
+        colours.append(np.dstack([(hit * 37 % 255).astype(np.uint8)] * 3))
+    return colours
+
+
+def test_scannet_export_resamples_colour_into_the_depth_grid_and_skips_lost_poses(tmp_path):
+    src = tmp_path / "scene0000_00"
+    colours = write_scannet(src)
+    report = import_folder(src, tmp_path / "out", progress=False)  # no calibration: the folder has intrinsics
+    assert report.written == 3 and report.skipped == {"non-finite pose in pose/N.txt (tracking lost)": 1}
+    dataset = Dataset(tmp_path / "out")
+    frame = dataset.frame("1")
+    # The depth camera's grid, from intrinsic_depth.txt (written with %f, as SensReader does).
+    assert dataclasses.astuple(frame.camera.intrinsics) == pytest.approx(dataclasses.astuple(CAM.intrinsics), abs=1e-6)
+    assert frame.rgb.shape == (60, 80, 3)
+    close = np.abs(frame.rgb.astype(int) - colours[1].astype(int)).max(axis=2) <= 12
+    assert close.mean() > 0.85  # the 160 x 120 colour lands on the right depth pixels (edges and JPEG aside)
+    m = frame.camera.mount
+    assert m.z_cam == pytest.approx(SCANNET_HEIGHT, abs=0.01) and m.pitch == pytest.approx(SCANNET_PITCH, abs=1e-4)
+    assert m.roll == pytest.approx(0.0, abs=1e-4)
+    assert frame.extra["floor_fit"] == "ransac"
+
+
+def test_scannet_wrong_depth_size_missing_intrinsics_and_mixed_layouts_are_one_clear_line(tmp_path):
+    src = tmp_path / "scene"
+    write_scannet(src, n=2, lost=None, wrong_size=1)
+    report = import_folder(src, tmp_path / "out", progress=False)
+    assert report.skipped == {"depth image 40x30 does not match the recording's 80x60": 1}
+    (src / "intrinsic" / "intrinsic_color.txt").unlink()
+    with pytest.raises(DatasetError, match=r"intrinsic_color.txt: missing"):
+        import_folder(src, tmp_path / "out2", progress=False)
+    cv2.imwrite(str(src / "frame-000000.color.png"), np.zeros((60, 80, 3), np.uint8))
+    with pytest.raises(DatasetError, match=r"mixes the layouts \['7-Scenes.*ScanNet export"):
+        import_folder(src, tmp_path / "out3", progress=False)
+
+
+NYU_HEIGHT, NYU_PITCH, NYU_ROLL = 1.3, math.radians(25), math.radians(4)
+
+
+def write_nyu_raw(src):
+    """An NYU Depth V2 raw scene folder: r-<t>-<n>.ppm colour, d-<t>-<n>.pgm raw disparity (P5, 16-bit, stored least
+    significant byte first as NYU's files are), a-<t>-<n>.dump accelerometer (4 float64), INDEX.txt. Frame 1 faces a
+    wall. Returns the colour camera's true depth per frame id."""
+    from agninav.data.importers import NYU_COLOUR, NYU_DEPTH, NYU_DEPTH_PARAMS
+
+    src.mkdir(parents=True)
+    mount = CameraMount(z_cam=NYU_HEIGHT, pitch=NYU_PITCH, roll=NYU_ROLL)
+    up_optical = (attitude_matrix(NYU_PITCH, NYU_ROLL) @ OPTICAL_TO_BASE).T @ np.array([0.0, 0.0, 1.0])
+    names, truth = [], {}
+    for i, boxes in enumerate((None, wall_ahead(distance=0.8))):  # the Kinect sees from 0.5 m
+        t = 1315329536.5 + i
+        args = () if boxes is None else (boxes,)
+        depth, _, _ = ray_cast(CalibratedCamera(NYU_DEPTH, mount), *args)
+        colour_depth, hit, _ = ray_cast(CalibratedCamera(NYU_COLOUR, mount), *args)
+        a, b = NYU_DEPTH_PARAMS
+        valid = np.isfinite(depth) & (depth > 0.5) & (depth < 9.0)  # else the sensor's 2047: no reading
+        raw = np.where(valid, np.rint(b - a / np.where(valid, depth, 1.0)), 2047).astype("<u2")
+        r, d, acc = f"r-{t:.6f}-{100 + i}.ppm", f"d-{t + 0.01:.6f}-{200 + i}.pgm", f"a-{t + 0.1:.6f}-{300 + i}.dump"
+        cv2.imwrite(str(src / r), np.dstack([(hit * 37 % 255).astype(np.uint8)] * 3))
+        (src / d).write_bytes(b"P5\n640 480\n65535\n" + raw.tobytes())
+        (src / acc).write_bytes(np.array([*(9.81 * up_optical), -12.0], "<f8").tobytes())
+        names += [r, d, acc]
+        seen = np.isfinite(colour_depth) & (colour_depth > 0.5) & (colour_depth < 9.0)
+        truth[r.removesuffix(".ppm")] = np.where(seen, colour_depth, 0.0)
+    (src / "INDEX.txt").write_text("\n".join(sorted(names)) + "\n")
+    return truth
+
+
+def test_nyu_raw_scene_depth_from_disparity_attitude_from_accelerometer_height_from_floor(tmp_path):
+    src = tmp_path / "bedroom_0001"
+    truth = write_nyu_raw(src)
+    report = import_folder(src, tmp_path / "out", progress=False)
+    assert report.written == 2 and report.floor_unknown == 1
+    assert "1 of them have no trustworthy floor or height (floor_fit: none)" in report.summary()
+    dataset = Dataset(tmp_path / "out")
+    seen_id, blind_id = sorted(truth)
+    frame = dataset.frame(seen_id)
+    both = (frame.depth > 0) & (truth[seen_id] > 0)
+    assert both.mean() > 0.6
+    error = np.abs(frame.depth[both] - truth[seen_id][both])
+    # Disparity steps: 351.3 / (1092.5 - raw) moves by d^2 / 351.3 per raw unit (1.3 cm at 3 m, half of it rounded).
+    assert np.median(error) < 0.01 and np.mean(error < 0.5 * truth[seen_id][both] ** 2 / 351.3 + 0.02) > 0.95
+    m = frame.camera.mount
+    assert (m.pitch, m.roll) == pytest.approx((NYU_PITCH, NYU_ROLL), abs=1e-6)
+    assert m.z_cam == pytest.approx(NYU_HEIGHT, abs=0.02)
+    assert frame.extra["floor_fit"] == "ransac" and frame.extra["height_source"] == "floor"
+    assert frame.extra["attitude_source"] == "imu"
+    # The frame facing a wall: no floor, no height; its mask marks no floor and its labels are all unknown.
+    blind = dataset.frame(blind_id)
+    assert blind.extra["floor_fit"] == "none" and blind.extra["height_source"] == "none"
+    assert not blind.ground_mask.any()
+    labels = column_min(depth_for_labels(blind), blind.ground_mask, blind.camera, 0.5)
+    assert (labels.state == UNKNOWN).all()
+    assert (column_min(blind.depth, blind.ground_mask, blind.camera, 0.5).state != UNKNOWN).any()  # not by chance
+
+
+def test_import_folder_command_writes_dataset_job_record_and_previews(tmp_path, capsys):
+    from agninav.cli import main
+
+    src = tmp_path / "scene0001_00"
+    write_scannet(src, n=3, lost=None)
+    argv = ["import", "folder", str(src), "--out", str(tmp_path / "out"), "--preview-every", "2", "-q"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "imported 3 frames" in out and "2 previews in previews/" in out
+    assert sorted(p.name for p in (tmp_path / "out" / "previews").iterdir()) == ["0.png", "2.png"]
+    assert cv2.imread(str(tmp_path / "out" / "previews" / "0.png")) is not None
+    assert (tmp_path / "out" / "job.yaml").is_file() and len(Dataset(tmp_path / "out")) == 3
+    # A layout without intrinsics or height: the calibration is required, one line, exit 2, nothing written.
+    pairs = tmp_path / "pairs"
+    (pairs / "rgb").mkdir(parents=True)
+    (pairs / "depth").mkdir()
+    assert main(["import", "folder", str(pairs), "--out", str(tmp_path / "out2")]) == 2
+    err = capsys.readouterr().err
+    assert "no intrinsics and no camera height: give --calibration" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out2").exists()

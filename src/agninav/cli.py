@@ -115,6 +115,16 @@ def _add_rule(parser: argparse.ArgumentParser, old_name: str | None, help_text: 
     parser.add_argument(*names, dest="rule", type=rule, default="colmin", metavar="{colmin,centerrow}", help=help_text)
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value}: must be >= 0")
+    return value
+
+
 def _names(text: str) -> tuple[str, ...]:
     return tuple(v.strip() for v in text.split(",") if v.strip())
 
@@ -186,11 +196,25 @@ def _cmd_import(args: argparse.Namespace) -> int:
         from agninav.data.importers import RecordingCalibration
 
         _require_recording(args.source)
-        load_yaml(RecordingCalibration, args.calibration)  # a bad calibration is reported before --out is made
+        if args.calibration is not None:  # a bad calibration is reported before --out is made
+            load_yaml(RecordingCalibration, args.calibration)
+        if args.source_kind == "folder":
+            from agninav.data.importers import detect_layout
+
+            detect_layout(Path(args.source))  # an unknown or mixed layout too
         with output_dir(args.out, "import", job, overwrite=args.overwrite, inputs=[args.source], resumable=False):
             if args.source_kind == "folder":
                 report = import_folder(
-                    args.source, args.out, args.calibration, sync_tolerance_s=args.sync_tolerance, **common
+                    args.source,
+                    args.out,
+                    args.calibration,
+                    camera=args.camera,
+                    up_axis=args.up_axis,
+                    sync_tolerance_s=args.sync_tolerance,
+                    pose_tolerance_s=args.pose_tolerance,
+                    floor_tolerance_m=args.floor_tolerance,
+                    preview_every=args.preview_every,
+                    **common,
                 )
             else:
                 report = import_nyu(args.source, args.out, args.calibration, **common)
@@ -786,12 +810,50 @@ def build_parser() -> argparse.ArgumentParser:
     kinds = p.add_subparsers(dest="source_kind", required=True, metavar="folder|nyu|bag", help="the kind of recording")
     pf = kinds.add_parser(
         "folder",
-        help="a TUM-style folder (rgb.txt, depth.txt) or plain pairs (rgb/, depth/)",
-        description="Import a folder of colour and depth images with a calibration YAML "
-        "(intrinsics, mount, depth_scale, distortion; see docs/import.md).",
+        help="a recording folder: TUM RGB-D (with or without groundtruth.txt), plain pairs, 7-Scenes, ScanNet "
+        "export, NYU Depth V2 raw",
+        description="Import a recording folder; its layout is detected. Where the folder has intrinsics (ScanNet, "
+        "NYU raw) and a height source (poses: TUM groundtruth.txt, ScanNet pose/; NYU: the floor) no calibration "
+        "is needed; plain pairs, 7-Scenes and TUM without groundtruth need --calibration (docs/import.md).",
     )
     pf.add_argument("source", help="recording folder")
-    pf.add_argument("--calibration", required=True, metavar="YAML", help="calibration file (docs/import.md)")
+    pf.add_argument(
+        "--calibration",
+        metavar="YAML",
+        help="calibration file (docs/import.md); required where the folder lacks intrinsics or a height source",
+    )
+    pf.add_argument(
+        "--camera",
+        choices=("fr1", "fr2", "fr3"),
+        help="TUM RGB-D: the Kinect's published colour intrinsics (instead of --calibration)",
+    )
+    pf.add_argument(
+        "--up-axis",
+        default="+z",
+        choices=("+x", "-x", "+y", "-y", "+z", "-z"),
+        help="up axis of the poses' world frame (default +z: TUM, ScanNet)",
+    )
+    pf.add_argument(
+        "--pose-tolerance",
+        type=float,
+        default=0.02,
+        metavar="S",
+        help="largest colour-pose time difference, s (TUM groundtruth; default 0.02)",
+    )
+    pf.add_argument(
+        "--floor-tolerance",
+        type=float,
+        default=0.05,
+        metavar="M",
+        help="floor fits farther than this from the recording's floor level are outliers, m (default 0.05)",
+    )
+    pf.add_argument(
+        "--preview-every",
+        type=_non_negative_int,
+        default=50,
+        metavar="N",
+        help="a preview PNG (mask, labels) of every N-th frame in OUT/previews/ (default 50; 0 = none)",
+    )
     pn = kinds.add_parser(
         "nyu",
         help="NYU Depth V2's labelled set (nyu_depth_v2_labeled.mat)",

@@ -118,6 +118,7 @@ def contact_sheet(
         frames: :class:`agninav.data.Frame` objects (tilted frames are rectified for the label panels).
         h_values: the two H_max of the label panels, metres.
     """
+    from agninav.data.format import depth_for_labels
     from agninav.labels import column_min
 
     columns = ("RGB", "depth (0-8 m)", "ground mask", *(f"labels, H_max {h:.2f} m" for h in h_values))
@@ -131,7 +132,7 @@ def contact_sheet(
             frame.rgb if mount.is_level else rectify_image(frame.rgb, frame.camera.intrinsics, mount.pitch, mount.roll)
         )
         for ax, h in zip(row[3:], h_values, strict=True):
-            labels = column_min(frame.depth, frame.ground_mask, frame.camera, h)
+            labels = column_min(depth_for_labels(frame), frame.ground_mask, frame.camera, h)
             draw_scan_on_image(ax, rgb, labels, frame.camera.levelled())
             ax.get_legend().remove()
         for ax in row:
@@ -147,4 +148,38 @@ def contact_sheet(
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+
+
+def import_preview(path: str | os.PathLike, frame, h_max: float) -> None:
+    """A PNG to check an imported frame: the image with its ground mask (left) and its column-minimum labels at
+    ``h_max`` on the level image (right), with the frame's height and floor-fit provenance in the title.
+
+    Args:
+        frame: an :class:`agninav.data.Frame` as the importer wrote it.
+        h_max: H_max of the labels, metres.
+    """
+    from agninav.data.format import depth_for_labels
+    from agninav.labels import column_min
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.9))
+    overlay = frame.rgb.astype(np.float32)
+    overlay[frame.ground_mask] = 0.5 * overlay[frame.ground_mask] + 0.5 * np.array([44.0, 160.0, 44.0])
+    left.imshow(overlay.astype(np.uint8))
+    left.set_title("ground mask (green)", fontsize=8)
+    left.set_axis_off()
+    mount = frame.camera.mount
+    rgb = frame.rgb if mount.is_level else rectify_image(frame.rgb, frame.camera.intrinsics, mount.pitch, mount.roll)
+    labels = column_min(depth_for_labels(frame), frame.ground_mask, frame.camera, h_max)
+    draw_scan_on_image(right, rgb, labels, frame.camera.levelled())
+    right.set_title(f"labels, H_max {h_max:.2f} m (level image)", fontsize=8)
+    height, attitude, floor = (frame.extra.get(k, "?") for k in ("height_source", "attitude_source", "floor_fit"))
+    fig.suptitle(
+        f"{frame.frame_id}: z_cam {mount.z_cam:.2f} m ({height}), pitch {np.degrees(mount.pitch):.1f} deg, "
+        f"roll {np.degrees(mount.roll):.1f} deg ({attitude}), floor_fit {floor}",
+        fontsize=8,
+    )
+    fig.tight_layout()
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=80, format="png")
     plt.close(fig)

@@ -1,9 +1,13 @@
-"""Import real RGB-D recordings into the dataset format: image folders and rosbag2 / MCAP bags.
+"""Import real RGB-D recordings into the dataset format: recording folders and rosbag2 / MCAP bags.
 
-Both importers pair colour and depth by timestamp (within ``sync_tolerance_s``), undistort with the
-calibration's plumb-bob coefficients (OpenCV), derive the traversability mask from a constrained floor-plane
-fit (:mod:`agninav.data.floor`), and write through :class:`~agninav.data.format.DatasetWriter`. Depth must
-be registered to the colour camera. Frames that cannot be used are skipped and counted by reason.
+Folders (:func:`import_folder`) of five layouts (:data:`LAYOUTS`): TUM RGB-D (with or without
+``groundtruth.txt``), plain pairs, 7-Scenes, ScanNet SensReader exports and NYU Depth V2 raw scene folders. Each
+frame's attitude and camera height come from the best source the layout has: poses (TUM groundtruth, ScanNet
+``pose/``; :mod:`agninav.data.poses`: attitude from each pose, height from the recording's floor level), an
+accelerometer (NYU raw: attitude; height from the floor fit) or the calibration YAML. Colour and depth are paired by
+timestamp (within ``sync_tolerance_s``), undistorted with the calibration's plumb-bob coefficients (OpenCV), given a
+traversability mask from a constrained floor-plane fit (:mod:`agninav.data.floor`), and written through
+:class:`~agninav.data.format.DatasetWriter`. Frames that cannot be used are skipped and counted by reason.
 
 Bags are read with the ``rosbags`` package (no ROS installation needed): sensor_msgs Image (rgb8, bgr8,
 rgba8, bgra8, mono8 colour; 16UC1 millimetre or 32FC1 metre depth), CompressedImage colour (JPEG/PNG),
@@ -16,19 +20,31 @@ import bisect
 import logging
 import math
 import os
+import re
 from collections import Counter, deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
-from agninav.config import CalibratedCamera, CameraMount, PinholeCamera, load_yaml
-from agninav.data.floor import fit_floor, floor_mask
+from agninav.config import CalibratedCamera, CameraMount, PinholeCamera, load_yaml, to_dict
+from agninav.data.floor import FloorFit, fit_floor, floor_mask, nominal_floor
 from agninav.data.format import DatasetWriter, Frame
+from agninav.data.poses import (
+    attitude_from_rotation,
+    floor_level,
+    pose_at,
+    pose_is_finite,
+    read_matrix,
+    read_tum_trajectory,
+    up_vector,
+)
 from agninav.errors import ConfigError, DatasetError
+from agninav.geometry import backproject
 
 log = logging.getLogger(__name__)
 
@@ -84,17 +100,45 @@ class ImportReport:
     skipped: Counter = field(default_factory=Counter)
     """Skipped frames by reason."""
     without_floor: int = 0
-    """Written frames on which no floor plane met the calibration's height and attitude (``floor_fit: nominal``:
-    their ground mask is the calibration's plane)."""
+    """Written frames on which no floor plane met the calibration's height and attitude (``floor_fit:
+    calibration``: their ground mask is the calibration's plane)."""
+    floor_from_pose: int = 0
+    """Written frames whose ground mask is the plane the poses and the floor level give (``floor_fit: pose``):
+    the floor is out of view or its fit disagreed with the level of the other frames."""
+    floor_unknown: int = 0
+    """Written frames with no trustworthy floor (``floor_fit: none``): no fit and no height to derive the plane
+    from; their mask marks no floor and their height-conditioned labels are unknown."""
+    fits_rejected: int = 0
+    """Floor fits more than the tolerance away from the recording's floor level (outliers)."""
+    floor_level_note: str = ""
+    """Why a recording with poses has no floor level (no frame showed a floor), else empty."""
+    previews: int = 0
+    """Preview pictures written (``previews/``)."""
 
     def summary(self) -> str:
         """One line per outcome."""
         lines = [f"imported {self.written} frames"]
+        if self.floor_level_note:
+            lines.append(self.floor_level_note)
         if self.without_floor:
             lines.append(
                 f"{self.without_floor} of them show no floor that fits the calibration: ground mask from its "
-                "nominal plane (floor_fit: nominal)"
+                "plane (floor_fit: calibration)"
             )
+        if self.floor_from_pose:
+            lines.append(
+                f"{self.floor_from_pose} of them have no accepted floor fit: ground mask from the plane the poses "
+                "and the floor level give (floor_fit: pose)"
+            )
+        if self.fits_rejected:
+            lines.append(f"{self.fits_rejected} floor fits rejected as outliers from the recording's floor level")
+        if self.floor_unknown:
+            lines.append(
+                f"{self.floor_unknown} of them have no trustworthy floor or height (floor_fit: none): no floor in "
+                "their mask, height-conditioned labels unknown"
+            )
+        if self.previews:
+            lines.append(f"{self.previews} previews in previews/")
         lines += [f"skipped {n}: {reason}" for reason, n in self.skipped.most_common()]
         return "\n".join(lines)
 
@@ -111,8 +155,8 @@ def _undistort(rgb: np.ndarray, depth: np.ndarray, k: PinholeCamera, distortion:
     return (cv2.remap(rgb, map_x, map_y, cv2.INTER_LINEAR), cv2.remap(depth, map_x, map_y, cv2.INTER_NEAREST))
 
 
-def _frame(rgb, depth_m, camera, distortion, frame_id, scene_id, split, source, extra) -> Frame:
-    k = camera.intrinsics
+def _checked(rgb: np.ndarray, depth_m: np.ndarray, k: PinholeCamera, distortion: tuple[float, ...]):
+    """(rgb, depth) of the camera ``k``, undistorted; UnusableMessage when the sizes do not fit or no depth is valid."""
     if rgb.shape[:2] != (k.height, k.width):
         raise UnusableMessage(
             f"colour image {rgb.shape[1]}x{rgb.shape[0]} does not match the calibration {k.width}x{k.height}"
@@ -125,31 +169,61 @@ def _frame(rgb, depth_m, camera, distortion, frame_id, scene_id, split, source, 
     rgb, depth_m = _undistort(rgb, depth_m.astype(np.float32), k, distortion)
     if not (depth_m > 0).any():
         raise UnusableMessage("depth image has no valid pixel")
+    return np.ascontiguousarray(rgb), depth_m
+
+
+def _floor_extra(floor_fit: str, share: float, disagreement_m: float | None = None) -> dict:
+    """The per-frame record of how the ground mask was made (``extra``)."""
+    extra = {"floor_fit": floor_fit, "floor_share": round(float(share), 3)}
+    if disagreement_m is not None:
+        extra["floor_disagreement_m"] = round(float(disagreement_m), 4)
+    return extra
+
+
+def _frame(rgb, depth_m, camera, distortion, frame_id, scene_id, split, source, extra) -> Frame:
+    """A frame whose height comes from the calibration (or a bag's mount): the floor fit is constrained by it, and
+    the calibration's plane gives the mask where no floor fits."""
+    rgb, depth_m = _checked(rgb, depth_m, camera.intrinsics, distortion)
     fit = fit_floor(depth_m, camera)
     mask = floor_mask(depth_m, camera, fit)
-    extra = {**extra, "floor_fit": "ransac" if fit.fitted else "nominal", "floor_share": round(fit.inlier_share, 3)}
-    return Frame(
-        frame_id,
-        np.ascontiguousarray(rgb),
-        depth_m,
-        mask,
-        camera,
-        scene_id=scene_id,
-        split=split,
-        source=source,
-        extra=extra,
-    )
+    extra = {
+        "attitude_source": "calibration",
+        "height_source": "calibration",
+        **extra,
+        **_floor_extra("ransac" if fit.fitted else "calibration", fit.inlier_share),
+    }
+    return Frame(frame_id, rgb, depth_m, mask, camera, scene_id=scene_id, split=split, source=source, extra=extra)
 
 
-def _write_all(out, frames: Iterable[tuple[str, object]], report: ImportReport, name: str, progress: bool) -> None:
-    """Write the usable frames; a recording with none is an error that names why each was skipped."""
+PREVIEW_H_MAX_M = 0.5
+"""H_max of the column-minimum labels drawn on the import previews, metres."""
+
+
+def _write_all(
+    out,
+    frames: Iterable[tuple[str, object]],
+    report: ImportReport,
+    name: str,
+    progress: bool,
+    preview_every: int = 0,
+) -> None:
+    """Write the usable frames, and a preview of every ``preview_every``-th written one (0: none); a recording
+    with no usable frame is an error that names why each was skipped."""
     writer = None  # made at the first usable frame: a recording with none leaves no dataset behind
     for frame_id, item in tqdm(frames, desc="import", unit="frame", disable=not progress):
         if isinstance(item, Frame):
             writer = writer or DatasetWriter(out, name=name, description="imported recording")
             writer.write(item)
+            if preview_every and report.written % preview_every == 0:
+                from agninav.viz import import_preview
+
+                import_preview(Path(out) / "previews" / f"{frame_id}.png", item, PREVIEW_H_MAX_M)
+                report.previews += 1
             report.written += 1
-            report.without_floor += item.extra.get("floor_fit") == "nominal"
+            floor_fit = item.extra.get("floor_fit")
+            report.without_floor += floor_fit == "calibration"
+            report.floor_from_pose += floor_fit == "pose"
+            report.floor_unknown += floor_fit == "none"
         else:
             report.skipped[str(item)] += 1
             log.info("skipped %s: %s", frame_id, item)
@@ -182,108 +256,627 @@ def _read_list(path: Path) -> list[tuple[float, str]]:
     return entries
 
 
-def folder_pairs(src: Path, sync_tolerance_s: float) -> Iterator[tuple[str, Path | None, Path | None, str]]:
-    """(frame id, colour path, depth path, skip reason) of a TUM-style or plain-pairs folder.
+LAYOUTS = {
+    "tum": "TUM (rgb.txt, depth.txt)",
+    "pairs": "plain pairs (rgb/, depth/)",
+    "7scenes": "7-Scenes (frame-*.color.png)",
+    "scannet": "ScanNet export (color/, depth/, intrinsic/)",
+    "nyu-raw": "NYU Depth V2 raw (r-*.ppm, d-*.pgm)",
+}
+"""The folder layouts ``import folder`` recognises, by key."""
+
+
+def detect_layout(src: Path) -> str:
+    """The layout key (:data:`LAYOUTS`) of a recording folder.
+
+    Raises:
+        DatasetError: a folder of none of the layouts, or of more than one (which frames were meant?).
+    """
+    tum = (src / "rgb.txt").is_file() and (src / "depth.txt").is_file()
+    present = {
+        "tum": tum,
+        # TUM keeps its listed images in rgb/ and depth/: those folders are plain pairs only without lists.
+        "pairs": not tum and (src / "rgb").is_dir() and (src / "depth").is_dir(),
+        "7scenes": any(src.glob("frame-*.color.png")),
+        "scannet": all((src / sub).is_dir() for sub in ("color", "depth", "intrinsic")),
+        "nyu-raw": any(src.glob("r-*.ppm")) or any(src.glob("d-*.pgm")),
+    }
+    found = [key for key, here in present.items() if here]
+    if len(found) > 1:
+        raise DatasetError(
+            f"{src}: mixes the layouts {[LAYOUTS[k] for k in found]}; import each from a folder of its own"
+        )
+    if not found:
+        raise DatasetError(f"{src}: none of the known layouts: {'; '.join(LAYOUTS.values())}")
+    return found[0]
+
+
+class Pair(NamedTuple):
+    """A colour image and its depth image in a folder (or the reason there is none)."""
+
+    frame_id: str
+    colour: Path | None
+    depth: Path | None
+    reason: str
+    """Why the frame cannot be used; empty when it can."""
+    stamp: float | None = None
+    """The colour image's timestamp, seconds (TUM lists)."""
+
+
+def folder_pairs(src: Path, sync_tolerance_s: float) -> Iterator[Pair]:
+    """The colour-depth pairs of a TUM-style, plain-pairs or 7-Scenes folder.
 
     TUM style: ``rgb.txt`` and ``depth.txt`` list timestamped files, paired by the nearest timestamp.
     Plain pairs: ``rgb/<name>.png|jpg`` and ``depth/<name>.png`` with the same names.
     7-Scenes: ``frame-NNNNNN.color.png`` and ``frame-NNNNNN.depth.png`` side by side (a ``seq-XX`` folder).
 
     Raises:
-        DatasetError: a folder of none of these layouts, or of more than one (which pairs were meant?).
+        DatasetError: a folder of another layout, of none, or of more than one.
     """
-    tum = (src / "rgb.txt").is_file() and (src / "depth.txt").is_file()
-    layouts = [
-        name
-        for name, present in (
-            ("TUM (rgb.txt, depth.txt)", tum),
-            # TUM keeps its listed images in rgb/ and depth/: those folders are plain pairs only without lists.
-            ("plain pairs (rgb/, depth/)", not tum and (src / "rgb").is_dir() and (src / "depth").is_dir()),
-            ("7-Scenes (frame-*.color.png)", any(src.glob("frame-*.color.png"))),
-        )
-        if present
-    ]
-    if len(layouts) > 1:
-        raise DatasetError(f"{src}: mixes the layouts {layouts}; import each from a folder of its own")
-    if layouts and layouts[0].startswith("7-Scenes"):
+    layout = detect_layout(src)
+    if layout == "7scenes":
         for colour in sorted(src.glob("frame-*.color.png")):
             frame_id = colour.name.removesuffix(".color.png")
             depth = src / f"{frame_id}.depth.png"
-            yield frame_id, colour, depth if depth.is_file() else None, "" if depth.is_file() else "no depth image"
-        return
-    if (src / "rgb.txt").is_file() and (src / "depth.txt").is_file():
+            yield Pair(
+                frame_id, colour, depth if depth.is_file() else None, "" if depth.is_file() else "no depth image"
+            )
+    elif layout == "tum":
         depths = _read_list(src / "depth.txt")
         stamps = [t for t, _ in depths]
         for t, name in _read_list(src / "rgb.txt"):
             near = nearest_index(stamps, t)
             frame_id = f"t{t:.6f}".replace(".", "_")
             if near is None or abs(stamps[near] - t) > sync_tolerance_s:
-                yield frame_id, None, None, f"no depth image within {sync_tolerance_s} s"
+                yield Pair(frame_id, None, None, f"no depth image within {sync_tolerance_s} s", t)
             else:
-                yield frame_id, src / name, src / depths[near][1], ""
-        return
-    if (src / "rgb").is_dir() and (src / "depth").is_dir():
+                yield Pair(frame_id, src / name, src / depths[near][1], "", t)
+    elif layout == "pairs":
         depth_files = {p.stem: p for p in (src / "depth").iterdir() if p.suffix.lower() == ".png"}
         for colour in sorted(p for p in (src / "rgb").iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg")):
             depth = depth_files.get(colour.stem)
-            yield colour.stem, colour, depth, "" if depth else "no depth image with the same name"
-        return
-    raise DatasetError(
-        f"{src}: neither a TUM-style folder (rgb.txt, depth.txt), plain pairs (rgb/, depth/) nor 7-Scenes "
-        "(frame-NNNNNN.color.png, frame-NNNNNN.depth.png)"
+            yield Pair(colour.stem, colour, depth, "" if depth else "no depth image with the same name")
+    else:
+        raise DatasetError(f"{src}: a {LAYOUTS[layout]} folder has no colour-depth pair list")
+
+
+def _read_pair(colour: Path, depth: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(RGB uint8, raw 16-bit depth) of a colour and a depth PNG; UnusableMessage when either is unreadable."""
+    rgb = cv2.imread(str(colour), cv2.IMREAD_COLOR)
+    raw = cv2.imread(str(depth), cv2.IMREAD_UNCHANGED)
+    if rgb is None:
+        raise UnusableMessage(f"unreadable colour image ({colour.suffix})")
+    if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
+        raise UnusableMessage("depth is not a readable 16-bit single-channel PNG")
+    return cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB), raw
+
+
+TUM_CAMERAS = {
+    # The colour cameras' published calibrations (ROS default = factory for fr3), 640 x 480. Checked against
+    # stored copies of TUM's table: fr1 517.306408 516.469215 318.643040 255.313989 and fr2 520.908620
+    # 521.007327 325.141442 249.701764 (e.g. luigifreda/pyslam settings/TUM1.yaml, TUM2.yaml), fr3 535.4 539.2
+    # 320.1 247.6. The plumb-bob distortion of fr1 and fr2 is not applied: TUM's depth is registered to the
+    # colour image as it was recorded (docs/import.md).
+    "fr1": PinholeCamera(width=640, height=480, fx=517.306408, fy=516.469215, cx=318.643040, cy=255.313989),
+    "fr2": PinholeCamera(width=640, height=480, fx=520.908620, fy=521.007327, cx=325.141442, cy=249.701764),
+    "fr3": PinholeCamera(width=640, height=480, fx=535.4, fy=539.2, cx=320.1, cy=247.6),
+}
+"""TUM RGB-D colour intrinsics per Kinect (``--camera fr1|fr2|fr3``)."""
+TUM_DEPTH_SCALE = 5000.0
+"""TUM RGB-D depth PNG units per metre."""
+UNKNOWN_HEIGHT_M = 1.0
+"""z_cam written for a frame whose height is unknown (``height_source: none``): a placeholder, never used for labels
+(:func:`agninav.data.format.depth_for_labels`)."""
+
+
+@dataclass(frozen=True)
+class _Source:
+    """One frame of a recording before its images are read: how to read them and what is known about it."""
+
+    frame_id: str
+    load: Callable[[], tuple[np.ndarray, np.ndarray]]
+    """() -> (RGB uint8, depth float32 metres) in the grid of ``intrinsics``; raises UnusableMessage."""
+    intrinsics: PinholeCamera
+    pose: np.ndarray | None = None
+    """T_world_optical (4, 4), metres; may be non-finite (tracking lost)."""
+    attitude: tuple[float, float] | None = None
+    """(pitch, roll) in radians from an accelerometer."""
+    extra: dict = field(default_factory=dict)
+    pose_file: str = ""
+    """Where the pose comes from, for the skip reason of a lost one (``groundtruth.txt``, ``pose/N.txt``)."""
+
+
+def _posed_frames(
+    sources: Callable[[], Iterator[_Source | tuple[str, str]]],
+    up_name: str,
+    tolerance_m: float,
+    x_cam: float,
+    distortion: tuple[float, ...],
+    report: ImportReport,
+    meta: tuple[str, str, str],
+) -> Iterator[tuple[str, object]]:
+    """Frames of a recording with poses: attitude from each pose, height from the floor level (module docstring
+    of :mod:`agninav.data.poses`).
+
+    Two passes over the recording: the first fits the floor (constrained by each pose's gravity, height unknown)
+    and keeps only the fit's numbers; the second reads the images again and writes each frame with
+    z_cam = elevation - floor level.
+    """
+    up = up_vector(up_name)
+    scene_id, split, source = meta
+    fits: dict[str, tuple[np.ndarray, float, float]] = {}
+    estimates: dict[str, float] = {}
+    for item in sources():
+        if not isinstance(item, _Source) or item.pose is None or not pose_is_finite(item.pose):
+            continue
+        try:
+            _, depth = _checked(*item.load(), item.intrinsics, distortion)
+        except UnusableMessage:
+            continue  # counted in the second pass
+        pitch, roll = attitude_from_rotation(item.pose[:3, :3], up)
+        probe = CalibratedCamera(item.intrinsics, CameraMount(UNKNOWN_HEIGHT_M, x_cam, pitch, roll))
+        fit = fit_floor(depth, probe, known_height=False)
+        if fit.fitted:
+            fits[item.frame_id] = (fit.normal, fit.offset, fit.inlier_share)
+            estimates[item.frame_id] = float(up @ item.pose[:3, 3]) - fit.offset
+    level = floor_level(estimates, tolerance_m)
+    if level is None:
+        report.floor_level_note = (
+            f"no frame shows a floor perpendicular to the up axis {up_name}: camera heights unknown, every frame "
+            "floor_fit none (is the world's up axis another one? --up-axis)"
+        )
+    else:
+        report.fits_rejected = len(level.rejected)
+        log.info(
+            "floor level %.3f m from %d frames (%d rejected)", level.level, len(level.accepted), len(level.rejected)
+        )
+    for item in sources():
+        if not isinstance(item, _Source):
+            yield item
+            continue
+        try:
+            if item.pose is None or not pose_is_finite(item.pose):
+                raise UnusableMessage(f"non-finite pose in {item.pose_file} (tracking lost)")
+            rgb, depth = _checked(*item.load(), item.intrinsics, distortion)
+            pitch, roll = attitude_from_rotation(item.pose[:3, :3], up)
+            fitted = fits.get(item.frame_id)
+            extra = {**item.extra, "attitude_source": "pose"}
+            if level is None:
+                camera = CalibratedCamera(item.intrinsics, CameraMount(UNKNOWN_HEIGHT_M, x_cam, pitch, roll))
+                mask = np.zeros(depth.shape, bool)
+                extra |= {"height_source": "none", **_floor_extra("none", 0.0)}
+            else:
+                z_cam = float(up @ item.pose[:3, 3]) - level.level
+                if z_cam <= 0:
+                    raise UnusableMessage("camera not above the recording's floor level (is the up axis right?)")
+                camera = CalibratedCamera(item.intrinsics, CameraMount(z_cam, x_cam, pitch, roll))
+                share, disagreement = (fitted[2], fitted[1] - z_cam) if fitted else (0.0, None)
+                if fitted and item.frame_id in level.accepted:
+                    plane = FloorFit(fitted[0], fitted[1], fitted[2], True)
+                    extra |= {"height_source": "pose", **_floor_extra("ransac", share, disagreement)}
+                else:
+                    # No fit, or an outlier (a table top): the floor is where the level puts it.
+                    plane = FloorFit(*nominal_floor(camera), share, False)
+                    extra |= {"height_source": "pose", **_floor_extra("pose", share, disagreement)}
+                mask = floor_mask(depth, camera, plane)
+            yield (
+                item.frame_id,
+                Frame(
+                    item.frame_id, rgb, depth, mask, camera, scene_id=scene_id, split=split, source=source, extra=extra
+                ),
+            )
+        except UnusableMessage as exc:
+            yield item.frame_id, str(exc)
+
+
+def _accelerometer_frames(
+    sources: Iterable[_Source | tuple[str, str]],
+    fallback: CameraMount | None,
+    x_cam: float,
+    distortion: tuple[float, ...],
+    meta: tuple[str, str, str],
+) -> Iterator[tuple[str, object]]:
+    """Frames whose attitude comes from an accelerometer and whose height is unknown in advance: the floor is the
+    lowest large plane perpendicular to gravity and the camera's height is the fit's. A frame without such a plane
+    takes the calibration's plane when a calibration gives a height (``fallback``), else has no floor."""
+    scene_id, split, source = meta
+    for item in sources:
+        if not isinstance(item, _Source):
+            yield item
+            continue
+        try:
+            rgb, depth = _checked(*item.load(), item.intrinsics, distortion)
+            pitch, roll = item.attitude
+            probe = CalibratedCamera(item.intrinsics, CameraMount(UNKNOWN_HEIGHT_M, x_cam, pitch, roll))
+            fit = fit_floor(depth, probe, known_height=False)
+            extra = {**item.extra, "attitude_source": "imu"}
+            if fit.fitted:
+                camera = CalibratedCamera(item.intrinsics, CameraMount(fit.offset, x_cam, pitch, roll))
+                mask = floor_mask(depth, camera, fit)
+                extra |= {"height_source": "floor", **_floor_extra("ransac", fit.inlier_share)}
+            elif fallback is not None:
+                camera = CalibratedCamera(item.intrinsics, CameraMount(fallback.z_cam, x_cam, pitch, roll))
+                mask = floor_mask(depth, camera, FloorFit(*nominal_floor(camera), fit.inlier_share, False))
+                extra |= {"height_source": "calibration", **_floor_extra("calibration", fit.inlier_share)}
+            else:
+                camera = probe
+                mask = np.zeros(depth.shape, bool)
+                extra |= {"height_source": "none", **_floor_extra("none", fit.inlier_share)}
+            yield (
+                item.frame_id,
+                Frame(
+                    item.frame_id, rgb, depth, mask, camera, scene_id=scene_id, split=split, source=source, extra=extra
+                ),
+            )
+        except UnusableMessage as exc:
+            yield item.frame_id, str(exc)
+
+
+# --- ScanNet (SensReader export) -------------------------------------------------------------------------
+
+
+def _intrinsic_matrix(path: Path) -> np.ndarray:
+    """The 3 x 3 K of a SensReader intrinsics file (a 4 x 4 matrix)."""
+    if not path.is_file():
+        raise DatasetError(
+            f"{path}: missing (a ScanNet export has intrinsic/intrinsic_color.txt and intrinsic_depth.txt)"
+        )
+    k = read_matrix(path)
+    if not np.isfinite(k).all():
+        raise DatasetError(f"{path}: non-finite intrinsics {k[:3, :3].tolist()}")
+    return k[:3, :3]
+
+
+def _scannet_sources(src: Path, invalid: tuple[int, ...], max_depth_m: float) -> tuple[PinholeCamera, Callable]:
+    """The depth camera's intrinsics and the frame sources of a ScanNet export.
+
+    Colour (``color/N.jpg``, 1296 x 968 in ScanNet) is resampled into the depth camera's pixel grid
+    (``depth/N.png``, 640 x 480 millimetres), treating the two cameras as co-located:
+    colour pixel = K_colour K_depth^-1 depth pixel.
+    """
+    k_colour = _intrinsic_matrix(src / "intrinsic" / "intrinsic_color.txt")
+    k_depth = _intrinsic_matrix(src / "intrinsic" / "intrinsic_depth.txt")
+    numbered = sorted((p for p in (src / "color").glob("*.jpg") if p.stem.isdigit()), key=lambda p: int(p.stem))
+    if not numbered:
+        raise DatasetError(f"{src / 'color'}: no N.jpg colour images")
+    first_depth = next(
+        (src / "depth" / f"{p.stem}.png" for p in numbered if (src / "depth" / f"{p.stem}.png").is_file()), None
     )
+    if first_depth is None:
+        raise DatasetError(f"{src / 'depth'}: no N.png depth image for any colour image")
+    shape = cv2.imread(str(first_depth), cv2.IMREAD_UNCHANGED)
+    if shape is None:
+        raise DatasetError(f"{first_depth}: not a readable PNG")
+    intrinsics = PinholeCamera.from_matrix(k_depth, int(shape.shape[1]), int(shape.shape[0]))
+    # depth pixel -> colour pixel: cv2 samples the colour image there (WARP_INVERSE_MAP).
+    depth_to_colour = k_colour @ np.linalg.inv(k_depth)
+
+    def load(colour: Path, depth: Path):
+        rgb, raw = _read_pair(colour, depth)
+        if raw.shape != (intrinsics.height, intrinsics.width):
+            raise UnusableMessage(
+                f"depth image {raw.shape[1]}x{raw.shape[0]} does not match the recording's "
+                f"{intrinsics.width}x{intrinsics.height}"
+            )
+        rgb = cv2.warpPerspective(
+            rgb, depth_to_colour, (intrinsics.width, intrinsics.height), flags=cv2.INTER_AREA | cv2.WARP_INVERSE_MAP
+        )
+        return rgb, raw_depth_to_metres(raw, 1000.0, invalid, max_depth_m)
+
+    def sources():
+        for colour in numbered:
+            depth, pose_path = src / "depth" / f"{colour.stem}.png", src / "pose" / f"{colour.stem}.txt"
+            if not depth.is_file():
+                yield colour.stem, "no depth image with the same number"
+            elif not pose_path.is_file():
+                yield colour.stem, "no pose file with the same number"
+            else:
+                pose = read_matrix(pose_path)
+                extra = {"colour": colour.name, "depth": depth.name}
+                load_frame = lambda c=colour, d=depth: load(c, d)  # noqa: E731
+                yield _Source(colour.stem, load_frame, intrinsics, pose=pose, extra=extra, pose_file="pose/N.txt")
+
+    return intrinsics, sources
+
+
+# --- NYU Depth V2 raw scene folders ----------------------------------------------------------------------
+
+# The NYU toolbox's Kinect constants (camera_params.m, toolbox_nyu_depth_v2): the same values appear in every
+# copy of that file in the stored code corpus (the index names no repository for them). Depth from the raw
+# 11-bit disparity: depth = 351.3 / (1092.5 - raw), clipped to [0, 10] m (depth_rel2depth_abs.m).
+NYU_DEPTH_PARAMS = (351.3, 1092.5)
+NYU_MAX_DEPTH_M = 10.0
+NYU_COLOUR = PinholeCamera(
+    width=640,
+    height=480,
+    fx=5.1885790117450188e02,
+    fy=5.1946961112127485e02,
+    cx=3.2558244941119034e02,
+    cy=2.5373616633400465e02,
+)
+NYU_DEPTH = PinholeCamera(
+    width=640,
+    height=480,
+    fx=5.8262448167737955e02,
+    fy=5.8269103270988637e02,
+    cx=3.1304475870804731e02,
+    cy=2.3844389626620386e02,
+)
+NYU_ACCEL_TOLERANCE_S = 0.5
+"""Largest time between a colour image and the accelerometer sample that gives its attitude, seconds."""
+_NYU_NAME = re.compile(r"^([rda])-(\d+(?:\.\d+)?)-(\d+)\.(ppm|pgm|dump)$")
+
+
+def nyu_raw_depth_to_metres(raw: np.ndarray) -> np.ndarray:
+    """Kinect v1 raw disparity (NYU ``d-*.pgm``) -> (H, W) float32 metres, 0 = no measurement (the sensor's 2047,
+    anything at or beyond 10 m or behind the camera)."""
+    a, b = NYU_DEPTH_PARAMS
+    with np.errstate(divide="ignore"):
+        depth = a / (b - raw.astype(np.float64))
+    depth[~np.isfinite(depth) | (depth <= 0) | (depth >= NYU_MAX_DEPTH_M)] = 0.0
+    return depth.astype(np.float32)
+
+
+def read_nyu_pgm(path: Path) -> np.ndarray:
+    """A raw NYU depth frame: a binary PGM (P5) of 16-bit values stored least significant byte first.
+
+    The PGM standard says most significant byte first, but NYU's files are not: the toolbox swaps the bytes of
+    what MATLAB's imread returns (``swapbytes(depth)`` before ``depth_rel2depth_abs``), and so do C++ readers of
+    the set after cv::imread. Raises UnusableMessage for a file that is not such a PGM.
+    """
+    data = path.read_bytes()
+    fields, pos = [], 0
+    while len(fields) < 4 and pos < len(data):  # magic, width, height, maxval; '#' comments allowed
+        while pos < len(data) and data[pos : pos + 1].isspace():
+            pos += 1
+        if data[pos : pos + 1] == b"#":
+            pos = data.find(b"\n", pos) + 1 or len(data)
+            continue
+        end = pos
+        while end < len(data) and not data[end : end + 1].isspace():
+            end += 1
+        fields.append(data[pos:end])
+        pos = end
+    try:
+        if fields[0] != b"P5":
+            raise ValueError
+        width, height, maxval = (int(f) for f in fields[1:])
+    except (ValueError, IndexError):
+        raise UnusableMessage(f"{path.name}: not a binary PGM (P5) depth image") from None
+    pixels = data[pos + 1 :]
+    if maxval < 256 or len(pixels) < 2 * width * height:
+        raise UnusableMessage(f"{path.name}: not a {width}x{height} 16-bit PGM ({len(pixels)} bytes of pixels)")
+    return np.frombuffer(pixels[: 2 * width * height], dtype="<u2").reshape(height, width)
+
+
+def read_nyu_accelerometer(path: Path) -> np.ndarray:
+    """An NYU ``a-*.dump``: four float64 (x, y, z, tilt) as the toolbox's get_accel_data returns them; the first
+    three are the accelerometer's specific force, m/s^2. Raises UnusableMessage for another size."""
+    data = path.read_bytes()
+    if len(data) != 32:
+        raise UnusableMessage(f"{path.name}: accelerometer dump of {len(data)} bytes, expected 4 float64 (32)")
+    values = np.frombuffer(data, dtype="<f8")
+    if not np.isfinite(values[:3]).all() or not np.linalg.norm(values[:3]) > 0:
+        raise UnusableMessage("non-finite or zero accelerometer sample")
+    return values
+
+
+def accelerometer_attitude(specific_force_optical: np.ndarray) -> tuple[float, float]:
+    """Pitch and roll (radians, REP-103) from an accelerometer at rest: its specific force points up, so in the
+    optical frame it is the up vector u of :func:`agninav.data.poses.attitude_from_rotation`."""
+    return attitude_from_rotation(np.eye(3), specific_force_optical)
+
+
+def register_depth(
+    depth_m: np.ndarray, depth_camera: PinholeCamera, colour_camera: PinholeCamera, rotation=None, translation=None
+) -> np.ndarray:
+    """Depth of one camera re-projected into another camera's pixel grid (z-buffer: the nearest point wins).
+
+    Args:
+        depth_m: (H_d, W_d) float32 z-depth of the depth camera, metres, 0 = none.
+        depth_camera, colour_camera: intrinsics of both.
+        rotation, translation: depth-to-colour transform (3, 3) and (3,) metres; default identity (co-located).
+
+    Returns:
+        (H_c, W_c) float32 z-depth in the colour camera's optical frame, 0 where no point lands.
+    """
+    v, u = np.nonzero(depth_m > 0)
+    points = backproject(u, v, depth_m[v, u], depth_camera)
+    if rotation is not None:
+        points = points @ np.asarray(rotation, dtype=np.float64).T
+    if translation is not None:
+        points = points + np.asarray(translation, dtype=np.float64)
+    z = points[:, 2]
+    ahead = z > 0
+    points, z = points[ahead], z[ahead]
+    uc = np.rint(colour_camera.fx * points[:, 0] / z + colour_camera.cx).astype(np.int64)
+    vc = np.rint(colour_camera.fy * points[:, 1] / z + colour_camera.cy).astype(np.int64)
+    inside = (uc >= 0) & (uc < colour_camera.width) & (vc >= 0) & (vc < colour_camera.height)
+    out = np.full((colour_camera.height, colour_camera.width), np.inf)
+    np.minimum.at(out, (vc[inside], uc[inside]), z[inside])
+    return np.where(np.isfinite(out), out, 0.0).astype(np.float32)
+
+
+def _nyu_sources(src: Path, sync_tolerance_s: float) -> Iterator[_Source | tuple[str, str]]:
+    """Frames of an NYU raw scene folder: each colour image with the depth image and accelerometer sample nearest
+    in time (the times are in the file names)."""
+    files: dict[str, list[tuple[float, Path]]] = {"r": [], "d": [], "a": []}
+    for p in src.iterdir():
+        match = _NYU_NAME.match(p.name)
+        if match:
+            files[match.group(1)].append((float(match.group(2)), p))
+    for entries in files.values():
+        entries.sort()
+    depth_t = [t for t, _ in files["d"]]
+    accel_t = [t for t, _ in files["a"]]
+
+    def load(colour: Path, depth: Path):
+        bgr = cv2.imread(str(colour), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise UnusableMessage(f"unreadable colour image ({colour.suffix})")
+        raw = read_nyu_pgm(depth)
+        if raw.shape != (NYU_DEPTH.height, NYU_DEPTH.width):
+            raise UnusableMessage(
+                f"depth image {raw.shape[1]}x{raw.shape[0]} is not the Kinect's {NYU_DEPTH.width}x{NYU_DEPTH.height}"
+            )
+        depth_m = register_depth(nyu_raw_depth_to_metres(raw), NYU_DEPTH, NYU_COLOUR)
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth_m
+
+    for t, colour in files["r"]:
+        frame_id = colour.stem
+        d, a = nearest_index(depth_t, t), nearest_index(accel_t, t)
+        if d is None or abs(depth_t[d] - t) > sync_tolerance_s:
+            yield frame_id, f"no depth image within {sync_tolerance_s} s"
+            continue
+        if a is None or abs(accel_t[a] - t) > NYU_ACCEL_TOLERANCE_S:
+            yield frame_id, f"no accelerometer sample within {NYU_ACCEL_TOLERANCE_S} s"
+            continue
+        try:
+            attitude = accelerometer_attitude(read_nyu_accelerometer(files["a"][a][1])[:3])
+        except UnusableMessage as exc:
+            yield frame_id, str(exc)
+            continue
+        depth = files["d"][d][1]
+        extra = {"colour": colour.name, "depth": depth.name, "depth_dt": depth_t[d] - t, "accel": files["a"][a][1].name}
+        yield _Source(frame_id, lambda c=colour, p=depth: load(c, p), NYU_COLOUR, attitude=attitude, extra=extra)
+
+
+# --- The one entry point ---------------------------------------------------------------------------------
+
+
+def _needs_calibration(src: Path, what: str) -> DatasetError:
+    return DatasetError(f"{src}: {what}: give --calibration YAML (docs/import.md)")
 
 
 def import_folder(
     src: str | os.PathLike,
     out: str | os.PathLike,
-    calibration: str | os.PathLike,
+    calibration: str | os.PathLike | None = None,
     *,
+    camera: str | None = None,
+    up_axis: str = "+z",
     scene_id: str = "",
     split: str = "train",
     sync_tolerance_s: float = 0.02,
+    pose_tolerance_s: float = 0.02,
+    floor_tolerance_m: float = 0.05,
+    preview_every: int = 0,
     progress: bool = True,
 ) -> ImportReport:
-    """Import a folder of colour and depth images with a calibration YAML (:class:`RecordingCalibration`)."""
+    """Import a recording folder of any layout in :data:`LAYOUTS` (docs/import.md has one section per layout).
+
+    Args:
+        src: the recording folder.
+        out: the dataset folder to write.
+        calibration: calibration YAML (:class:`RecordingCalibration`); required where the folder has no
+            intrinsics or no height source (plain pairs, 7-Scenes, TUM without ``groundtruth.txt``).
+        camera: TUM only: ``fr1``, ``fr2`` or ``fr3``, the Kinect's published colour intrinsics.
+        up_axis: the up axis of the poses' world frame (``+z`` for TUM and ScanNet).
+        sync_tolerance_s: largest colour-depth time difference, seconds.
+        pose_tolerance_s: largest colour-pose time difference (TUM groundtruth), seconds.
+        floor_tolerance_m: floor fits farther than this from the recording's floor level are outliers, metres.
+        preview_every: a picture in ``OUT/previews/`` of every N-th written frame (0: none).
+
+    Raises:
+        DatasetError: an unknown or mixed layout, a missing calibration where one is needed (naming what it
+            must give), a malformed list or pose file (naming file and line), or no usable frame.
+        ConfigError: an invalid calibration, camera name or up axis.
+    """
     src = Path(src)
-    calib = load_yaml(RecordingCalibration, calibration)
-    camera = CalibratedCamera(calib.intrinsics, calib.mount)
+    layout = detect_layout(src)
+    calib = load_yaml(RecordingCalibration, calibration) if calibration is not None else None
+    up_vector(up_axis)  # an unknown axis is reported before anything is read
+    if camera is not None and layout != "tum":
+        raise ConfigError(f"--camera {camera}: only for TUM RGB-D folders; {src} is a {LAYOUTS[layout]} folder")
+    if camera is not None and camera not in TUM_CAMERAS:
+        raise ConfigError(f"--camera {camera!r}: choose one of {sorted(TUM_CAMERAS)}")
+    if camera is not None and calib is not None:
+        raise ConfigError("give --camera or --calibration, not both: both would set the intrinsics")
     scene_id = scene_id or src.name
-
-    def frames():
-        for frame_id, colour, depth, reason in folder_pairs(src, sync_tolerance_s):
-            if reason:
-                yield frame_id, reason
-                continue
-            rgb = cv2.imread(str(colour), cv2.IMREAD_COLOR)
-            raw = cv2.imread(str(depth), cv2.IMREAD_UNCHANGED)
-            if rgb is None:
-                yield frame_id, f"unreadable colour image ({colour.suffix})"
-                continue
-            if raw is None or raw.ndim != 2 or raw.dtype != np.uint16:
-                yield frame_id, "depth is not a readable 16-bit single-channel PNG"
-                continue
-            try:
-                yield (
-                    frame_id,
-                    _frame(
-                        cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB),
-                        raw_depth_to_metres(raw, calib.depth_scale, calib.invalid_depth, calib.max_depth_m),
-                        camera,
-                        calib.distortion,
-                        frame_id,
-                        scene_id,
-                        split,
-                        f"folder:{src.name}",
-                        {"colour": colour.name, "depth": depth.name},
-                    ),
-                )
-            except UnusableMessage as exc:
-                yield frame_id, str(exc)
-
+    meta = (scene_id, split, f"folder:{src.name}")
     report = ImportReport()
-    _write_all(out, frames(), report, src.name, progress)
+    x_cam = calib.mount.x_cam if calib else 0.0
+    invalid = calib.invalid_depth if calib else INVALID_RAW_DEPTH
+    max_depth_m = calib.max_depth_m if calib else MAX_DEPTH_M
+    has_poses = layout == "scannet" or (layout == "tum" and (src / "groundtruth.txt").is_file())
+    if layout == "scannet":
+        intrinsics, sources = _scannet_sources(src, invalid, max_depth_m)
+        _check_folder_intrinsics(calib, intrinsics, src)
+        frames = _posed_frames(sources, up_axis, floor_tolerance_m, x_cam, (), report, meta)
+    elif layout == "nyu-raw":
+        _check_folder_intrinsics(calib, NYU_COLOUR, src)
+        sources = _nyu_sources(src, sync_tolerance_s)
+        frames = _accelerometer_frames(sources, calib.mount if calib else None, x_cam, (), meta)
+    elif has_poses:
+        if calib is None and camera is None:
+            raise DatasetError(
+                f"{src}: a TUM folder needs the colour camera's intrinsics: give --camera fr1|fr2|fr3 or --calibration"
+            )
+        intrinsics = calib.intrinsics if calib else TUM_CAMERAS[camera]
+        per_metre = calib.depth_scale if calib else TUM_DEPTH_SCALE
+        distortion = calib.distortion if calib else ()
+        stamps, poses = read_tum_trajectory(src / "groundtruth.txt")
+
+        def sources():
+            for pair in folder_pairs(src, sync_tolerance_s):
+                if pair.reason:
+                    yield pair.frame_id, pair.reason
+                    continue
+                pose = pose_at(stamps, poses, pair.stamp, pose_tolerance_s)
+                if pose is None:
+                    yield pair.frame_id, f"no pose within {pose_tolerance_s} s"
+                    continue
+
+                def load(c=pair.colour, d=pair.depth):
+                    rgb, raw = _read_pair(c, d)
+                    return rgb, raw_depth_to_metres(raw, per_metre, invalid, max_depth_m)
+
+                extra = {"colour": pair.colour.name, "depth": pair.depth.name, "stamp": pair.stamp}
+                yield _Source(pair.frame_id, load, intrinsics, pose=pose, extra=extra, pose_file="groundtruth.txt")
+
+        frames = _posed_frames(sources, up_axis, floor_tolerance_m, x_cam, distortion, report, meta)
+    else:
+        if calib is None:
+            what = (
+                "no camera height source (no groundtruth.txt)"
+                if layout == "tum"
+                else "no intrinsics and no camera height"
+            )
+            raise _needs_calibration(src, f"a {LAYOUTS[layout]} folder has {what}")
+        frames = _calibrated_frames(src, calib, sync_tolerance_s, meta)
+    _write_all(out, frames, report, src.name, progress, preview_every)
     return report
+
+
+def _check_folder_intrinsics(calib: RecordingCalibration | None, intrinsics: PinholeCamera, src: Path) -> None:
+    """A calibration given for a folder that has its own intrinsics must not contradict them."""
+    if calib is not None and calib.intrinsics != intrinsics:
+        raise ConfigError(
+            f"the calibration's intrinsics {to_dict(calib.intrinsics)} differ from those of {src} "
+            f"{to_dict(intrinsics)}: leave them to the folder (the calibration gives x_cam, depth limits)"
+        )
+
+
+def _calibrated_frames(
+    src: Path, calib: RecordingCalibration, sync_tolerance_s: float, meta: tuple[str, str, str]
+) -> Iterator[tuple[str, object]]:
+    """Frames of a folder whose intrinsics, height and attitude all come from the calibration."""
+    camera = CalibratedCamera(calib.intrinsics, calib.mount)
+    scene_id, split, source = meta
+    for pair in folder_pairs(src, sync_tolerance_s):
+        if pair.reason:
+            yield pair.frame_id, pair.reason
+            continue
+        try:
+            rgb, raw = _read_pair(pair.colour, pair.depth)
+            depth = raw_depth_to_metres(raw, calib.depth_scale, calib.invalid_depth, calib.max_depth_m)
+            extra = {"colour": pair.colour.name, "depth": pair.depth.name}
+            yield (
+                pair.frame_id,
+                _frame(rgb, depth, camera, calib.distortion, pair.frame_id, scene_id, split, source, extra),
+            )
+        except UnusableMessage as exc:
+            yield pair.frame_id, str(exc)
 
 
 # ---------------------------------------------------------------------------------------------------------
