@@ -337,6 +337,11 @@ def wall_ahead(x_cam: float = 0.0, distance: float = 0.3) -> tuple[Box, ...]:
     return (Box("wall", "ordinary", (x, -5.0, 0.0), (x + 0.1, 5.0, 4.0), (200, 200, 200)),)
 
 
+def bed_everywhere(x_cam: float = 0.0) -> tuple[Box, ...]:
+    """A 0.12 m high bed top under the whole view of a camera at ``x_cam``: the lowest plane in view is not floor."""
+    return (Box("bed", "low-lying", (x_cam - 2.0, -30.0, 0.0), (x_cam + 30.0, 30.0, 0.12), (90, 60, 30)),)
+
+
 def _yaw(angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -373,17 +378,19 @@ TUM_FLOOR_Z, TUM_HEIGHT, TUM_PITCH = 0.3, 1.2, math.radians(20)
 
 def write_tum_with_groundtruth(src, *, nan_frame=None, bad_line=False):
     """A TUM RGB-D folder (rgb.txt, depth.txt, groundtruth.txt, factor 5000) of a camera 1.2 m above a floor that
-    lies at z = 0.3 in the motion-capture world, pitched 20 deg; frame 3 faces a wall and sees no floor. Returns
-    the true (pitch, roll) per frame id."""
+    lies at z = 0.3 in the motion-capture world, pitched 20 deg; frame 3 faces a wall and sees no floor, frame 4 sees
+    only a 0.12 m high bed top (a horizontal plane that is not the floor). Returns the true (pitch, roll) per frame
+    id."""
     (src / "rgb").mkdir(parents=True)
     (src / "depth").mkdir()
-    rolls = [0.0, math.radians(5), math.radians(-3), 0.0]
+    rolls = [0.0, math.radians(5), math.radians(-3), 0.0, 0.0]
     rgb_lines, depth_lines, gt_lines = ["# colour images"], ["# depth images"], ["# timestamp tx ty tz qx qy qz qw"]
     truth = {}
     for i, roll in enumerate(rolls):
         t = 1305031102.0 + i
         cam = small_camera(TUM_HEIGHT, pitch=TUM_PITCH, roll=roll, x_cam=0.2 * i)
-        depth, hit, _ = ray_cast(cam, wall_ahead(0.2 * i)) if i == 3 else ray_cast(cam)
+        boxes = {3: wall_ahead(0.2 * i), 4: bed_everywhere(0.2 * i)}.get(i)
+        depth, hit, _ = ray_cast(cam, boxes) if boxes else ray_cast(cam)
         rgb = np.dstack([(hit * 37 % 255).astype(np.uint8)] * 3)
         cv2.imwrite(str(src / "rgb" / f"{t:.6f}.png"), rgb)
         raw = np.rint(np.where(np.isfinite(depth), depth, 0.0) * 5000).astype(np.uint16)
@@ -412,10 +419,10 @@ def test_tum_groundtruth_gives_attitude_and_height_even_without_floor_in_view(tm
     truth = write_tum_with_groundtruth(src, nan_frame=2)
     write_calibration(tmp_path / "calib.yaml", depth_scale=5000.0)  # intrinsics; its z_cam 0.6 is not used
     report = import_folder(src, tmp_path / "out", tmp_path / "calib.yaml", progress=False)
-    assert report.written == 3
+    assert report.written == 4
     assert report.skipped == {"non-finite pose in groundtruth.txt (tracking lost)": 1}
     dataset = Dataset(tmp_path / "out")
-    assert len(dataset) == 3
+    assert len(dataset) == 4
     for frame_id in dataset.frame_ids:
         info = dataset.info(frame_id)
         m = info.camera.mount
@@ -429,7 +436,12 @@ def test_tum_groundtruth_gives_attitude_and_height_even_without_floor_in_view(tm
     assert seen.extra["floor_fit"] == "ransac" and abs(seen.extra["floor_disagreement_m"]) < 0.01
     cam = small_camera(TUM_HEIGHT, pitch=TUM_PITCH, x_cam=0.0)
     assert (seen.ground_mask == (ray_cast(cam)[1] == 0)).mean() > 0.97
-    assert report.floor_from_pose == 1 and "floor_fit: pose" in report.summary()
+    # Frame 4's only plane is the bed top, 0.12 m off the floor level of the others: rejected as an outlier, its mask
+    # comes from the pose plane (no floor pixel in view) and the fit's disagreement is recorded.
+    bed = dataset.frame("t1305031106_000000")
+    assert bed.extra["floor_fit"] == "pose" and bed.extra["floor_disagreement_m"] == pytest.approx(-0.12, abs=0.01)
+    assert not bed.ground_mask.any() and report.fits_rejected == 1
+    assert report.floor_from_pose == 2 and "floor_fit: pose" in report.summary()
 
 
 def test_tum_groundtruth_errors_name_file_and_line_and_the_missing_intrinsics(tmp_path):
@@ -441,6 +453,12 @@ def test_tum_groundtruth_errors_name_file_and_line_and_the_missing_intrinsics(tm
     with pytest.raises(DatasetError, match=r"intrinsics: give --camera fr1\|fr2\|fr3 or --calibration"):
         import_folder(src, tmp_path / "out", progress=False)
     assert not (tmp_path / "out").exists()
+    (src / "groundtruth.txt").write_text(
+        "\n".join(line for i, line in enumerate((src / "groundtruth.txt").read_text().splitlines()) if i != 2)
+    )
+    # --camera fr3 gives TUM's 640 x 480 fr3 intrinsics (this fixture is 80 x 60, so every frame says so).
+    with pytest.raises(DatasetError, match=r"colour image 80x60 does not match the calibration 640x480"):
+        import_folder(src, tmp_path / "out", camera="fr3", progress=False)
     # Without groundtruth.txt a TUM folder has no height source: the calibration is required, and says so.
     (src / "groundtruth.txt").unlink()
     with pytest.raises(DatasetError, match=r"no camera height source \(no groundtruth.txt\): give --calibration"):
@@ -602,3 +620,23 @@ def test_import_folder_command_writes_dataset_job_record_and_previews(tmp_path, 
     err = capsys.readouterr().err
     assert "no intrinsics and no camera height: give --calibration" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out2").exists()
+
+
+def test_a_wrong_up_axis_is_named_in_the_error(tmp_path):
+    src = tmp_path / "scene"
+    write_scannet(src, n=2, lost=None)
+    # With -z as up every camera hangs upside down (roll near 180 deg): no frame can be used, and the line says why.
+    with pytest.raises(DatasetError, match=r"no frame could be imported \(2 x attitude beyond .*wrong up axis\?\)"):
+        import_folder(src, tmp_path / "out", up_axis="-z", progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_floor_fit_without_a_known_height_finds_the_lowest_large_plane_and_the_height():
+    cam = small_camera(0.6, width=80, height=60, pitch=np.radians(20))
+    top = Box("bed", "low-lying", (0.0, -3.0, 0.08), (1.5, 3.0, 0.12), (90, 60, 30))
+    depth, _, _ = ray_cast(cam, (top,))
+    depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)
+    wrong = small_camera(1.7, width=80, height=60, pitch=np.radians(20))  # its z_cam must not matter
+    fit = fit_floor(depth, wrong, known_height=False)
+    assert fit.fitted and fit.offset == pytest.approx(0.6, abs=0.01)
+    assert not fit_floor(depth, wrong).fitted  # with the height constraint the wrong z_cam finds nothing

@@ -7,8 +7,8 @@ above it is a horizontal plane too, and may carry more); the least-squares refin
 constraints, and a frame with no such plane has no fit. Pixels within ``inlier_m`` of the fitted plane are
 ground. Where the camera's height is not known in advance (a recording whose poses give only the attitude, an
 accelerometer), ``known_height=False`` drops the height constraint: the floor is then the lowest large plane
-perpendicular to gravity, and the fit's offset is the camera's height above it. Generic RANSAC (scikit-learn, Open3D) cannot take those constraints, and the fit is a few lines of
-numpy, so it is written here.
+perpendicular to gravity, and the fit's offset is the camera's height above it. Generic RANSAC (scikit-learn,
+Open3D) cannot take those constraints, and the fit is a few lines of numpy, so it is written here.
 """
 
 from __future__ import annotations

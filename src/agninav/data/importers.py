@@ -386,6 +386,17 @@ class _Source:
     """Where the pose comes from, for the skip reason of a lost one (``groundtruth.txt``, ``pose/N.txt``)."""
 
 
+def _camera(intrinsics: PinholeCamera, z_cam: float, x_cam: float, pitch: float, roll: float) -> CalibratedCamera:
+    """The frame's calibration; an attitude this project cannot represent (|pitch| or |roll| >= 90 deg: a camera
+    upside down, or an up axis that is not the world's) makes the frame unusable instead of stopping the import."""
+    try:
+        return CalibratedCamera(intrinsics, CameraMount(z_cam, x_cam, pitch, roll))
+    except ConfigError:
+        raise UnusableMessage(
+            "attitude beyond +-90 deg of pitch or roll (camera upside down, or the wrong up axis?)"
+        ) from None
+
+
 def _posed_frames(
     sources: Callable[[], Iterator[_Source | tuple[str, str]]],
     up_name: str,
@@ -411,10 +422,10 @@ def _posed_frames(
             continue
         try:
             _, depth = _checked(*item.load(), item.intrinsics, distortion)
+            pitch, roll = attitude_from_rotation(item.pose[:3, :3], up)
+            probe = _camera(item.intrinsics, UNKNOWN_HEIGHT_M, x_cam, pitch, roll)
         except UnusableMessage:
             continue  # counted in the second pass
-        pitch, roll = attitude_from_rotation(item.pose[:3, :3], up)
-        probe = CalibratedCamera(item.intrinsics, CameraMount(UNKNOWN_HEIGHT_M, x_cam, pitch, roll))
         fit = fit_floor(depth, probe, known_height=False)
         if fit.fitted:
             fits[item.frame_id] = (fit.normal, fit.offset, fit.inlier_share)
@@ -442,14 +453,14 @@ def _posed_frames(
             fitted = fits.get(item.frame_id)
             extra = {**item.extra, "attitude_source": "pose"}
             if level is None:
-                camera = CalibratedCamera(item.intrinsics, CameraMount(UNKNOWN_HEIGHT_M, x_cam, pitch, roll))
+                camera = _camera(item.intrinsics, UNKNOWN_HEIGHT_M, x_cam, pitch, roll)
                 mask = np.zeros(depth.shape, bool)
                 extra |= {"height_source": "none", **_floor_extra("none", 0.0)}
             else:
                 z_cam = float(up @ item.pose[:3, 3]) - level.level
                 if z_cam <= 0:
                     raise UnusableMessage("camera not above the recording's floor level (is the up axis right?)")
-                camera = CalibratedCamera(item.intrinsics, CameraMount(z_cam, x_cam, pitch, roll))
+                camera = _camera(item.intrinsics, z_cam, x_cam, pitch, roll)
                 share, disagreement = (fitted[2], fitted[1] - z_cam) if fitted else (0.0, None)
                 if fitted and item.frame_id in level.accepted:
                     plane = FloorFit(fitted[0], fitted[1], fitted[2], True)
@@ -487,15 +498,15 @@ def _accelerometer_frames(
         try:
             rgb, depth = _checked(*item.load(), item.intrinsics, distortion)
             pitch, roll = item.attitude
-            probe = CalibratedCamera(item.intrinsics, CameraMount(UNKNOWN_HEIGHT_M, x_cam, pitch, roll))
+            probe = _camera(item.intrinsics, UNKNOWN_HEIGHT_M, x_cam, pitch, roll)
             fit = fit_floor(depth, probe, known_height=False)
             extra = {**item.extra, "attitude_source": "imu"}
             if fit.fitted:
-                camera = CalibratedCamera(item.intrinsics, CameraMount(fit.offset, x_cam, pitch, roll))
+                camera = _camera(item.intrinsics, fit.offset, x_cam, pitch, roll)
                 mask = floor_mask(depth, camera, fit)
                 extra |= {"height_source": "floor", **_floor_extra("ransac", fit.inlier_share)}
             elif fallback is not None:
-                camera = CalibratedCamera(item.intrinsics, CameraMount(fallback.z_cam, x_cam, pitch, roll))
+                camera = _camera(item.intrinsics, fallback.z_cam, x_cam, pitch, roll)
                 mask = floor_mask(depth, camera, FloorFit(*nominal_floor(camera), fit.inlier_share, False))
                 extra |= {"height_source": "calibration", **_floor_extra("calibration", fit.inlier_share)}
             else:
