@@ -543,21 +543,32 @@ def test_scannet_wrong_depth_size_missing_intrinsics_and_mixed_layouts_are_one_c
 NYU_HEIGHT, NYU_PITCH, NYU_ROLL = 1.3, math.radians(25), math.radians(4)
 
 
+def _shifted(boxes: tuple[Box, ...], dx: float, dy: float) -> tuple[Box, ...]:
+    """The scene moved horizontally by (dx, dy): a camera at the origin sees it as if it stood at (-dx, -dy)."""
+    return tuple(
+        dataclasses.replace(b, lo=(b.lo[0] + dx, b.lo[1] + dy, b.lo[2]), hi=(b.hi[0] + dx, b.hi[1] + dy, b.hi[2]))
+        for b in boxes
+    )
+
+
 def write_nyu_raw(src):
     """An NYU Depth V2 raw scene folder: r-<t>-<n>.ppm colour, d-<t>-<n>.pgm raw disparity (P5, 16-bit, stored least
-    significant byte first as NYU's files are), a-<t>-<n>.dump accelerometer (4 float64), INDEX.txt. Frame 1 faces a
-    wall. Returns the colour camera's true depth per frame id."""
-    from agninav.data.importers import NYU_COLOUR, NYU_DEPTH, NYU_DEPTH_PARAMS
+    significant byte first as NYU's files are), a-<t>-<n>.dump accelerometer (4 float64), INDEX.txt. The depth
+    camera stands where the toolbox's extrinsics put it, 2.5 cm to the colour camera's left (its 0.43 deg rotation
+    is left out). Frame 1 faces a wall. Returns the colour camera's true depth per frame id."""
+    from agninav.data.importers import NYU_COLOUR, NYU_DEPTH, NYU_DEPTH_PARAMS, NYU_DEPTH_TO_COLOUR_TRANSLATION
+    from agninav.data.sample import SAMPLE_SCENE
 
     src.mkdir(parents=True)
     mount = CameraMount(z_cam=NYU_HEIGHT, pitch=NYU_PITCH, roll=NYU_ROLL)
-    up_optical = (attitude_matrix(NYU_PITCH, NYU_ROLL) @ OPTICAL_TO_BASE).T @ np.array([0.0, 0.0, 1.0])
+    r_base_optical = attitude_matrix(NYU_PITCH, NYU_ROLL) @ OPTICAL_TO_BASE
+    offset = r_base_optical @ NYU_DEPTH_TO_COLOUR_TRANSLATION  # the depth camera, seen from the colour camera
+    up_optical = r_base_optical.T @ np.array([0.0, 0.0, 1.0])
     names, truth = [], {}
-    for i, boxes in enumerate((None, wall_ahead(distance=0.8))):  # the Kinect sees from 0.5 m
+    for i, scene in enumerate((SAMPLE_SCENE, wall_ahead(distance=0.8))):  # the Kinect sees from 0.5 m on
         t = 1315329536.5 + i
-        args = () if boxes is None else (boxes,)
-        depth, _, _ = ray_cast(CalibratedCamera(NYU_DEPTH, mount), *args)
-        colour_depth, hit, _ = ray_cast(CalibratedCamera(NYU_COLOUR, mount), *args)
+        depth, _, _ = ray_cast(CalibratedCamera(NYU_DEPTH, mount), _shifted(scene, -offset[0], -offset[1]))
+        colour_depth, hit, _ = ray_cast(CalibratedCamera(NYU_COLOUR, mount), scene)
         a, b = NYU_DEPTH_PARAMS
         valid = np.isfinite(depth) & (depth > 0.5) & (depth < 9.0)  # else the sensor's 2047: no reading
         raw = np.where(valid, np.rint(b - a / np.where(valid, depth, 1.0)), 2047).astype("<u2")
@@ -572,7 +583,13 @@ def write_nyu_raw(src):
     return truth
 
 
-def test_nyu_raw_scene_depth_from_disparity_attitude_from_accelerometer_height_from_floor(tmp_path):
+def test_nyu_raw_scene_depth_from_disparity_attitude_from_accelerometer_height_from_floor(tmp_path, monkeypatch):
+    from agninav.data import importers
+
+    r = importers.NYU_DEPTH_TO_COLOUR_ROTATION  # the toolbox's: a proper rotation, 0.43 deg from identity
+    assert np.linalg.det(r) == pytest.approx(1.0) and np.degrees(np.arccos((np.trace(r) - 1) / 2)) < 0.5
+    # ray_cast's mount cannot tilt the depth camera by that rotation: the fixture renders only the 2.5 cm offset.
+    monkeypatch.setattr(importers, "NYU_DEPTH_TO_COLOUR_ROTATION", np.eye(3))
     src = tmp_path / "bedroom_0001"
     truth = write_nyu_raw(src)
     report = import_folder(src, tmp_path / "out", progress=False)
@@ -584,8 +601,9 @@ def test_nyu_raw_scene_depth_from_disparity_attitude_from_accelerometer_height_f
     both = (frame.depth > 0) & (truth[seen_id] > 0)
     assert both.mean() > 0.6
     error = np.abs(frame.depth[both] - truth[seen_id][both])
-    # Disparity steps: 351.3 / (1092.5 - raw) moves by d^2 / 351.3 per raw unit (1.3 cm at 3 m, half of it rounded).
-    assert np.median(error) < 0.01 and np.mean(error < 0.5 * truth[seen_id][both] ** 2 / 351.3 + 0.02) > 0.95
+    # Disparity steps: 351.3 / (1092.5 - raw) moves by d^2 / 351.3 per raw unit (2.6 cm at 3 m, half of it rounded).
+    # Without the 2.5 cm depth-to-colour offset (or with it the wrong way) 94 % of the pixels meet this, not 99.7 %.
+    assert np.median(error) < 0.01 and np.mean(error < 0.5 * truth[seen_id][both] ** 2 / 351.3 + 0.02) > 0.98
     m = frame.camera.mount
     assert (m.pitch, m.roll) == pytest.approx((NYU_PITCH, NYU_ROLL), abs=1e-6)
     assert m.z_cam == pytest.approx(NYU_HEIGHT, abs=0.02)

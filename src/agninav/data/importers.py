@@ -592,9 +592,10 @@ def _scannet_sources(src: Path, invalid: tuple[int, ...], max_depth_m: float) ->
 
 # --- NYU Depth V2 raw scene folders ----------------------------------------------------------------------
 
-# The NYU toolbox's Kinect constants (camera_params.m, toolbox_nyu_depth_v2): the same values appear in every
-# copy of that file in the stored code corpus (the index names no repository for them). Depth from the raw
-# 11-bit disparity: depth = 351.3 / (1092.5 - raw), clipped to [0, 10] m (depth_rel2depth_abs.m).
+# The NYU toolbox's Kinect constants, as they stand in the copies of its camera_params.m and
+# depth_world2rgb_world.m stored in the code corpus (the index names no repository for them; every copy agrees):
+# intrinsics fx_rgb ... cy_d, depthParam1 = 351.3, depthParam2 = 1092.5, maxDepth = 10, and the depth-to-colour
+# extrinsics. Depth from the raw 11-bit disparity: depth = 351.3 / (1092.5 - raw) (depth_rel2depth_abs.m).
 NYU_DEPTH_PARAMS = (351.3, 1092.5)
 NYU_MAX_DEPTH_M = 10.0
 NYU_COLOUR = PinholeCamera(
@@ -613,6 +614,20 @@ NYU_DEPTH = PinholeCamera(
     cx=3.1304475870804731e02,
     cy=2.3844389626620386e02,
 )
+# camera_params.m: R = inv(R') of the negated literal reshaped column-major, t_x, t_z, t_y below; and
+# depth_world2rgb_world.m: p_rgb = R p_depth + [t_x; t_z; t_y]. That R is the negative of a rotation: the toolbox's
+# projection x/z, y/z is blind to the sign of the whole point, so the same pixels come from the proper rotation
+# inv(literal as rows) and the negated translation, which is what is kept here (z stays positive). It puts the
+# depth camera 2.5 cm to the colour camera's left, as on the Kinect.
+_NYU_R_LITERAL = (
+    9.9997798940829263e-01, 5.0518419386157446e-03, 4.3011152014118693e-03,
+    -5.0359919480810989e-03, 9.9998051861143999e-01, -3.6879781309514218e-03,
+    -4.3196624923060242e-03, 3.6662365748484798e-03, 9.9998394948385538e-01,
+)  # fmt: skip
+NYU_DEPTH_TO_COLOUR_ROTATION = np.linalg.inv(np.array(_NYU_R_LITERAL).reshape(3, 3))
+"""Rotation taking depth-camera optical coordinates to colour-camera optical coordinates (0.43 deg from identity)."""
+NYU_DEPTH_TO_COLOUR_TRANSLATION = -np.array([2.5031875059141302e-02, -2.9342312935846411e-04, 6.6238747008330102e-04])
+"""The depth camera's optical centre in the colour camera's optical frame, metres (t_x, t_z, t_y negated)."""
 NYU_ACCEL_TOLERANCE_S = 0.5
 """Largest time between a colour image and the accelerometer sample that gives its attitude, seconds."""
 _NYU_NAME = re.compile(r"^([rda])-(\d+(?:\.\d+)?)-(\d+)\.(ppm|pgm|dump)$")
@@ -730,7 +745,13 @@ def _nyu_sources(src: Path, sync_tolerance_s: float) -> Iterator[_Source | tuple
             raise UnusableMessage(
                 f"depth image {raw.shape[1]}x{raw.shape[0]} is not the Kinect's {NYU_DEPTH.width}x{NYU_DEPTH.height}"
             )
-        depth_m = register_depth(nyu_raw_depth_to_metres(raw), NYU_DEPTH, NYU_COLOUR)
+        depth_m = register_depth(
+            nyu_raw_depth_to_metres(raw),
+            NYU_DEPTH,
+            NYU_COLOUR,
+            NYU_DEPTH_TO_COLOUR_ROTATION,
+            NYU_DEPTH_TO_COLOUR_TRANSLATION,
+        )
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), depth_m
 
     for t, colour in files["r"]:
