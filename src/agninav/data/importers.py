@@ -352,11 +352,11 @@ def _read_pair(colour: Path, depth: Path) -> tuple[np.ndarray, np.ndarray]:
 
 
 TUM_CAMERAS = {
-    # The colour cameras' published calibrations (ROS default = factory for fr3), 640 x 480. Checked against
-    # stored copies of TUM's table: fr1 517.306408 516.469215 318.643040 255.313989 and fr2 520.908620
-    # 521.007327 325.141442 249.701764 (e.g. luigifreda/pyslam settings/TUM1.yaml, TUM2.yaml), fr3 535.4 539.2
-    # 320.1 247.6. The plumb-bob distortion of fr1 and fr2 is not applied: TUM's depth is registered to the
-    # colour image as it was recorded (docs/import.md).
+    # The colour cameras' published calibrations (fr3: the factory one), 640 x 480, checked against stored copies
+    # of TUM's table: fr1 517.306408 516.469215 318.643040 255.313989 (luigifreda/pyslam settings/TUM1.yaml, as
+    # quoted in the corpus, and other copies), fr2 520.908620 521.007327 325.141442 249.701764 and fr3 535.4 539.2
+    # 320.1 247.6 (copies whose repository the index does not name). The plumb-bob distortion of fr1 and fr2 is not
+    # applied: TUM's depth is registered to the colour image as it was recorded (docs/import.md).
     "fr1": PinholeCamera(width=640, height=480, fx=517.306408, fy=516.469215, cx=318.643040, cy=255.313989),
     "fr2": PinholeCamera(width=640, height=480, fx=520.908620, fy=521.007327, cx=325.141442, cy=249.701764),
     "fr3": PinholeCamera(width=640, height=480, fx=535.4, fy=539.2, cx=320.1, cy=247.6),
