@@ -480,9 +480,10 @@ def write_scannet(src, n=4, *, lost=2, wrong_size=None):
     for sub in ("color", "depth", "pose", "intrinsic"):
         (src / sub).mkdir(parents=True, exist_ok=True)
     k = CAM.intrinsics
-    # Twice the resolution, the same field of view: pixel centres map as u' = 2 u + 0.5.
+    # Twice the resolution, its principal point 3 and 2 depth pixels off the depth camera's (u' = 2 u + 0.5 + 6):
+    # only a resampling that follows both K lands the colours on the right depth pixels, a plain resize does not.
     k_colour = dataclasses.replace(
-        k, width=2 * k.width, height=2 * k.height, fx=2 * k.fx, fy=2 * k.fy, cx=2 * k.cx + 0.5, cy=2 * k.cy + 0.5
+        k, width=2 * k.width, height=2 * k.height, fx=2 * k.fx, fy=2 * k.fy, cx=2 * k.cx + 6.5, cy=2 * k.cy - 3.5
     )
     for name, kk in (("intrinsic_color.txt", k_colour), ("intrinsic_depth.txt", k)):
         m = np.eye(4)
@@ -521,6 +522,8 @@ def test_scannet_export_resamples_colour_into_the_depth_grid_and_skips_lost_pose
     assert frame.rgb.shape == (60, 80, 3)
     close = np.abs(frame.rgb.astype(int) - colours[1].astype(int)).max(axis=2) <= 12
     assert close.mean() > 0.85  # the 160 x 120 colour lands on the right depth pixels (edges and JPEG aside)
+    resized = cv2.resize(cv2.imread(str(src / "color" / "1.jpg")), (80, 60), interpolation=cv2.INTER_AREA)
+    assert (np.abs(resized.astype(int) - colours[1].astype(int)).max(axis=2) <= 12).mean() < 0.8
     m = frame.camera.mount
     assert m.z_cam == pytest.approx(SCANNET_HEIGHT, abs=0.01) and m.pitch == pytest.approx(SCANNET_PITCH, abs=1e-4)
     assert m.roll == pytest.approx(0.0, abs=1e-4)

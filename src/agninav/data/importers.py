@@ -405,6 +405,7 @@ def _posed_frames(
     distortion: tuple[float, ...],
     report: ImportReport,
     meta: tuple[str, str, str],
+    progress: bool = False,
 ) -> Iterator[tuple[str, object]]:
     """Frames of a recording with poses: attitude from each pose, height from the floor level (module docstring
     of :mod:`agninav.data.poses`).
@@ -417,7 +418,7 @@ def _posed_frames(
     scene_id, split, source = meta
     fits: dict[str, tuple[np.ndarray, float, float]] = {}
     estimates: dict[str, float] = {}
-    for item in sources():
+    for item in tqdm(sources(), desc="floor fits", unit="frame", disable=not progress):
         if not isinstance(item, _Source) or item.pose is None or not pose_is_finite(item.pose):
             continue
         try:
@@ -555,12 +556,28 @@ def _scannet_sources(src: Path, invalid: tuple[int, ...], max_depth_m: float) ->
     )
     if first_depth is None:
         raise DatasetError(f"{src / 'depth'}: no N.png depth image for any colour image")
-    shape = cv2.imread(str(first_depth), cv2.IMREAD_UNCHANGED)
-    if shape is None:
+    first = cv2.imread(str(first_depth), cv2.IMREAD_UNCHANGED)
+    if first is None:
         raise DatasetError(f"{first_depth}: not a readable PNG")
-    intrinsics = PinholeCamera.from_matrix(k_depth, int(shape.shape[1]), int(shape.shape[0]))
+    intrinsics = PinholeCamera.from_matrix(k_depth, int(first.shape[1]), int(first.shape[0]))
     # depth pixel -> colour pixel: cv2 samples the colour image there (WARP_INVERSE_MAP).
     depth_to_colour = k_colour @ np.linalg.inv(k_depth)
+
+    def to_depth_grid(rgb: np.ndarray) -> np.ndarray:
+        # Bilinear sampling of a twice larger image aliases: shrink it by area first to about the depth camera's
+        # focal length, then warp what is left (a near-unit scale and the principal points' offset).
+        h, w = rgb.shape[:2]
+        scale = min(1.0, k_depth[0, 0] / k_colour[0, 0]), min(1.0, k_depth[1, 1] / k_colour[1, 1])
+        size = (max(1, round(w * scale[0])), max(1, round(h * scale[1])))
+        a, b = size[0] / w, size[1] / h  # pixel centres: u' = a (u + 0.5) - 0.5
+        shrink = np.array([[a, 0.0, 0.5 * a - 0.5], [0.0, b, 0.5 * b - 0.5], [0.0, 0.0, 1.0]])
+        small = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA) if size != (w, h) else rgb
+        return cv2.warpPerspective(
+            small,
+            shrink @ depth_to_colour,
+            (intrinsics.width, intrinsics.height),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        )
 
     def load(colour: Path, depth: Path):
         rgb, raw = _read_pair(colour, depth)
@@ -569,10 +586,7 @@ def _scannet_sources(src: Path, invalid: tuple[int, ...], max_depth_m: float) ->
                 f"depth image {raw.shape[1]}x{raw.shape[0]} does not match the recording's "
                 f"{intrinsics.width}x{intrinsics.height}"
             )
-        rgb = cv2.warpPerspective(
-            rgb, depth_to_colour, (intrinsics.width, intrinsics.height), flags=cv2.INTER_AREA | cv2.WARP_INVERSE_MAP
-        )
-        return rgb, raw_depth_to_metres(raw, 1000.0, invalid, max_depth_m)
+        return to_depth_grid(rgb), raw_depth_to_metres(raw, 1000.0, invalid, max_depth_m)
 
     def sources():
         for colour in numbered:
@@ -834,7 +848,7 @@ def import_folder(
     if layout == "scannet":
         intrinsics, sources = _scannet_sources(src, invalid, max_depth_m)
         _check_folder_intrinsics(calib, intrinsics, src)
-        frames = _posed_frames(sources, up_axis, floor_tolerance_m, x_cam, (), report, meta)
+        frames = _posed_frames(sources, up_axis, floor_tolerance_m, x_cam, (), report, meta, progress)
     elif layout == "nyu-raw":
         _check_folder_intrinsics(calib, NYU_COLOUR, src)
         sources = _nyu_sources(src, sync_tolerance_s)
@@ -866,7 +880,7 @@ def import_folder(
                 extra = {"colour": pair.colour.name, "depth": pair.depth.name, "stamp": pair.stamp}
                 yield _Source(pair.frame_id, load, intrinsics, pose=pose, extra=extra, pose_file="groundtruth.txt")
 
-        frames = _posed_frames(sources, up_axis, floor_tolerance_m, x_cam, distortion, report, meta)
+        frames = _posed_frames(sources, up_axis, floor_tolerance_m, x_cam, distortion, report, meta, progress)
     else:
         if calib is None:
             what = (
@@ -1157,7 +1171,11 @@ def _bag_frames(
                 scene_id,
                 split,
                 source,
-                {"stamp": stamp, "depth_dt": best[0] - stamp},
+                {
+                    "stamp": stamp,
+                    "depth_dt": best[0] - stamp,
+                    "attitude_source": "imu" if imu_stamps else "calibration",
+                },
             )
         except UnusableMessage as exc:
             return frame_id, str(exc)
