@@ -15,7 +15,7 @@ from agninav.data.floor import fit_floor, floor_mask
 from agninav.data.format import Dataset, depth_for_labels, depth_to_millimetres
 from agninav.data.importers import import_bag, import_folder
 from agninav.data.poses import attitude_from_rotation, quaternion_matrix, up_vector
-from agninav.data.sample import Box, ray_cast
+from agninav.data.sample import SAMPLE_SCENE, Box, ray_cast
 from agninav.errors import DatasetError
 from agninav.geometry import OPTICAL_TO_BASE, attitude_matrix
 from agninav.labels import UNKNOWN, column_min
@@ -474,7 +474,7 @@ def test_quaternions_of_tum_poses_are_normalised_rotations():
 SCANNET_HEIGHT, SCANNET_PITCH, SCANNET_FLOOR_Z = 0.8, 0.3, -0.2
 
 
-def write_scannet(src, n=4, *, lost=2, wrong_size=None):
+def write_scannet(src, n=4, *, lost=2, wrong_size=None, walls=False):
     """A ScanNet SensReader export: color/N.jpg at twice the depth resolution (160 x 120), depth/N.png (80 x 60
     millimetres), pose/N.txt (4 x 4 camera-to-world, ``-inf`` where tracking was lost), intrinsic/*.txt (4 x 4)."""
     for sub in ("color", "depth", "pose", "intrinsic"):
@@ -492,8 +492,9 @@ def write_scannet(src, n=4, *, lost=2, wrong_size=None):
     colours = []
     for i in range(n):
         mount = CameraMount(z_cam=SCANNET_HEIGHT, pitch=SCANNET_PITCH, x_cam=0.15 * i)
-        depth, hit, _ = ray_cast(CalibratedCamera(k, mount))
-        _, hit_colour, _ = ray_cast(CalibratedCamera(k_colour, mount))
+        scene = wall_ahead(0.15 * i) if walls else SAMPLE_SCENE
+        depth, hit, _ = ray_cast(CalibratedCamera(k, mount), scene)
+        _, hit_colour, _ = ray_cast(CalibratedCamera(k_colour, mount), scene)
         colour = np.dstack([(hit_colour * 37 % 255).astype(np.uint8)] * 3)
         cv2.imwrite(str(src / "color" / f"{i}.jpg"), colour, [cv2.IMWRITE_JPEG_QUALITY, 100])
         mm = depth_to_millimetres(np.where(np.isfinite(depth), depth, 0.0))
@@ -641,6 +642,19 @@ def test_import_folder_command_writes_dataset_job_record_and_previews(tmp_path, 
     err = capsys.readouterr().err
     assert "no intrinsics and no camera height: give --calibration" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out2").exists()
+
+
+def test_a_recording_in_which_no_frame_shows_the_floor_says_so_and_claims_no_floor(tmp_path):
+    src = tmp_path / "scene"
+    write_scannet(src, n=2, lost=None, walls=True)
+    report = import_folder(src, tmp_path / "out", progress=False)
+    assert report.written == 2 and report.floor_unknown == 2
+    assert (
+        "no frame shows a floor perpendicular to the up axis +z" in report.summary() and "--up-axis" in report.summary()
+    )
+    for frame in Dataset(tmp_path / "out"):
+        assert frame.extra["height_source"] == "none" and frame.extra["floor_fit"] == "none"
+        assert not frame.ground_mask.any()
 
 
 def test_a_wrong_up_axis_is_named_in_the_error(tmp_path):
