@@ -130,7 +130,8 @@ def fit_floor(
     inliers = candidates[np.abs(candidates @ n + offset) < inlier_m]
     # Least-squares refinement on the inliers; it must still meet the constraints.
     centre = inliers.mean(axis=0)
-    refined = np.linalg.svd(inliers - centre)[2][-1]
+    # Only V is needed: full_matrices=False keeps U at N x 3 instead of N x N (seconds and gigabytes at 640 x 480).
+    refined = np.linalg.svd(inliers - centre, full_matrices=False)[2][-1]
     refined = refined if refined @ up >= 0 else -refined
     if admissible(refined, float(-refined @ centre)):
         n, offset = refined, float(-refined @ centre)
