@@ -620,6 +620,9 @@ def test_nyu_raw_scene_depth_from_disparity_attitude_from_accelerometer_height_f
     labels = column_min(depth_for_labels(blind), blind.ground_mask, blind.camera, 0.5)
     assert (labels.state == UNKNOWN).all()
     assert (column_min(blind.depth, blind.ground_mask, blind.camera, 0.5).state != UNKNOWN).any()  # not by chance
+    from agninav.labeling import LabelJob, label_frame
+
+    assert (label_frame(blind, LabelJob(h_max=0.5))[0].state == UNKNOWN).all()  # what `agninav labels` writes
 
 
 def test_import_folder_command_writes_dataset_job_record_and_previews(tmp_path, capsys):
