@@ -678,3 +678,28 @@ def test_floor_fit_without_a_known_height_finds_the_lowest_large_plane_and_the_h
     fit = fit_floor(depth, wrong, known_height=False)
     assert fit.fitted and fit.offset == pytest.approx(0.6, abs=0.01)
     assert not fit_floor(depth, wrong).fitted  # with the height constraint the wrong z_cam finds nothing
+
+
+def test_evaluate_perception_runs_on_each_imported_format(tmp_path, monkeypatch, capsys):
+    from agninav.cli import main
+    from agninav.data import importers
+    from agninav.perception.checkpoint import save_model
+    from agninav.perception.model import I2S
+    from test_perception import tiny_config
+
+    monkeypatch.setattr(importers, "NYU_DEPTH_TO_COLOUR_ROTATION", np.eye(3))  # as the NYU raw test renders
+    write_calibration(tmp_path / "calib.yaml", depth_scale=5000.0)
+    write_tum_with_groundtruth(tmp_path / "tum")
+    write_scannet(tmp_path / "scannet")
+    write_nyu_raw(tmp_path / "nyu")
+    save_model(I2S(tiny_config()).eval(), tmp_path / "model")  # untrained: the pipeline, not the accuracy
+    for name, extra in (("tum", ["--calibration", str(tmp_path / "calib.yaml")]), ("scannet", []), ("nyu", [])):
+        data = tmp_path / f"data-{name}"
+        assert main(["import", "folder", str(tmp_path / name), "--out", str(data), "--preview-every", "0", *extra]) == 0
+        assert "imported" in capsys.readouterr().out
+        argv = ["evaluate", "perception", "--model", str(tmp_path / "model"), "--data", str(data), "--split", "train"]
+        assert main([*argv, "--h-max", "0.5", "--out", str(tmp_path / f"ev-{name}"), "-q"]) == 0
+        table = capsys.readouterr().out
+        assert (tmp_path / f"ev-{name}" / "perception.md").read_text() in table
+        row = next(line for line in table.splitlines() if "| 0.50 |" in line)
+        assert math.isfinite(float(row.split("|")[3]))  # a scan MAE over the imported frames' labels
