@@ -7,8 +7,10 @@ import pytest
 
 from agninav.data.sample import SAMPLE_SCENE, ray_cast
 from agninav.geometry import (
+    HORIZON_MARGIN,
     backproject,
     level_height,
+    network_canvas,
     optical_to_base,
     optical_to_base_points,
     pixel_grid,
@@ -92,3 +94,25 @@ def test_rectify_image_is_identity_when_level_and_moves_when_tilted():
     image = np.random.default_rng(0).integers(0, 255, (60, 80, 3), dtype=np.uint8)
     np.testing.assert_array_equal(rectify_image(image, cam.intrinsics, 0.0, 0.0, nearest=True), image)
     assert (rectify_image(image, cam.intrinsics, 0.1, 0.0) != image).any()
+
+
+def _measured_rays_in(camera, level) -> int:
+    """How many measured pixels' rays land on the level image ``level``."""
+    h = rectification_homography(camera.intrinsics, camera.mount.pitch, camera.mount.roll, level)
+    u, v = pixel_grid(camera.intrinsics)
+    p = np.stack([u, v, np.ones_like(u)], -1) @ h.T
+    ul, vl = np.rint(p[..., 0] / p[..., 2]), np.rint(p[..., 1] / p[..., 2])
+    return int(((ul >= 0) & (ul < level.width) & (vl >= 0) & (vl < level.height)).sum())
+
+
+def test_the_network_canvas_of_a_pitched_camera_keeps_its_size_and_holds_more_of_its_rays():
+    level = small_camera(0.6, width=168, height=126)
+    assert network_canvas(level) == level.intrinsics
+    for pitch_deg in (5, 15, 30):
+        pitched = small_camera(0.6, pitch=np.radians(pitch_deg), width=168, height=126)
+        k, canvas = pitched.intrinsics, network_canvas(pitched)
+        assert (canvas.width, canvas.height, canvas.fx, canvas.fy, canvas.cx) == (k.width, k.height, k.fx, k.fy, k.cx)
+        assert HORIZON_MARGIN * k.height - 1 <= canvas.cy < k.cy  # the horizon moves up, but stays in view
+        assert _measured_rays_in(pitched, canvas) > _measured_rays_in(pitched, k)
+    # Pitched up, the horizon moves down.
+    assert network_canvas(small_camera(0.6, pitch=np.radians(-10), width=168, height=126)).cy > level.intrinsics.cy

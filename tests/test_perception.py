@@ -215,6 +215,16 @@ def test_init_from_starts_from_the_trained_weights_and_configuration(sample_data
     assert val["more"][0]["val_mae"] <= val["source"][-1]["val_mae"] * 1.1
     with pytest.raises(ConfigError, match="exclude each other"):
         TrainArgs(out=str(tmp_path / "x"), data=str(sample_data), resume=True, init_from=str(tmp_path / "source"))
+    # The input canvas changes no weight: a model can be fine-tuned onto another. A split smaller than one batch
+    # (8 frames, batch 32) still trains.
+    canvas = {**common, "batch_size": 32, "input_canvas": "measured-rays"}
+    train(TrainArgs(out=str(tmp_path / "canvas"), init_from=str(tmp_path / "source"), epochs=1, **canvas))
+    config = load_model(tmp_path / "canvas").config
+    assert config.input_canvas == "measured-rays"
+    assert dataclasses.replace(config, input_canvas="camera") == load_model(tmp_path / "source").config
+    assert yaml.safe_load((tmp_path / "canvas" / "history.yaml").read_text())[0]["loss"] > 0
+    with pytest.raises(ConfigError, match="input_canvas = 'tilted'"):
+        TrainArgs(out=str(tmp_path / "x"), data=str(sample_data), input_canvas="tilted")
 
 
 def test_onnx_export_matches_pytorch(tmp_path, sample_data):

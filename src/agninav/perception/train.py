@@ -298,8 +298,10 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
         )
         if world > 1:
             sampler.set_epoch(epoch)
+        # A last partial batch is dropped (its noisy gradient), unless the split holds less than one batch.
+        full = len(train_set) >= args.batch_size * world
         loader = torch.utils.data.DataLoader(
-            train_set, batch_size=args.batch_size, sampler=sampler, num_workers=args.workers, drop_last=True
+            train_set, batch_size=args.batch_size, sampler=sampler, num_workers=args.workers, drop_last=full
         )
         w_depth, w_scan = curriculum_weights(args.curriculum, (epoch + 0.5) / args.epochs)
         net.train()
