@@ -83,6 +83,24 @@ def test_height_bins_are_monotone_in_h_max():
     assert (claims.diff(dim=1) <= 1e-6).all()  # an obstacle never moves away
 
 
+def test_the_column_decoder_counts_contact_rows_from_the_cameras_horizon():
+    """The same image with the principal point 5 rows higher puts every contact 5 rows farther below the
+    horizon: z = z_cam f_y / q with q grown by 5 (a pitched canvas or a real camera's c_y)."""
+    torch.manual_seed(2)
+    model = I2S(tiny_config(head="columns", conditioning="height-bins")).eval()
+    image, heights = torch.rand(1, 3, HEIGHT, WIDTH), torch.tensor([[0.5]])
+    camera = _camera_tensor(1)
+    assert camera[0, 3] == (HEIGHT - 1) / 2
+    raised = camera.clone()
+    raised[0, 3] -= 5.0
+    with torch.no_grad():
+        z, z_raised = model(image, heights, camera)["z"], model(image, heights, raised)["z"]
+    scale = camera[0, 4] * camera[0, 1]  # z_cam f_y
+    unclamped = torch.maximum(z, z_raised) < 1.5 * model.config.depth_max
+    assert unclamped.any()
+    torch.testing.assert_close((scale / z_raised - scale / z)[unclamped], torch.full_like(z[unclamped], 5.0))
+
+
 def test_bad_configs_name_the_field():
     with pytest.raises(ConfigError, match="multiples of the patch size"):
         tiny_config(image_width=50)

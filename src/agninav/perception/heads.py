@@ -213,7 +213,11 @@ class ColumnDecoder(nn.Module):
             x = x[:, None]
         raw = self.out(x).reshape(b, -1, self.config.columns, self.bins, 3)
         raw = raw.permute(0, 1, 3, 2, 4).reshape(b, -1, self.config.columns, 3)
-        q = F.softplus(raw[..., 1]) * self.row_scale + 0.5  # pixels below the horizon
+        # The network places the contact in the image, below its centre row; q counts from the horizon at c_y,
+        # which a pitched camera's canvas (or a real camera's principal point) moves off the centre.
+        below_centre = F.softplus(raw[..., 1]) * self.row_scale + 0.5
+        centre_to_horizon = (self.config.image_height - 1) / 2 - camera[:, 3, None, None]
+        q = (below_centre + centre_to_horizon).clamp(min=0.5)  # pixels below the horizon
         z = (camera[:, 4, None, None] * camera[:, 1, None, None] / q).clamp(max=1.5 * self.config.depth_max)
         return raw[..., 0], z, torch.zeros_like(z)
 
