@@ -124,11 +124,19 @@ def test_bag_gets_scans_and_debug_images_beside_its_inputs(tmp_path, storage, di
     assert (debug.width, debug.height, debug.encoding) == (168, 126, "rgb8")
 
 
+def _process(src, out, **options):
+    """``process_bag`` of the built-in model for DMR4's camera on ``/camera/image_raw`` (``options`` override)."""
+    from agninav.perception.predict import I2SPredictor
+    from agninav.ros.bag import process_bag
+
+    options = {"image_topic": "/camera/image_raw", **options}
+    return process_bag(src, out, robot=load_robot("dmr4"), predictor=I2SPredictor.load("default"), **options)
+
+
 def test_the_distro_choices_of_the_cli_are_the_bag_formats(tmp_path):
     from agninav.cli import build_parser
     from agninav.errors import ConfigError
-    from agninav.perception.predict import I2SPredictor
-    from agninav.ros.bag import BAG_FORMATS, DEFAULT_DISTRO, process_bag
+    from agninav.ros.bag import BAG_FORMATS, DEFAULT_DISTRO
 
     args = build_parser().parse_args(["ros", "bag", "in", "--out", "out", "--image-topic", "/i"])
     assert args.distro == DEFAULT_DISTRO
@@ -138,28 +146,15 @@ def test_the_distro_choices_of_the_cli_are_the_bag_formats(tmp_path):
         build_parser().parse_args(["ros", "bag", "in", "--out", "o", "--image-topic", "/i", "--distro", "foxy"])
     write_camera_bag(tmp_path / "in")
     with pytest.raises(ConfigError, match="'foxy'.*humble"):
-        process_bag(
-            tmp_path / "in",
-            tmp_path / "out",
-            robot=load_robot("dmr4"),
-            predictor=I2SPredictor.load("default"),
-            image_topic="/camera/image_raw",
-            distro="foxy",
-        )
+        _process(tmp_path / "in", tmp_path / "out", distro="foxy")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
 
 
 def test_unusable_images_are_counted_and_the_rest_processed(tmp_path):
-    from agninav.perception.predict import I2SPredictor
-    from agninav.ros.bag import process_bag
-
     write_camera_bag(tmp_path / "in", bad=("encoding", "size", "imu"))
-    report = process_bag(
+    report = _process(
         tmp_path / "in",
         tmp_path / "out",
-        robot=load_robot("dmr4"),
-        predictor=I2SPredictor.load("default"),
-        image_topic="/camera/image_raw",
         info_topic="/camera/camera_info",
         imu_topic="/imu",
         progress=False,
@@ -168,13 +163,7 @@ def test_unusable_images_are_counted_and_the_rest_processed(tmp_path):
     reasons = " ".join(report.skipped)
     assert "yuv422" in reasons and "shape (100, 120)" in reasons and "non-finite IMU" in reasons
     with pytest.raises(DatasetError, match="no topic.*the bag has"):
-        process_bag(
-            tmp_path / "in",
-            tmp_path / "out2",
-            robot=load_robot("dmr4"),
-            predictor=I2SPredictor.load("default"),
-            image_topic="/camera/color",
-        )
+        _process(tmp_path / "in", tmp_path / "out2", image_topic="/camera/color")
     assert not (tmp_path / "out2").exists() and not (tmp_path / ".out2.partial").exists()
 
 
@@ -240,8 +229,6 @@ def test_topics_of_types_of_their_own_and_their_qos_are_copied(tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import get_types_from_msg
 
-    from agninav.perception.predict import I2SPredictor
-    from agninav.ros.bag import process_bag
     from agninav.ros.messages import typestore
 
     write_camera_bag(tmp_path / "cam")
@@ -258,12 +245,9 @@ def test_topics_of_types_of_their_own_and_their_qos_are_copied(tmp_path):
         for c, t, raw in r.messages():
             w.write(conns[c.id], t, raw)
         w.write(odo, 2_000, ts.serialize_cdr(ts.types["my_robot_msgs/msg/Odo"](wheel_ticks=42, note="x"), odo.msgtype))
-    report = process_bag(
+    report = _process(
         tmp_path / "in",
         tmp_path / "out",
-        robot=load_robot("dmr4"),
-        predictor=I2SPredictor.load("default"),
-        image_topic="/camera/image_raw",
         info_topic="/camera/camera_info",
         progress=False,
         distro="iron",  # MCAP: read back below with an independent reader
