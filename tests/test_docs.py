@@ -60,3 +60,35 @@ def test_ros_parameter_example_is_the_node_defaults(tmp_path):
     path = tmp_path / "params.yaml"
     path.write_text(block.group(1))
     assert load_params(path) == NodeParams()
+
+
+def _documented_commands() -> list[tuple[str, str]]:
+    """(file, command line) of every ``agninav ...`` line in the shell blocks of README.md and docs/*.md, with
+    continuation lines joined and comments dropped."""
+    commands = []
+    for path in [DOCS.parent / "README.md", *sorted(DOCS.glob("*.md"))]:
+        for block in re.findall(r"```(?:bash|sh|console)?\n(.*?)```", path.read_text(), re.DOTALL):
+            for line in re.sub(r"\\\n\s*", " ", block).splitlines():
+                line = line.split(" #")[0].strip()
+                found = re.match(r"^(?:\$ )?(?:[A-Z_]+=\S+ )*(?:\S*/)?agninav ([a-z].*)$", line)
+                if found and not re.match(r"^[a-z ]+:", found.group(1)):  # not a log line ("agninav synth: ...")
+                    commands.append((path.name, found.group(1)))
+    return commands
+
+
+def test_every_documented_command_parses():
+    """A flag renamed or a choice dropped in the CLI breaks the docs' blocks; this catches it without running them."""
+    import shlex
+
+    from agninav.cli import build_parser
+
+    commands = _documented_commands()
+    assert len(commands) > 35  # the README's chain and every page's quick start
+    parser = build_parser()
+    failures = []
+    for name, line in commands:
+        try:
+            parser.parse_args(shlex.split(line))
+        except SystemExit:
+            failures.append(f"{name}: agninav {line}")
+    assert not failures, "documented commands the CLI refuses:\n" + "\n".join(failures)
