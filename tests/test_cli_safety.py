@@ -45,7 +45,7 @@ def world(tmp_path_factory) -> dict[str, str]:
     (root / "file.txt").write_text("not a folder\n")
     (root / "bad.zip").write_bytes(b"PK\x03\x04 this is not a policy")
     from agninav.perception.train import TrainArgs as PerceptionArgs
-    from agninav.planner.train import TrainArgs as PlannerArgs
+    from agninav.planner.train import PolicyTrainArgs as PlannerArgs
 
     synth = SynthConfig(out="", scenes=2, frames_per_scene=1, width=48, height=36)
     record(root / "synth", "synth", synth)

@@ -683,23 +683,26 @@ def test_training_checkpoints_resumes_and_moves_to_another_field_of_view(tmp_pat
 
     from agninav.errors import ConfigError
     from agninav.planner.dclp import DclpPlanner, load_sac
-    from agninav.planner.train import TrainArgs, train
+    from agninav.planner.train import PolicyTrainArgs, train
 
     args = {"steps": 400, "n_envs": 4, "eval_every": 200, "eval_per_cell": 1}
-    train(TrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, keep_every=400, **args))
+    train(PolicyTrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, keep_every=400, **args))
     state = json.loads((tmp_path / "fov80" / "curriculum.json").read_text())
     assert state["num_timesteps"] == 400 and len(state["history"]) == 2
     kept = tmp_path / "fov80" / "checkpoints"
-    train(TrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, resume=True, keep_every=400, **{**args, "steps": 1000}))
+    resumed = {**args, "steps": 1000}
+    train(PolicyTrainArgs(out=str(tmp_path / "fov80"), fov_deg=80.0, resume=True, keep_every=400, **resumed))
     assert json.loads((tmp_path / "fov80" / "curriculum.json").read_text())["num_timesteps"] == 1000
     # The resumed run keeps the first checkpoint at or past each multiple of 400: 800, not 600 or 1000.
     assert sorted(p.name for p in kept.iterdir()) == ["policy_400.zip", "policy_800.zip"]
     assert [load_sac(kept / f"policy_{n}.zip").num_timesteps for n in (400, 800)] == [400, 800]
     with pytest.raises(ConfigError, match="keep_every = -1"):
-        train(TrainArgs(out=str(tmp_path / "bad"), keep_every=-1))
+        train(PolicyTrainArgs(out=str(tmp_path / "bad"), keep_every=-1))
     assert not (tmp_path / "bad").exists()
     train(
-        TrainArgs(out=str(tmp_path / "fov360"), fov_deg=360.0, init_from=str(tmp_path / "fov80" / "policy.zip"), **args)
+        PolicyTrainArgs(
+            out=str(tmp_path / "fov360"), fov_deg=360.0, init_from=str(tmp_path / "fov80" / "policy.zip"), **args
+        )
     )
     planner = DclpPlanner.load(tmp_path / "fov360" / "policy.zip", EnvConfig(fov_deg=360.0))
     extractor = planner.model.actor.features_extractor
@@ -714,7 +717,7 @@ def test_standard_first_trains_in_the_standard_worlds_then_in_the_deployed_one(t
 
     from agninav.errors import ConfigError
     from agninav.planner import train as train_module
-    from agninav.planner.train import TrainArgs, train
+    from agninav.planner.train import PolicyTrainArgs, train
 
     worlds = []  # (low-lying obstacles, doorway share) of the world each evaluation ran in
     evaluate = train_module.run
@@ -725,7 +728,7 @@ def test_standard_first_trains_in_the_standard_worlds_then_in_the_deployed_one(t
 
     monkeypatch.setattr(train_module, "run", run_and_record)
     monkeypatch.setattr(train_module, "Curriculum", functools.partial(Curriculum, threshold=0.0))  # pass each
-    args = TrainArgs(
+    args = PolicyTrainArgs(
         out=str(tmp_path / "run"), steps=700, n_envs=4, eval_every=100, eval_per_cell=1, low_lying=True,
         doorway_share=0.5, standard_first=True,
     )  # fmt: skip
@@ -736,7 +739,7 @@ def test_standard_first_trains_in_the_standard_worlds_then_in_the_deployed_one(t
     assert sum("(deployed world)" in r.getMessage() for r in caplog.records) == 1
     assert json.loads((tmp_path / "run" / "curriculum.json").read_text())["stage"] == len(Curriculum().stages)
     with pytest.raises(ConfigError, match="standard_first"):
-        train(TrainArgs(out=str(tmp_path / "bad"), steps=100, standard_first=True))
+        train(PolicyTrainArgs(out=str(tmp_path / "bad"), steps=100, standard_first=True))
     assert not (tmp_path / "bad").exists()
 
 

@@ -256,10 +256,10 @@ def _cmd_planner(args: argparse.Namespace) -> int:
         if given and not args.shield:
             raise AgniNavError(f"{option} is a rule of the shield: give --shield too")
     if args.planner_command == "train":
-        from agninav.planner.train import TrainArgs, train
+        from agninav.planner.train import PolicyTrainArgs, train
 
         run_dir = train(
-            TrainArgs(
+            PolicyTrainArgs(
                 out=args.out,
                 steps=args.steps,
                 seed=args.seed,

@@ -20,12 +20,24 @@ forward pass for every robot).
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from enum import IntEnum
 
 from agninav.errors import ConfigError
 
 HEADS = ("scanformer", "columns", "depth")
 CONDITIONINGS = ("concat", "height-bins")
 INPUT_CANVASES = ("camera", "measured-rays")
+
+
+class CameraInput(IntEnum):
+    """Layout of the network's (B, 5) ``camera`` input: the levelled camera at the input resolution, intrinsics
+    in pixels, z_cam (camera height above the floor) in metres."""
+
+    FX = 0
+    FY = 1
+    CX = 2
+    CY = 3
+    Z_CAM = 4
 
 
 @dataclass(frozen=True)

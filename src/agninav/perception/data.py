@@ -27,7 +27,7 @@ from agninav.data.format import Dataset, depth_for_labels
 from agninav.errors import DatasetError
 from agninav.geometry import network_canvas, rectify_depth, rectify_image
 from agninav.labels import FREE, OBSTACLE, LabelParams, LabelStore, ScanLabels, center_row
-from agninav.perception.config import I2SConfig
+from agninav.perception.config import CameraInput, I2SConfig
 
 
 def network_camera(camera: CalibratedCamera, config: I2SConfig) -> CalibratedCamera:
@@ -37,9 +37,10 @@ def network_camera(camera: CalibratedCamera, config: I2SConfig) -> CalibratedCam
 
 
 def camera_vector(camera: CalibratedCamera) -> np.ndarray:
-    """(5,) float32 fx, fy, cx, cy, z_cam: the ``camera`` input of :class:`agninav.perception.model.I2S`."""
+    """(5,) float32 fx, fy, cx, cy, z_cam: the ``camera`` input of :class:`agninav.perception.model.I2S`
+    (:class:`~agninav.perception.config.CameraInput`)."""
     k = camera.intrinsics
-    return np.array([k.fx, k.fy, k.cx, k.cy, camera.mount.z_cam], np.float32)
+    return np.array([k.fx, k.fy, k.cx, k.cy, camera.mount.z_cam], np.float32)  # CameraInput's order
 
 
 def input_canvas(camera: CalibratedCamera, config: I2SConfig) -> PinholeCamera:
@@ -234,7 +235,7 @@ class ScanSamples(torch.utils.data.Dataset):
                 image, depth, depth_mask = image[:, ::-1], depth[:, ::-1], depth_mask[:, ::-1]
                 validity, z, supervised = validity[:, ::-1], z[:, ::-1], supervised[:, ::-1]
                 x = -x[:, ::-1]
-                camera[2] = self.config.image_width - 1 - camera[2]
+                camera[CameraInput.CX] = self.config.image_width - 1 - camera[CameraInput.CX]
         return {
             "image": torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1))),
             "camera": torch.from_numpy(camera),

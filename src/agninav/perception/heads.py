@@ -13,7 +13,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from agninav.perception.config import I2SConfig
+from agninav.perception.config import CameraInput, I2SConfig
 
 
 def sincos_1d(n: int, dim: int) -> torch.Tensor:
@@ -216,9 +216,10 @@ class ColumnDecoder(nn.Module):
         # The network places the contact in the image, below its centre row; q counts from the horizon at c_y,
         # which a pitched camera's canvas (or a real camera's principal point) moves off the centre.
         below_centre = F.softplus(raw[..., 1]) * self.row_scale + 0.5
-        centre_to_horizon = (self.config.image_height - 1) / 2 - camera[:, 3, None, None]
+        centre_to_horizon = (self.config.image_height - 1) / 2 - camera[:, CameraInput.CY, None, None]
         q = (below_centre + centre_to_horizon).clamp(min=0.5)  # pixels below the horizon
-        z = (camera[:, 4, None, None] * camera[:, 1, None, None] / q).clamp(max=1.5 * self.config.depth_max)
+        z_cam, f_y = camera[:, CameraInput.Z_CAM, None, None], camera[:, CameraInput.FY, None, None]
+        z = (z_cam * f_y / q).clamp(max=1.5 * self.config.depth_max)
         return raw[..., 0], z, torch.zeros_like(z)
 
 

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from agninav.perception.backbone import IMAGENET_MEAN, IMAGENET_STD, Backbone
-from agninav.perception.config import I2SConfig
+from agninav.perception.config import CameraInput, I2SConfig
 from agninav.perception.heads import (
     ColumnDecoder,
     DenseDepthDecoder,
@@ -64,7 +64,8 @@ class I2S(nn.Module):
             logit, z, dx = cumulative_over_bins(logit, z, dx, self.config.depth_max)
             index = select_bins(h_max, self.edges)[..., None].expand(-1, -1, logit.shape[-1])
             logit, z, dx = (t.gather(1, index) for t in (logit, z, dx))
-        tangent = (self.column_centres[None, :] - camera[:, 2:3]) / camera[:, 0:1]  # (B, W_s)
+        c_x, f_x = camera[:, CameraInput.CX, None], camera[:, CameraInput.FX, None]
+        tangent = (self.column_centres[None, :] - c_x) / f_x  # (B, W_s)
         return {"logit": logit, "z": z, "x": z * (tangent[:, None, :] + dx), "depth": self.depth_head(features)}
 
     def parameter_groups(self, backbone_lr: float, head_lr: float, weight_decay: float) -> list[dict]:

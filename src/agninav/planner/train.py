@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class TrainArgs:
+class PolicyTrainArgs:
     """Options of ``agninav planner train``."""
 
     out: str
@@ -94,7 +94,7 @@ class _Progress(BaseCallback):
 
     def __init__(
         self,
-        args: TrainArgs,
+        args: PolicyTrainArgs,
         run_dir: Path,
         env: BatchedNavEnv,
         curriculum: Curriculum,
@@ -184,7 +184,7 @@ def set_scan_angles(model: SAC, config: EnvConfig) -> None:
         extractor.cos_a.copy_(torch.cos(angles))
 
 
-def train(args: TrainArgs, *, progress: bool = True) -> Path:
+def train(args: PolicyTrainArgs, *, progress: bool = True) -> Path:
     """Train (or resume) a DRL-DCLP policy; returns the run folder. ``progress``: show a progress bar."""
     if args.standard_first and not (args.low_lying or args.doorway_share or args.table_share):
         raise ConfigError(
