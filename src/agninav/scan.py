@@ -68,6 +68,21 @@ class LaserScan:
         a, r = self.angles[finite], self.ranges[finite].astype(np.float64)
         return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
 
+    def message_fields(self) -> dict:
+        """The fields of a sensor_msgs/LaserScan after its header, by name, as every ROS 2 transport writes them
+        (the DDS node, rclpy, bags): float angles and limits, float32 ranges, no intensities."""
+        return {
+            "angle_min": float(self.angle_min),
+            "angle_max": float(self.angle_max),
+            "angle_increment": float(self.angle_increment),
+            "time_increment": float(self.time_increment),
+            "scan_time": float(self.scan_time),
+            "range_min": float(self.range_min),
+            "range_max": float(self.range_max),
+            "ranges": np.asarray(self.ranges, dtype=np.float32),
+            "intensities": np.zeros(0, np.float32),
+        }
+
 
 @dataclass(frozen=True)
 class PlannerScan:

@@ -33,18 +33,9 @@ def header(ts, stamp_ns: int, frame_id: str):
 
 def laser_scan_message(ts, scan: LaserScan, stamp_ns: int, scan_time: float = 0.0):
     """sensor_msgs/LaserScan of an AgniNav LaserScan (its frame, angle limits and range limits)."""
-    return ts.types["sensor_msgs/msg/LaserScan"](
-        header=header(ts, stamp_ns, scan.frame_id),
-        angle_min=float(scan.angle_min),
-        angle_max=float(scan.angle_max),
-        angle_increment=float(scan.angle_increment),
-        time_increment=float(scan.time_increment),
-        scan_time=float(scan_time or scan.scan_time),
-        range_min=float(scan.range_min),
-        range_max=float(scan.range_max),
-        ranges=np.asarray(scan.ranges, dtype=np.float32),
-        intensities=np.zeros(0, np.float32),
-    )
+    fields = scan.message_fields()
+    fields["scan_time"] = float(scan_time or scan.scan_time)
+    return ts.types["sensor_msgs/msg/LaserScan"](header=header(ts, stamp_ns, scan.frame_id), **fields)
 
 
 def image_message(ts, rgb: np.ndarray, stamp_ns: int, frame_id: str):

@@ -296,18 +296,8 @@ class ScanNodeCore:
 def _dds_scan(scan: LaserScan, stamp_ns: int):
     from agninav.ros import dds
 
-    return dds.LaserScan(
-        dds.make_header(stamp_ns, scan.frame_id),
-        float(scan.angle_min),
-        float(scan.angle_max),
-        float(scan.angle_increment),
-        float(scan.time_increment),
-        float(scan.scan_time),
-        float(scan.range_min),
-        float(scan.range_max),
-        np.asarray(scan.ranges, dtype=np.float32).tolist(),
-        [],
-    )
+    fields = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in scan.message_fields().items()}
+    return dds.LaserScan(header=dds.make_header(stamp_ns, scan.frame_id), **fields)
 
 
 def _dds_image(rgb: np.ndarray, stamp_ns: int):
@@ -470,10 +460,8 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:
             msg = RosLaserScan()
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
             msg.header.frame_id = scan.frame_id
-            msg.angle_min, msg.angle_max, msg.angle_increment = scan.angle_min, scan.angle_max, scan.angle_increment
-            msg.time_increment, msg.scan_time = scan.time_increment, scan.scan_time
-            msg.range_min, msg.range_max = scan.range_min, scan.range_max
-            msg.ranges = np.asarray(scan.ranges, dtype=np.float32).tolist()
+            for field, value in scan.message_fields().items():
+                setattr(msg, field, value.tolist() if isinstance(value, np.ndarray) else value)
             publishers[name].publish(msg)
 
     kind = CompressedImage if p.compressed else Image
