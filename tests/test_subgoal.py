@@ -156,3 +156,18 @@ def test_a_stall_with_the_goal_beside_the_robot_turns_it_in_place_toward_the_goa
     assert all(v < 0.011 for v, _ in spin) and max(w for _, w in spin) == 1.0  # in place, at w_max
     assert abs(math.remainder(yaw - math.pi / 2, 2 * math.pi)) < math.radians(SubgoalConfig().spin_until_deg) + 0.1
     assert commands[-1][1] == 0.05  # facing the goal, the policy has it back
+
+
+def test_the_way_round_a_box_keeps_its_side_until_the_other_is_clearly_shorter():
+    box = np.concatenate([_wall(1.5, -0.8, 0.8), _wall(1.7, -0.8, 0.8)])  # 1.6 m wide, across the line
+    planner = SubgoalPlanner()
+
+    def side(goal_y: float) -> float:
+        return float(np.sign(planner.subgoal(box, np.array([3.0, goal_y]), FOOTPRINT)[1]))
+
+    assert side(0.1) == 1  # the left way is a little shorter
+    assert side(-0.1) == 1  # the right one is now, but not by side_switch_m: no flip
+    assert side(-1.5) == -1  # clearly shorter on the right: it switches
+    fresh = SubgoalPlanner(SubgoalConfig(side_switch_m=0.0))
+    assert np.sign(fresh.subgoal(box, np.array([3.0, 0.1]), FOOTPRINT)[1]) == 1
+    assert np.sign(fresh.subgoal(box, np.array([3.0, -0.1]), FOOTPRINT)[1]) == -1  # without hysteresis it flips

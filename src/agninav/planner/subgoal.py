@@ -77,6 +77,13 @@ class SubgoalConfig:
     """The turn in place ends when the (sub)goal is within this of the heading, degrees."""
     spin_max_s: float = 8.0
     """Longest turn in place, seconds (it also ends when the safety shield refuses it)."""
+    side_switch_m: float = 0.5
+    """Hysteresis between the two ways round: while a robot follows subgoals, a way that passes the other side
+    of the line to the goal than the last subgoal's must be this much shorter (path metres, turn cost counted) to
+    be taken. Without it the subgoal flipped between two ways of near-equal length around a box as the robot
+    moved, and the robot chattered in front of it (the closed loop's DMR1 and DMR2 in scene 13, docs/results)."""
+    side_radius_m: float = 0.5
+    """The way's side is that of the cell this far from the robot through which it leaves, metres."""
     replan: Literal["stalled", "always"] = "stalled"
     """When the policy is given the way around rather than the goal: ``stalled`` (a stalled or held robot, for
     ``follow_s`` at most), or ``always`` (every step whose straight line to the goal is blocked in the grid, as
@@ -110,6 +117,8 @@ class SubgoalPlanner:
         self.following = 0
         """Steps spent following subgoals so far (0: given the goal itself)."""
         self.began_at = math.inf
+        self.side = 0
+        """Side of the line to the goal (1 left, -1 right, 0 none yet) of the way the last subgoal took."""
 
     def guide(self, points: np.ndarray, goal: np.ndarray, footprint, held: bool = False) -> np.ndarray:
         """The goal to give the policy this step: :meth:`subgoal` while the robot is stalled or after the
@@ -122,9 +131,10 @@ class SubgoalPlanner:
         if self.following:
             done = distance <= self.began_at - c.progress_m or self.following >= self.follow_steps
             self.following = 0 if done else self.following + 1
-            if done:  # the progress test starts afresh
+            if done:  # the progress test starts afresh, and the next stall chooses its way afresh
                 self.distances.clear()
                 self.distances.append(distance)
+                self.side = 0
         elif held or (len(self.distances) == self.window and self.distances[0] - distance < c.progress_m):
             self.following, self.began_at = 1, distance
         return self.subgoal(points, goal, footprint) if self.following or c.replan == "always" else goal
@@ -190,9 +200,12 @@ class SubgoalPlanner:
         field = self._distances(ok, cost, end)
         if not np.isfinite(field[start]):
             return goal
+        (row, col), travelled = self._leave_by(ok, field, start, target), 0.0
+        if (row, col) != start:
+            travelled = float(np.hypot(self.cx[row, col], self.cy[row, col]))
+        ahead = (row, col) if travelled >= c.lookahead_m else None
         # down the field to the goal: the direction is that of the cell lookahead_m along the path, the length
         # the path's in metres (the field itself counts turn_cost)
-        (row, col), travelled, ahead = start, 0.0, None
         while (row, col) != end:
             best, step = None, 0.0
             for dr in (-1, 0, 1):
@@ -210,6 +223,22 @@ class SubgoalPlanner:
         direction = np.array([self.cx[row, col], self.cy[row, col]])
         length = travelled + (distance - reach)
         return direction / max(float(np.hypot(*direction)), 1e-9) * length
+
+    def _leave_by(self, ok: np.ndarray, field: np.ndarray, start: tuple[int, int], target: np.ndarray):
+        """The cell ``side_radius_m`` from the robot, reached in a straight line, through which the way to
+        ``target`` leaves: the shortest, but on the last subgoal's side of the line to the goal unless the other
+        side is ``side_switch_m`` shorter (records the side taken). ``start`` where no such cell is reachable."""
+        c = self.config
+        ring = np.abs(np.hypot(self.cx, self.cy) - c.side_radius_m) < c.cell_m / 2
+        ring &= ok & np.isfinite(field)
+        rows, cols = np.nonzero(ring)
+        side = np.sign(target[0] * self.cy[rows, cols] - target[1] * self.cx[rows, cols]).astype(int)
+        total = field[rows, cols] + c.side_radius_m + np.where(self.side and side != self.side, c.side_switch_m, 0.0)
+        for i in np.argsort(total, kind="stable"):
+            if self._line_clear(ok, np.array([self.cx[rows[i], cols[i]], self.cy[rows[i], cols[i]]])):
+                self.side = int(side[i]) or self.side
+                return int(rows[i]), int(cols[i])
+        return start
 
     def _line_clear(self, ok: np.ndarray, target: np.ndarray) -> bool:
         t = np.linspace(0.0, 1.0, max(2, int(np.hypot(*target) / (self.config.cell_m / 2))))[:, None]
