@@ -185,8 +185,10 @@ class ColumnDecoder(nn.Module):
         self.bins = len(c.height_bins) if c.conditioning == "height-bins" else 1
         stem = 48
         self.stem = image_stem(stem, last_stride=(2, 1))
-        half = lambda n: (n + 1) // 2  # noqa: E731  (a 3x3 stride-2 convolution with padding 1)
-        self.rows = half(half(half(c.image_height)))
+        self.stem.eval()  # a probe for the stem's output height, whatever its strides (no batch-norm update)
+        with torch.no_grad():
+            self.rows = int(self.stem(torch.zeros(1, 3, c.image_height, 8)).shape[2])
+        self.stem.train()
         self.fuse = nn.Sequential(
             nn.Conv2d(stem + c.sdt_dim, d, 3, padding=1), nn.BatchNorm2d(d), nn.GELU(), nn.Conv2d(d, d // 2, 1)
         )
