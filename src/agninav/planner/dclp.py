@@ -47,11 +47,10 @@ CAMERA_SHIELD = ShieldConfig(backup=True, seen_only="recovering")
 """The shield behind a forward camera's scan: the back-up, over seen floor only while it recovers. What a
 held robot backs into and what its corners sweep as it turns away lie beside it, mostly outside the camera's
 view: the back-up alone cost about as many collisions as it won successes in the closed loop; kept over floor
-the scans showed free, it freed 12 robots that would have stayed stuck for 4 collisions more (and 1 fewer) in
-320 trials (docs/planner.md)."""
+the scans showed free, it freed more robots than it cost collisions (docs/results/planner-history-2026-12.md)."""
 ALL_ROUND_SHIELD = ShieldConfig(backup=True)
-"""The shield behind a 360 deg scan: the back-up. The scan sees where the robot backs and turns, and in the
-2D world the back-up raised success to 90-91 % at no collisions (the built-in 360 deg policy's card)."""
+"""The shield behind a 360 deg scan: the back-up. The scan sees where the robot backs and turns; in the 2D world
+the back-up raised success at no collisions (the built-in 360 deg policy's card)."""
 
 
 def default_shield(fov_deg: float) -> ShieldConfig:

@@ -13,17 +13,17 @@ scan shows" a rule, which is what a safety reviewer asks of a learned controller
 perception missed.
 
 The memory's points are checked where they are (``remembered``): every remembered point the robot could reach
-before it stands, not the nearest per bin of its ring, which beside a wide robot leaves the 5.6 deg between
-two bins' points unchecked, enough to miss the corner of a wall it turns past. A point already nearer than
-the margin may come no nearer, so a robot close to an obstacle may still turn or drive away from it instead
-of freezing, but not creep into it. The points sample the surfaces, with range noise (2 cm in the training
-world) and gaps between the rays where a wall's end or the flank of a post seen at a slant lies unsampled: a
-rule that let a robot approach a point to half its distance, down to 1 cm, let robots turning past them
-touch them (with the margin kept, the 80 deg policy's collisions on its two standard test sets fell from 5 to
-2; docs/planner.md). A point inside the footprint now cannot be an obstacle where it reads (the robot would
-have collided): range noise (the memory forgets such points itself). Honouring it would freeze the robot and
-ignoring it would let noise hide a real obstacle just outside, so a command may not take the footprint
-deeper over it than ``inside_tolerance_m``; one that is more than ``artefact_depth_m`` inside is ignored.
+before it stands, not the nearest per bin of its ring, which beside a wide robot leaves the 5.6 deg between two
+bins' points unchecked, enough to miss the corner of a wall it turns past. A point already nearer than the margin
+may come no nearer, so a robot close to an obstacle may still turn or drive away from it instead of freezing, but
+not creep into it. The points sample the surfaces, with range noise (2 cm in the training world) and gaps between
+the rays where a wall's end or the flank of a post seen at a slant lies unsampled: a rule that let a robot
+approach a point to half its distance, down to 1 cm, let robots turning past them touch them (fewer collisions
+with the margin kept: docs/results/planner-history-2026-12.md). A point inside the footprint now cannot be an
+obstacle where it reads (the robot would have collided): range noise (the memory forgets such points itself).
+Honouring it would freeze the robot and ignoring it would let noise hide a real obstacle just outside, so a
+command may not take the footprint deeper over it than ``inside_tolerance_m``; one that is more than
+``artefact_depth_m`` inside is ignored.
 
 A robot that came to rest a few millimetres from an obstacle it saw late (a wide robot under a table, its
 front corner at a leg) is *held*: the only safe command left is a stop, and the planner, which does not
@@ -119,8 +119,8 @@ class ShieldConfig:
     (a held robot stands in clutter, and backing or turning out of it swings the footprint through what a
     forward camera never saw: the closed loop's back-up collisions, docs/planner.md); or ``always`` (too
     strict behind a forward camera: it holds the robot whenever a turn would swing a corner over floor
-    beside it that the 80 deg view never showed; with the back-up 75 / 2 / 23 % in 2D against 86 / 2 / 12 %
-    with ``recovering``)."""
+    beside it that the 80 deg view never showed: fewer successes in 2D than ``recovering``,
+    docs/results/planner-history-2026-12.md)."""
     recovering_s: float = 3.0
     """How long after a back-up ``seen_only = "recovering"`` holds, s."""
     held_mps: float = 0.01
