@@ -188,6 +188,34 @@ def test_a_boxed_in_robot_backs_up_then_hands_back_to_the_planner():
     assert all(v == 0.0 and abs(w) < 1e-9 for v, w in _drive(frozen, (0.3, -1.0), _BOXED_IN, 10))
 
 
+def _back_ups(sent: list[tuple[float, float]], dt: float = 0.1) -> list[float]:
+    """Distance reversed by each run of reverse commands in ``sent``, metres."""
+    runs, current = [], 0.0
+    for v, _ in [*sent, (0.0, 0.0)]:
+        if v < 0:
+            current -= v * dt
+        elif current:
+            runs, current = [*runs, current], 0.0
+    return runs
+
+
+def test_a_robot_that_drives_straight_back_in_is_backed_out_farther_each_time():
+    config = EnvConfig(fov_deg=80.0)
+    shield = SafetyShield(config.bin_angles(), config.range_max, ShieldConfig(backup=True))
+    # the planner keeps driving straight at the wall: held, backed up, held again at once
+    distances = _back_ups(_drive(shield, (0.3, 0.0), _BOXED_IN, 300))
+    c, step = shield.config, shield.config.backup_mps * 0.1
+    assert len(distances) >= 4
+    for distance, planned in zip(distances, [c.backup_m, 2 * c.backup_m, 4 * c.backup_m, c.backup_max_m], strict=False):
+        assert planned <= distance <= planned + step + 1e-9
+    # a hold long after the last back-up (more than backup_repeat_s) starts again from backup_m
+    fresh = SafetyShield(config.bin_angles(), config.range_max, c)
+    assert len(_back_ups(_drive(fresh, (0.3, 0.0), _BOXED_IN, 20))) == 1
+    for _ in range(round(c.backup_repeat_s / 0.1) + 2):
+        fresh.filter((0.3, 0.0), np.full(64, np.inf), np.zeros(2), FOOTPRINT, LIMITS, np.zeros((0, 2)))
+    assert c.backup_m <= _back_ups(_drive(fresh, (0.3, 0.0), _BOXED_IN, 20))[0] <= c.backup_m + step + 1e-9
+
+
 def test_a_robot_boxed_in_front_and_back_does_not_reverse():
     config = EnvConfig(fov_deg=80.0)
     shield = SafetyShield(config.bin_angles(), config.range_max, ShieldConfig(backup=True))

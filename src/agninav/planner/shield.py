@@ -112,6 +112,11 @@ class ShieldConfig:
     backup_m: float = 0.15
     """Distance a back-up reverses before the planner's commands count again, metres: a fixed distance, as
     Nav2's BackUp, not "until the planner's command is safe", which lets the robot rock in place."""
+    backup_repeat_s: float = 10.0
+    backup_max_m: float = 0.6
+    """A hold that comes within ``backup_repeat_s`` of the end of the last back-up backs up twice as far as that
+    one did, up to ``backup_max_m``: a long body held between table legs that 15 cm do not free to turn is
+    held again at once, and backed out farther each time (nav2's recoveries escalate likewise)."""
     seen_only: Literal["never", "recovering", "always"] = "never"
     """When a command must also keep the footprint's outline over floor the scans have shown free
     (:mod:`agninav.planner.seen`; the planner that owns the shield keeps that space and passes it to
@@ -126,13 +131,16 @@ class ShieldConfig:
     held_mps: float = 0.01
     held_radps: float = 0.02
     """A robot is *held* when the nearest safe forward command is slower than both (a stop, in effect) while
-    the planner asks for more: forward and turning are blocked, and only backing up can free it."""
+    the planner asks for more and the acceleration window reaches forward speeds (a robot still reversing at
+    the end of a back-up is not yet held): forward and turning are blocked, and only backing up can free it."""
 
     def __post_init__(self) -> None:
         if self.seen_only not in SEEN_RULES:
             raise ConfigError(f"seen_only = {self.seen_only!r}: must be one of {', '.join(SEEN_RULES)}")
         if not self.recovering_s >= 0:
             raise ConfigError(f"recovering_s = {self.recovering_s}: must be >= 0")
+        if not self.backup_max_m >= self.backup_m:
+            raise ConfigError(f"backup_max_m = {self.backup_max_m}: must be >= backup_m ({self.backup_m})")
         if not self.horizon_s >= self.reaction_s + self.step_s:
             raise ConfigError(f"horizon_s = {self.horizon_s}: must cover the reaction time and a step")
 
@@ -155,15 +163,19 @@ class SafetyShield:
         """Distance still to reverse, per robot of a batch, metres."""
         self.recovering: dict[int, int] = {}
         """Control steps of ``seen_only = "recovering"`` still to go after a back-up, per robot."""
+        self._since_backup: dict[int, tuple[int, float]] = {}
+        """Per robot: control steps since its last back-up ended, and that back-up's distance (metres)."""
 
     def reset(self, robot: int | None = None) -> None:
         """Forget a back-up in progress (of ``robot``, or of every robot): a new episode or start pose."""
         if robot is None:
             self.backing_m.clear()
             self.recovering.clear()
+            self._since_backup.clear()
         else:
             self.backing_m.pop(robot, None)
             self.recovering.pop(robot, None)
+            self._since_backup.pop(robot, None)
 
     def _seen_rule(self, robot: int, seen: SeenSpace | None) -> tuple[SeenSpace, int] | None:
         """What this step's commands must keep the footprint over (see ``ShieldConfig.seen_only``), if anything."""
@@ -232,13 +244,17 @@ class SafetyShield:
                 ``config.seen_only`` says so (required then).
         """
         c = self.config
+        if robot in self._since_backup and self.backing_m.get(robot, 0.0) <= 0.0:
+            steps, distance = self._since_backup[robot]
+            self._since_backup[robot] = steps + 1, distance
         seen_of = self._seen_rule(robot, seen)
         points = scan_points(scan, self.angles, self.range_max)
         if remembered is not None:
             points = np.concatenate([points, np.asarray(remembered, dtype=np.float64).reshape(-1, 2)])
         footprint = tuple(float(f) for f in footprint)
         points = points[np.hypot(points[:, 0], points[:, 1]) <= self._reach(velocity, footprint, limits)]
-        if len(points) == 0 and seen_of is None:
+        backing = self.backing_m.get(robot, 0.0) > 0.0
+        if len(points) == 0 and seen_of is None and not backing:  # a back-up goes its whole distance
             return command
         now = footprint_distances(points, 0.0, 0.0, 0.0, footprint)  # (P,)
         margins = np.where(
@@ -247,7 +263,7 @@ class SafetyShield:
             np.where(now >= -c.artefact_depth_m, now - c.inside_tolerance_m, -np.inf),
         )
         v_c, w_c = command
-        if self.backing_m.get(robot, 0.0) > 0.0:
+        if backing:
             return self._back_up(robot, w_c, velocity, points, footprint, limits, margins, seen)
         if self._safe(np.array([v_c]), np.array([w_c]), points, footprint, limits, margins, seen_of)[0]:
             return command
@@ -263,8 +279,12 @@ class SafetyShield:
         gap = ((v - v_c) / max(v_max, 1e-6)) ** 2 + ((w - w_c) / max(w_max, 1e-6)) ** 2
         best = int(np.argmin(np.where(safe, gap, np.inf)))
         held = v[best] < c.held_mps and abs(w[best]) < c.held_radps and (v_c >= c.held_mps or abs(w_c) >= c.held_radps)
+        held &= v0 + a_max * c.dt >= c.held_mps  # still reversing (a back-up just ended): no forward speed yet
         if held and c.backup and self._backup_speed(v_max) > 0.0:
-            self.backing_m[robot] = c.backup_m
+            steps, last = self._since_backup.get(robot, (math.inf, 0.0))
+            repeated = steps * c.dt <= c.backup_repeat_s
+            self.backing_m[robot] = min(2.0 * last, c.backup_max_m) if repeated else c.backup_m
+            self._since_backup[robot] = 0, self.backing_m[robot]
             return self._back_up(robot, w_c, velocity, points, footprint, limits, margins, seen)
         return float(v[best]), float(w[best])
 
