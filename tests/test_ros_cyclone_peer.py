@@ -166,7 +166,9 @@ def test_a_cyclone_c_peer_receives_the_nodes_scans(peers, variant, tmp_path):
     k = robot.camera.intrinsics  # CameraInfo have the geometry of the real ones
     rgb = render_sample_frame(robot.camera, frame_id="f").rgb
     domain = 200 + (os.getpid() + (variant == "type-info")) % 30
-    env = {**os.environ, "CYCLONEDDS_URI": dds.loopback_config(domain), "PYTHONUNBUFFERED": "1"}
+    # one thread on both sides: the node's prediction and the one made here below must match bit for bit, and a
+    # reduction split over another number of threads rounds differently (an earlier test may have set either)
+    env = {**os.environ, "CYCLONEDDS_URI": dds.loopback_config(domain), "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
     params = tmp_path / "params.yaml"
     params.write_text("agninav_scan:\n  ros__parameters:\n    imu_topic: ''\n")
     argv = [sys.executable, "-m", "agninav.cli", "ros", "node", "--transport", "dds", "--domain-id", str(domain)]
@@ -211,10 +213,16 @@ def test_a_cyclone_c_peer_receives_the_nodes_scans(peers, variant, tmp_path):
     real = [fields for fields in lines if fields[10:] != stop]
     assert len(real) == SCANS, [fields[:10] for fields in lines]
 
-    predictor = I2SPredictor.load("default")
-    camera = CalibratedCamera(PinholeCamera.from_matrix(k.matrix, k.width, k.height), robot.camera.mount)
-    geometry = predictor.unknown_scan(camera)
-    expected = predictor.predict(rgb, robot.embodiment.h_max, camera).laser_scan
+    import torch
+
+    threads = torch.get_num_threads()
+    try:
+        predictor = I2SPredictor.load("default", threads=1)
+        camera = CalibratedCamera(PinholeCamera.from_matrix(k.matrix, k.width, k.height), robot.camera.mount)
+        geometry = predictor.unknown_scan(camera)
+        expected = predictor.predict(rgb, robot.embodiment.h_max, camera).laser_scan
+    finally:
+        torch.set_num_threads(threads)
     g = geometry
     for fields in lines:  # stop scans (before the first image) and real ones: one geometry
         _, _, frame_id, *limits, n = fields[1:10]
