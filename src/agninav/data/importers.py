@@ -415,7 +415,6 @@ def _posed_frames(
     z_cam = elevation - floor level.
     """
     up = up_vector(up_name)
-    scene_id, split, source = meta
     fits: dict[str, tuple[np.ndarray, float, float]] = {}
     estimates: dict[str, float] = {}
     for item in tqdm(sources(), desc="floor fits", unit="frame", disable=not progress):
@@ -442,43 +441,54 @@ def _posed_frames(
         log.info(
             "floor level %.3f m from %d frames (%d rejected)", level.level, len(level.accepted), len(level.rejected)
         )
-    for item in sources():
+
+    def build(item: _Source):
+        if item.pose is None or not pose_is_finite(item.pose):
+            raise UnusableMessage(f"non-finite pose in {item.pose_file} (tracking lost)")
+        rgb, depth = _checked(*item.load(), item.intrinsics, distortion)
+        pitch, roll = attitude_from_rotation(item.pose[:3, :3], up)
+        fitted = fits.get(item.frame_id)
+        extra = {**item.extra, "attitude_source": "pose"}
+        if level is None:
+            camera = _camera(item.intrinsics, UNKNOWN_HEIGHT_M, x_cam, pitch, roll)
+            extra |= {"height_source": "none", **_floor_extra("none", 0.0)}
+            return rgb, depth, np.zeros(depth.shape, bool), camera, extra
+        z_cam = float(up @ item.pose[:3, 3]) - level.level
+        if z_cam <= 0:
+            raise UnusableMessage("camera not above the recording's floor level (is the up axis right?)")
+        camera = _camera(item.intrinsics, z_cam, x_cam, pitch, roll)
+        share, disagreement = (fitted[2], fitted[1] - z_cam) if fitted else (0.0, None)
+        if fitted and item.frame_id in level.accepted:
+            plane = FloorFit(fitted[0], fitted[1], fitted[2], True)
+            extra |= {"height_source": "pose", **_floor_extra("ransac", share, disagreement)}
+        else:
+            # No fit, or an outlier (a table top): the floor is where the level puts it.
+            plane = FloorFit(*nominal_floor(camera), share, False)
+            extra |= {"height_source": "pose", **_floor_extra("pose", share, disagreement)}
+        return rgb, depth, floor_mask(depth, camera, plane), camera, extra
+
+    yield from _source_frames(sources(), build, meta)
+
+
+def _source_frames(
+    sources: Iterable[_Source | tuple[str, str]], build: Callable, meta: tuple[str, str, str]
+) -> Iterator[tuple[str, object]]:
+    """(frame id, Frame) of each source made by ``build(source) -> (rgb, depth, ground mask, camera, extra)``;
+    (frame id, reason) for a source ``build`` refuses (UnusableMessage) and for each reason item passed in."""
+    scene_id, split, source = meta
+    for item in sources:
         if not isinstance(item, _Source):
             yield item
             continue
         try:
-            if item.pose is None or not pose_is_finite(item.pose):
-                raise UnusableMessage(f"non-finite pose in {item.pose_file} (tracking lost)")
-            rgb, depth = _checked(*item.load(), item.intrinsics, distortion)
-            pitch, roll = attitude_from_rotation(item.pose[:3, :3], up)
-            fitted = fits.get(item.frame_id)
-            extra = {**item.extra, "attitude_source": "pose"}
-            if level is None:
-                camera = _camera(item.intrinsics, UNKNOWN_HEIGHT_M, x_cam, pitch, roll)
-                mask = np.zeros(depth.shape, bool)
-                extra |= {"height_source": "none", **_floor_extra("none", 0.0)}
-            else:
-                z_cam = float(up @ item.pose[:3, 3]) - level.level
-                if z_cam <= 0:
-                    raise UnusableMessage("camera not above the recording's floor level (is the up axis right?)")
-                camera = _camera(item.intrinsics, z_cam, x_cam, pitch, roll)
-                share, disagreement = (fitted[2], fitted[1] - z_cam) if fitted else (0.0, None)
-                if fitted and item.frame_id in level.accepted:
-                    plane = FloorFit(fitted[0], fitted[1], fitted[2], True)
-                    extra |= {"height_source": "pose", **_floor_extra("ransac", share, disagreement)}
-                else:
-                    # No fit, or an outlier (a table top): the floor is where the level puts it.
-                    plane = FloorFit(*nominal_floor(camera), share, False)
-                    extra |= {"height_source": "pose", **_floor_extra("pose", share, disagreement)}
-                mask = floor_mask(depth, camera, plane)
-            yield (
-                item.frame_id,
-                Frame(
-                    item.frame_id, rgb, depth, mask, camera, scene_id=scene_id, split=split, source=source, extra=extra
-                ),
-            )
+            rgb, depth, mask, camera, extra = build(item)
         except UnusableMessage as exc:
             yield item.frame_id, str(exc)
+            continue
+        frame = Frame(
+            item.frame_id, rgb, depth, mask, camera, scene_id=scene_id, split=split, source=source, extra=extra
+        )
+        yield item.frame_id, frame
 
 
 def _accelerometer_frames(
@@ -491,37 +501,26 @@ def _accelerometer_frames(
     """Frames whose attitude comes from an accelerometer and whose height is unknown in advance: the floor is the
     lowest large plane perpendicular to gravity and the camera's height is the fit's. A frame without such a plane
     takes the calibration's plane when a calibration gives a height (``fallback``), else has no floor."""
-    scene_id, split, source = meta
-    for item in sources:
-        if not isinstance(item, _Source):
-            yield item
-            continue
-        try:
-            rgb, depth = _checked(*item.load(), item.intrinsics, distortion)
-            pitch, roll = item.attitude
-            probe = _camera(item.intrinsics, UNKNOWN_HEIGHT_M, x_cam, pitch, roll)
-            fit = fit_floor(depth, probe, known_height=False)
-            extra = {**item.extra, "attitude_source": "imu"}
-            if fit.fitted:
-                camera = _camera(item.intrinsics, fit.offset, x_cam, pitch, roll)
-                mask = floor_mask(depth, camera, fit)
-                extra |= {"height_source": "floor", **_floor_extra("ransac", fit.inlier_share)}
-            elif fallback is not None:
-                camera = _camera(item.intrinsics, fallback.z_cam, x_cam, pitch, roll)
-                mask = floor_mask(depth, camera, FloorFit(*nominal_floor(camera), fit.inlier_share, False))
-                extra |= {"height_source": "calibration", **_floor_extra("calibration", fit.inlier_share)}
-            else:
-                camera = probe
-                mask = np.zeros(depth.shape, bool)
-                extra |= {"height_source": "none", **_floor_extra("none", fit.inlier_share)}
-            yield (
-                item.frame_id,
-                Frame(
-                    item.frame_id, rgb, depth, mask, camera, scene_id=scene_id, split=split, source=source, extra=extra
-                ),
-            )
-        except UnusableMessage as exc:
-            yield item.frame_id, str(exc)
+
+    def build(item: _Source):
+        rgb, depth = _checked(*item.load(), item.intrinsics, distortion)
+        pitch, roll = item.attitude
+        probe = _camera(item.intrinsics, UNKNOWN_HEIGHT_M, x_cam, pitch, roll)
+        fit = fit_floor(depth, probe, known_height=False)
+        extra = {**item.extra, "attitude_source": "imu"}
+        if fit.fitted:
+            camera = _camera(item.intrinsics, fit.offset, x_cam, pitch, roll)
+            extra |= {"height_source": "floor", **_floor_extra("ransac", fit.inlier_share)}
+            return rgb, depth, floor_mask(depth, camera, fit), camera, extra
+        if fallback is not None:
+            camera = _camera(item.intrinsics, fallback.z_cam, x_cam, pitch, roll)
+            mask = floor_mask(depth, camera, FloorFit(*nominal_floor(camera), fit.inlier_share, False))
+            extra |= {"height_source": "calibration", **_floor_extra("calibration", fit.inlier_share)}
+            return rgb, depth, mask, camera, extra
+        extra |= {"height_source": "none", **_floor_extra("none", fit.inlier_share)}
+        return rgb, depth, np.zeros(depth.shape, bool), probe, extra
+
+    return _source_frames(sources, build, meta)
 
 
 # --- ScanNet (SensReader export) -------------------------------------------------------------------------
