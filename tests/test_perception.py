@@ -279,7 +279,7 @@ def test_predict_gives_scans_and_refuses_bad_input(tmp_path, sample_data, caplog
         predictor.predict(frame.rgb, float("nan"), frame.camera)
     with pytest.raises(InputError, match="attitude"):
         predictor.predict(frame.rgb, 0.6, frame.camera, attitude=(np.nan, 0.0))
-    with caplog.at_level(logging.WARNING):
+    with caplog.at_level(logging.WARNING):  # a concat model extrapolates (a height-bin one refuses: test_motion_stereo)
         predictor.predict(frame.rgb, 1.5, frame.camera)
     assert "outside the trained range" in caplog.text
 

@@ -248,7 +248,7 @@ def test_a_slow_inference_drops_frames_but_never_looks_like_a_stopped_camera():
     core = ScanNodeCore(NodeParams(info_topic="", imu_topic=""), robot, Slow(), clock=clock)  # the profile's K
     rgb = render_sample_frame(robot.camera, frame_id="f").rgb
     transport = object.__new__(DdsTransport)  # the real spin_once over stand-in readers and writers
-    transport.core, transport.info_reader, transport.imu_reader = core, None, None
+    transport.core, transport.info_reader, transport.imu_reader, transport.odom_reader = core, None, None, None
     transport.image_reader = _QueuedReader(clock, 1 / 30, lambda ns: _image(rgb, ns))
     transport.writers = {"/scan": _Sink()}
     for _ in range(12):

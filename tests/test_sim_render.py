@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import filecmp
+import itertools
 import math
 import os
 import signal
@@ -129,7 +130,8 @@ def test_labels_from_rendered_depth_agree_with_the_collision_world(renderer):
 
 
 def _synth(out, **kw) -> SynthConfig:
-    return SynthConfig(out=str(out), scenes=2, frames_per_scene=3, width=48, height=36, seed=5, workers=1, **kw)
+    options = {"scenes": 2, "frames_per_scene": 3, "width": 48, "height": 36, "seed": 5, "workers": 1}
+    return SynthConfig(out=str(out), **{**options, **kw})
 
 
 def _same_dataset(a, b) -> bool:
@@ -170,6 +172,35 @@ def test_resume_after_a_killed_run_gives_the_same_dataset(tmp_path):
     assert counts["frames"] == 6 and counts["written"] + counts["skipped"] == 6
     (tmp_path / "run" / "rgb" / "s00001-junk_f000.png").unlink()
     assert _same_dataset(tmp_path / "reference", tmp_path / "run")
+
+
+def test_drives_follow_their_commanded_motion_and_record_noisy_odometry(tmp_path):
+    from agninav.sim.collision import integrate
+
+    config = _synth(tmp_path / "drives", sequence_length=4, sequence_dt_s=0.25, frames_per_scene=8)
+    synthesize(config, progress=False)
+    dataset = Dataset(tmp_path / "drives")
+    drives: dict[str, list] = {}
+    for fid in dataset.frame_ids:
+        extra = dataset.info(fid).extra
+        drives.setdefault(extra["sequence"]["id"], []).append(extra)
+    assert len(drives) == 4 and all(len(d) == 4 for d in drives.values())
+    moved, odometry_error = 0.0, []
+    for frames in drives.values():
+        assert [f["sequence"]["index"] for f in frames] == [0, 1, 2, 3]
+        assert [f["sequence"]["time_s"] for f in frames] == [0.0, 0.25, 0.5, 0.75]
+        assert frames[0]["sequence"]["odometry"] == frames[0]["pose"]  # the odometry frame starts at the start pose
+        for a, b in itertools.pairwise(frames):
+            v, w = a["sequence"]["velocity"]
+            expected = integrate(Pose2D(*a["pose"]), v, w, 0.25)
+            assert np.allclose([expected.x, expected.y, expected.yaw], b["pose"], atol=1e-9)
+            moved += math.hypot(b["pose"][0] - a["pose"][0], b["pose"][1] - a["pose"][1])
+        last = frames[-1]
+        odometry_error.append(math.hypot(*(np.subtract(last["sequence"]["odometry"][:2], last["pose"][:2]))))
+    assert moved > 0.3  # the robots drive, not only turn
+    assert 0.0 < max(odometry_error) < 0.1  # 3 % noise over < 1 m
+    with pytest.raises(Exception, match="multiple of sequence_length"):
+        SynthConfig(out="x", frames_per_scene=10, sequence_length=4)
 
 
 def test_bad_synth_options_are_clear_errors():

@@ -153,6 +153,9 @@ def _cmd_synth(args: argparse.Namespace) -> int:
             "test_fraction",
             "motion_blur",
             "shadow_size",
+            "sequence_length",
+            "sequence_dt_s",
+            "odometry_noise",
         )
     }
     if args.layouts:
@@ -415,7 +418,14 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         out, "evaluate perception", job, overwrite=args.overwrite, inputs=[args.data, args.model], resumable=False
     )
     report = evaluate(
-        predictor, args.data, split=args.split, heights=args.h_max, limit=args.limit, progress=not args.quiet
+        predictor,
+        args.data,
+        split=args.split,
+        heights=args.h_max,
+        limit=args.limit,
+        progress=not args.quiet,
+        motion=args.motion,
+        seed=args.seed,
     )
     name = Path(args.model).name + (f" ({args.rule})" if predictor.config.head == "depth" else "")
     table = report.table(name)
@@ -793,6 +803,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
     p.add_argument("--motion-blur", action="store_true", help="allow random horizontal motion blur")
     p.add_argument("--shadow-size", type=int, default=1024, help="shadow map size (default 1024)")
+    p.add_argument(
+        "--sequence-length",
+        type=int,
+        default=1,
+        metavar="T",
+        help="frames per drive: 1 = independent views (default); T > 1 = runs of T frames along a robot's path, "
+        "with poses and odometry, for the multi-frame model (--frames-per-scene must be a multiple of T)",
+    )
+    p.add_argument(
+        "--sequence-dt-s", type=float, default=0.2, metavar="S", help="seconds between a drive's frames (default 0.2)"
+    )
+    p.add_argument(
+        "--odometry-noise",
+        type=float,
+        default=0.03,
+        metavar="F",
+        help="relative std of the odometry's speed and yaw-rate readings (default 0.03)",
+    )
     _add_quiet(p)
     synth_sub = p.add_subparsers(
         dest="synth_command", metavar="stats", help="`synth stats DIR`: dataset table and contact sheet"
@@ -1060,9 +1088,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="RUN", help="run folder")
     p.add_argument(
         "--preset",
-        default="tiny-geo",
-        help="network preset: tiny-geo (default: the CPU model), tiny, small (the paper's DINOv2-S), tiny-depth and "
-        "small-depth (the monocular depth baselines)",
+        default="",
+        help="network preset: tiny-geo (default: the CPU model; with --init-from, the initial model's "
+        "configuration), tiny-geo-motion (multi-frame: motion stereo over earlier frames, needs drives from "
+        "`synth --sequence-length`), tiny, small (the paper's DINOv2-S), tiny-depth and small-depth (the "
+        "monocular depth baselines)",
     )
     p.add_argument("--config", metavar="YAML", help="an I2S config file instead of a preset")
     p.add_argument("--epochs", type=int, default=10, help="epochs (default 10)")
@@ -1105,7 +1135,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--init-from",
         metavar="MODEL",
         help="start from a trained model's weights and configuration (run folder, model directory or 'default' "
-        "for the built-in model), with a fresh optimizer and schedule: e.g. to go on training on more data",
+        "for the built-in model), with a fresh optimizer and schedule: e.g. to go on training on more data; with "
+        "--preset or --config, grow it into that configuration (more height bins above its top one, motion stereo)",
     )
     p.set_defaults(func=_cmd_train)
 
@@ -1139,6 +1170,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--limit-frames", "--limit", dest="limit", type=int, default=0, help="evaluate only the first N frames"
     )
     _add_rule(ep, None, "for a depth-baseline model: depth -> scan rule (depth-colmin or depth-centerrow)")
+    ep.add_argument(
+        "--motion",
+        default="true",
+        choices=("true", "none", "shuffled"),
+        help="for a multi-frame model: the drives' own odometry (default), none (the single-frame answer), or "
+        "shuffled (another drive's: the ablation that shows the gain comes from motion)",
+    )
+    ep.add_argument("--seed", type=int, default=0, help="seed of --motion shuffled (default 0)")
     ep.add_argument("--out", default="runs/perception-eval", metavar="DIR", help="where the table and picture go")
     _add_overwrite(ep)
     _add_device(ep, "run a PyTorch model (an .onnx one runs on onnxruntime's CPU provider)")

@@ -29,14 +29,14 @@ import numpy as np
 from agninav.config import CalibratedCamera, Embodiment, RobotProfile
 from agninav.data.format import Frame
 from agninav.data.stats import column_hazards, level_frame
-from agninav.evaluate.motion import ImuModel, camera_mount, gait_of, integrate, limit_command
+from agninav.evaluate.motion import ImuModel, camera_mount, gait_of, limit_command
 from agninav.evaluate.routes import Route
 from agninav.evaluate.sensing import View
 from agninav.labels import LabelParams, column_min
 from agninav.perception.evaluate import HAZARDS, PerceptionReport
 from agninav.planner.local import LocalPlanner
 from agninav.scan import PLANNER_BINS
-from agninav.sim.collision import CollisionWorld, Pose2D
+from agninav.sim.collision import CollisionWorld, Pose2D, integrate
 from agninav.sim.render import SceneRenderer
 from agninav.sim.scene import Scene
 
@@ -78,6 +78,8 @@ class TrialConfig:
     """Rendered image (width, height); the profile's intrinsics are scaled to it (the network's input)."""
     faults: FaultConfig | None = None
     imu: ImuModel = field(default_factory=ImuModel)
+    odometry_noise: float = 0.03
+    """Relative std of the wheel or leg odometry's (v, w) readings per step (what a multi-frame I2S reads)."""
 
 
 @dataclass
@@ -189,7 +191,12 @@ def run_trial(
     limits = (k.v_max, k.w_max, k.a_max, k.alpha_max)
     footprint = (given.l1, given.l2, given.half_width)
     planner.reset()
+    if hasattr(source, "reset"):
+        source.reset()
+    # The odometry has its own noise stream: the other draws, and so every method's trials, stay as they were.
+    odometry_rng = np.random.default_rng([seed, route.scene_index, *_seed_of(profile.name), 1])
     pose, velocity = route.start, (0.0, 0.0)
+    odometry = Pose2D(0.0, 0.0, 0.0)
     latency = {stage: [] for stage in ("render", "perception", "planner", "collision")}
     report = PerceptionReport((given.h_max,), (given.h_max, given.h_max))
     params = LabelParams()
@@ -212,7 +219,7 @@ def run_trial(
                 camera.mount.pitch + imu_bias[0] + rng.normal(0, imu_noise),
                 camera.mount.roll + imu_bias[1] + rng.normal(0, imu_noise),
             )
-            view = View(rgb, frame.depth, frame.ground_mask, camera, nominal, attitude, pose, world)
+            view = View(rgb, frame.depth, frame.ground_mask, camera, nominal, attitude, pose, world, odometry)
             started = time.perf_counter()
             scan, pred = source.scan(view, given.h_max)
             latency["perception"].append(1000 * (time.perf_counter() - started))
@@ -240,6 +247,8 @@ def run_trial(
         hits = _hit(world, pose, v, w, config.dt, true_c)
         latency["collision"].append(1000 * (time.perf_counter() - started))
         pose, velocity = integrate(pose, v, w, config.dt), (v, w)
+        noise = odometry_rng.normal(0.0, config.odometry_noise, 2)
+        odometry = integrate(odometry, v * (1 + noise[0]), w * (1 + noise[1]), config.dt)
         path.append((pose.x, pose.y, pose.yaw))
         if hits:
             outcome, hit_name = "collision", world.names[hits[0]]

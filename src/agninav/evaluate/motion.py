@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from agninav.config import CameraMount, KinematicLimits, RobotProfile
-from agninav.sim.collision import Pose2D
 
 
 @dataclass(frozen=True)
@@ -74,16 +73,3 @@ def limit_command(
     v = float(np.clip(v, v0 - limits.a_max * dt, v0 + limits.a_max * dt))
     w = float(np.clip(w, w0 - limits.alpha_max * dt, w0 + limits.alpha_max * dt))
     return v, w
-
-
-def integrate(pose: Pose2D, v: float, w: float, dt: float) -> Pose2D:
-    """Exact unicycle motion over ``dt`` at constant (v, w) (an arc, or a line when w is 0)."""
-    if abs(w) < 1e-9:
-        return Pose2D(pose.x + v * dt * math.cos(pose.yaw), pose.y + v * dt * math.sin(pose.yaw), pose.yaw)
-    yaw = pose.yaw + w * dt
-    r = v / w
-    return Pose2D(
-        pose.x + r * (math.sin(yaw) - math.sin(pose.yaw)),
-        pose.y - r * (math.cos(yaw) - math.cos(pose.yaw)),
-        math.atan2(math.sin(yaw), math.cos(yaw)),
-    )

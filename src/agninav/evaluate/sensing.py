@@ -40,6 +40,8 @@ class View:
     """IMU (pitch, roll) of the camera, radians, with noise and bias."""
     pose: Pose2D
     world: CollisionWorld
+    odometry: Pose2D
+    """The robot's pose in its odometry frame (integrated from noisy (v, w) readings since the trial began)."""
 
 
 class NetworkScan:
@@ -53,8 +55,15 @@ class NetworkScan:
     def __init__(self, predictor: I2SPredictor, rectify: bool) -> None:
         self.predictor, self.rectify = predictor, rectify
 
+    def reset(self) -> None:
+        """A new trial: a multi-frame network forgets the earlier frames."""
+        self.predictor.reset_history()
+
     def scan(self, view: View, h_max: float) -> tuple[PlannerScan, Prediction]:
-        pred = self.predictor.predict(view.rgb, h_max, view.nominal, attitude=view.attitude if self.rectify else None)
+        odometry = (view.odometry.x, view.odometry.y, view.odometry.yaw)
+        pred = self.predictor.predict(
+            view.rgb, h_max, view.nominal, attitude=view.attitude if self.rectify else None, odometry=odometry
+        )
         return pred.planner_scan, pred
 
 

@@ -49,19 +49,70 @@ def save_model(model: I2S | DepthNet, folder: str | os.PathLike) -> Path:
     return folder / "model.safetensors"
 
 
+def _read_state(weights: str | os.PathLike) -> dict[str, torch.Tensor]:
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    try:
+        return load_file(weights)
+    except (SafetensorError, OSError, ValueError) as exc:
+        raise InputError(f"{weights}: not a readable safetensors checkpoint ({exc})") from None
+
+
+GROWN_INPUTS = ("decoder.fuse.0.weight",)
+"""Tensors that gain input channels when a single-frame model grows into a multi-frame one (the motion features
+are appended to the column decoder's fusion): the new channels start at zero."""
+GROWN_BINS = ("decoder.out.2.weight", "decoder.out.2.bias")
+"""Tensors that gain rows when height bins are added above the top one: the new bins start as the top bin."""
+
+
+def load_grown_state(model: I2S, weights: str | os.PathLike) -> list[str]:
+    """Initialise ``model`` from a smaller I2S checkpoint of the same family: more height bins above the old top
+    one, and the motion stereo of a multi-frame model (kept at its fresh initialisation); every other tensor must
+    match. Grown as described the network answers at first exactly like the checkpoint's for the old heights
+    and without motion. Returns the names of the tensors that were grown or are new.
+
+    Raises:
+        InputError: a checkpoint whose tensors do not fit this way.
+    """
+    state = _read_state(weights)
+    own = model.state_dict()
+    unexpected = sorted(set(state) - set(own))
+    missing = sorted(k for k in set(own) - set(state) if not k.startswith("decoder.motion."))
+    wrong = sorted(
+        k
+        for k in set(own) & set(state)
+        if own[k].shape != state[k].shape and not (k in GROWN_INPUTS + GROWN_BINS and own[k].ndim == state[k].ndim)
+    )
+    if unexpected or missing or wrong:
+        raise InputError(
+            f"{weights}: cannot grow into this configuration: {len(missing)} missing (e.g. {missing[:2]}), "
+            f"{len(unexpected)} unexpected (e.g. {unexpected[:2]}), {len(wrong)} of another shape (e.g. {wrong[:2]})"
+        )
+    grown = sorted(k for k in own if k not in state or own[k].shape != state[k].shape)
+    for key in state:
+        old, new = state[key], own[key].clone()
+        if key in GROWN_INPUTS and old.shape != new.shape:
+            new.zero_()
+            new[:, : old.shape[1]] = old
+        elif key in GROWN_BINS and old.shape != new.shape:
+            last = old[-3:]  # (logit, q, dx) of the top bin, the decoder's output order
+            new[: old.shape[0]] = old
+            new[old.shape[0] :] = last.repeat((new.shape[0] - old.shape[0]) // 3, *([1] * (old.ndim - 1)))
+        else:
+            new = old
+        own[key] = new
+    model.load_state_dict(own)
+    return grown
+
+
 def load_model_state(model: I2S | DepthNet, weights: str | os.PathLike) -> None:
     """Load weights into ``model`` strictly.
 
     Raises:
         InputError: an unreadable or corrupt file, or tensors that do not match the model's configuration.
     """
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
-    try:
-        state = load_file(weights)
-    except (SafetensorError, OSError, ValueError) as exc:
-        raise InputError(f"{weights}: not a readable safetensors checkpoint ({exc})") from None
+    state = _read_state(weights)
     own = model.state_dict()
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))

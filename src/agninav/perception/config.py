@@ -114,6 +114,18 @@ class I2SConfig:
     (c_y moved so that the rows hold most measured rays; for models trained on pitched frames). Level frames are
     the same under both."""
 
+    history: int = 0
+    """Earlier frames the network reads with the odometry's relative poses (the multi-frame I2S; motion stereo,
+    :mod:`agninav.perception.stereo`; ``columns`` head only); 0 = one frame."""
+    sweep_planes: int = 12
+    """Depth hypotheses of the plane sweep, uniform in inverse depth from ``sweep_near_m`` to ``depth_max``."""
+    sweep_near_m: float = 0.3
+    """Nearest depth hypothesis, metres."""
+    match_dim: int = 8
+    """Channels of the matching features (half the input resolution) cached per earlier frame."""
+    min_baseline_m: float = 0.05
+    """An earlier frame nearer than this (planar distance of the cameras, metres) is not used: too little parallax."""
+
     def __post_init__(self) -> None:
         p = self.backbone.patch_size
         if self.image_width % p or self.image_height % p:
@@ -131,6 +143,13 @@ class I2SConfig:
             raise ConfigError(f"columns = {self.columns}: must divide image_width = {self.image_width}")
         if list(self.height_bins) != sorted(self.height_bins) or not self.height_bins:
             raise ConfigError(f"height_bins = {list(self.height_bins)}: must be increasing")
+        if self.history < 0 or (self.history and self.head != "columns"):
+            raise ConfigError(f"history = {self.history}: must be >= 0, and > 0 only with head = columns")
+        if self.history and not (0 < self.sweep_near_m < self.depth_max and self.sweep_planes >= 2):
+            raise ConfigError(
+                f"sweep_near_m = {self.sweep_near_m}, sweep_planes = {self.sweep_planes}: need 0 < sweep_near_m < "
+                f"depth_max = {self.depth_max} and >= 2 planes"
+            )
         if self.sdt_dim % self.decoder_heads or self.decoder_dim % self.decoder_heads:
             raise ConfigError(f"sdt_dim and decoder_dim must be divisible by decoder_heads = {self.decoder_heads}")
 
@@ -161,6 +180,15 @@ PRESETS: dict[str, I2SConfig] = {
     "tiny": I2SConfig(preset="tiny"),
     # The CPU default: geometry-informed column decoder and the monotone height-bin head.
     "tiny-geo": I2SConfig(preset="tiny-geo", head="columns", conditioning="height-bins"),
+    # Multi-frame: tiny-geo with motion stereo over two earlier frames, height bins up to 1.0 m (DMR5's 0.95 m).
+    "tiny-geo-motion": I2SConfig(
+        preset="tiny-geo-motion",
+        head="columns",
+        conditioning="height-bins",
+        height_bins=(*I2SConfig.height_bins, 0.95, 1.00),
+        h_max_range=(0.20, 1.00),
+        history=2,
+    ),
     # The depth baselines (depth-colmin, depth-centerrow): the same backbone, dense depth out.
     "tiny-depth": I2SConfig(preset="tiny-depth", head="depth"),
     "small-depth": replace(_SMALL, preset="small-depth", head="depth"),

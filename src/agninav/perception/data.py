@@ -11,6 +11,12 @@ Per sample, the H_max values (``heights``) are drawn by :class:`HeightSampler`: 
 height-bin head, or a pair of heights for the concatenation head, the second chosen with probability
 ``change_prob`` across one of the frame's label breakpoints, so that columns whose label depends on H_max
 weigh in the loss (the FACTS' first experiment: only ~10 % of columns depend on H_max at all).
+
+For a multi-frame model (``config.history`` N > 0) a sample also carries up to N earlier frames of the same
+drive (``agninav synth --sequence-length``: ``extra["sequence"]`` of ``docs/dataset.md``) with their cameras'
+poses relative to the current one, from the recorded odometry (:mod:`agninav.perception.stereo`). Which earlier
+frames depends on (seed, epoch, index); with probability :data:`NO_HISTORY_PROB`, and for the first frame of
+a drive or a frame without a drive, there are none: the single-frame case the model must still answer.
 """
 
 from __future__ import annotations
@@ -28,6 +34,10 @@ from agninav.errors import DatasetError
 from agninav.geometry import network_canvas, rectify_depth, rectify_image
 from agninav.labels import FREE, OBSTACLE, LabelParams, LabelStore, ScanLabels, center_row
 from agninav.perception.config import CameraInput, I2SConfig
+from agninav.perception.stereo import camera_pose, relative_pose
+
+NO_HISTORY_PROB = 0.15
+"""Share of training samples shown without their earlier frames, so the model keeps its single-frame answer."""
 
 
 def network_camera(camera: CalibratedCamera, config: I2SConfig) -> CalibratedCamera:
@@ -182,6 +192,8 @@ class ScanSamples(torch.utils.data.Dataset):
         self.frame_ids = ids
         self.images, self.cameras, self.stores, self.depths, self.depth_masks = [], [], [], [], []
         self.center_rows: list[tuple] = []
+        self.drive_of: list[tuple[str, int] | None] = []  # (drive id, frame index in it)
+        self.odometry_poses: list[np.ndarray | None] = []  # the camera's planar pose in the drive's odometry frame
         # The depth baselines learn depth at the input resolution; I2S's auxiliary head at twice the patch grid.
         dense = config.head == "depth"
         depth_size = (
@@ -206,11 +218,30 @@ class ScanSamples(torch.utils.data.Dataset):
                 frame.depth, frame.ground_mask, frame.camera, level=input_canvas(frame.camera, config)
             )[0]
             log_depth, mask = _log_depth_map(depth, depth_size)
+            sequence = frame.extra.get("sequence")
+            if sequence:
+                self.drive_of.append((str(sequence["id"]), int(sequence["index"])))
+                self.odometry_poses.append(camera_pose(np.asarray(sequence["odometry"]), frame.camera.mount.x_cam))
+            else:
+                self.drive_of.append(None)
+                self.odometry_poses.append(None)
             self.images.append(image)
             self.cameras.append(camera_vector(camera))
             self.stores.append(store)
             self.depths.append(log_depth)
             self.depth_masks.append(mask)
+
+        self.earlier = self._earlier_frames() if config.history else []
+
+    def _earlier_frames(self) -> list[list[int]]:
+        """Per frame, the indices of the loaded frames of its drive that come before it."""
+        drives: dict[str, list[tuple[int, int]]] = {}
+        for i, drive in enumerate(self.drive_of):
+            if drive is not None:
+                drives.setdefault(drive[0], []).append((drive[1], i))
+        return [
+            [] if drive is None else [j for k, j in sorted(drives[drive[0]]) if k < drive[1]] for drive in self.drive_of
+        ]
 
     def __len__(self) -> int:
         return len(self.frame_ids)
@@ -229,14 +260,19 @@ class ScanSamples(torch.utils.data.Dataset):
         validity, z, x, supervised = (np.stack([t[i] for t in targets]) for i in range(4))
         image = self.images[index].astype(np.float32) / 255.0
         depth, depth_mask = self.depths[index], self.depth_masks[index]
+        history = self._history(index, rng) if self.config.history else None
         if self.augment:
             image = _photometric(image, rng)
+            if history is not None:
+                history[0][:] = [_photometric(h, rng) for h in history[0]]
             if rng.random() < 0.5:  # mirror: columns reverse, x changes sign, c_x mirrors
                 image, depth, depth_mask = image[:, ::-1], depth[:, ::-1], depth_mask[:, ::-1]
                 validity, z, supervised = validity[:, ::-1], z[:, ::-1], supervised[:, ::-1]
                 x = -x[:, ::-1]
                 camera[CameraInput.CX] = self.config.image_width - 1 - camera[CameraInput.CX]
-        return {
+                if history is not None:  # the mirrored world: y and yaw change sign
+                    history = (history[0][:, :, ::-1], history[1] * np.array([1, -1, -1], np.float32), history[2])
+        sample = {
             "image": torch.from_numpy(np.ascontiguousarray(image.transpose(2, 0, 1))),
             "camera": torch.from_numpy(camera),
             "h_max": torch.from_numpy(heights),
@@ -247,6 +283,28 @@ class ScanSamples(torch.utils.data.Dataset):
             "depth": torch.from_numpy(np.ascontiguousarray(depth)),
             "depth_mask": torch.from_numpy(np.ascontiguousarray(depth_mask)),
         }
+        if history is not None:
+            images, poses, valid = history
+            sample["history_images"] = torch.from_numpy(np.ascontiguousarray(images.transpose(0, 3, 1, 2)))
+            sample["history_poses"] = torch.from_numpy(poses)
+            sample["history_valid"] = torch.from_numpy(valid)
+        return sample
+
+    def _history(self, index: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, H, W, 3) earlier images in [0, 1], (N, 3) their cameras' poses relative to this frame's, (N,)
+        validity; unused slots are zero."""
+        n, c = self.config.history, self.config
+        images = np.zeros((n, c.image_height, c.image_width, 3), np.float32)
+        poses, valid = np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
+        earlier = self.earlier[index]
+        if not earlier or (self.augment and rng.random() < NO_HISTORY_PROB):
+            return images, poses, valid
+        chosen = rng.choice(earlier, size=min(n, len(earlier)), replace=False) if self.augment else earlier[-n:]
+        for slot, j in enumerate(chosen):
+            images[slot] = self.images[j].astype(np.float32) / 255.0
+            poses[slot] = relative_pose(self.odometry_poses[j], self.odometry_poses[index])
+            valid[slot] = 1.0
+        return images, poses, valid
 
 
 def _photometric(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:

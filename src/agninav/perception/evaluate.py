@@ -6,6 +6,11 @@ r_max), FN rate per hazard class (overhanging, low-lying, ordinary: labelled obs
 farther than r* + 0.25 m), FP rate (labelled free predicted as obstacle), and the conditioning
 diagnostic: of the columns whose state differs between two heights (0.30 and 0.85 m by default), the
 share predicted right at both. Latency is the median of the whole predict call (image in, LaserScan out).
+
+A multi-frame model reads each drive's frames in order with their recorded odometry (``motion="true"``), as a
+robot would; its ablations are ``"none"`` (no odometry: the single-frame answer) and ``"shuffled"`` (each
+drive given another drive's odometry: motion of the right size but not its own, so any gain that survives does
+not come from the motion).
 """
 
 from __future__ import annotations
@@ -22,13 +27,15 @@ from tqdm import tqdm
 from agninav.atomic import atomic_output
 from agninav.data.format import Dataset, depth_for_labels
 from agninav.data.stats import column_hazards, hazard_table, level_frame
-from agninav.errors import DatasetError
+from agninav.errors import DatasetError, InputError
 from agninav.labels import LabelParams, LabelStore, ScanLabels
 from agninav.perception.data import group_columns, nearest_in_groups, prepare_image
 from agninav.perception.predict import I2SPredictor, Prediction
 
 HAZARDS = ("overhanging", "low-lying", "ordinary")
 FN_MARGIN_M = 0.25
+MOTIONS = ("true", "none", "shuffled")
+"""What a multi-frame model is told of the motion between frames (see the module docstring)."""
 
 
 @dataclass
@@ -131,22 +138,39 @@ def evaluate(
     limit: int = 0,
     params: LabelParams | None = None,
     progress: bool = True,
+    motion: str = "true",
+    seed: int = 0,
 ) -> PerceptionReport:
-    """Evaluate ``predictor`` on a dataset split (``None``: every frame; see the module docstring)."""
+    """Evaluate ``predictor`` on a dataset split (``None``: every frame; see the module docstring; ``seed``: of the
+    ``shuffled`` motion).
+
+    Raises:
+        DatasetError: an empty split. InputError: an unknown ``motion``.
+    """
+    if motion not in MOTIONS:
+        raise InputError(f"motion = {motion!r}: must be one of {MOTIONS}")
     params = params or LabelParams()
     dataset = Dataset(data)
     ids = _frame_ids(dataset, split)[: limit or None]
     report = PerceptionReport(tuple(heights), tuple(pair))
     cache: dict = {}
+    odometry = (
+        _odometry({fid: dataset.info(fid).extra for fid in ids}, motion, seed) if predictor.config.history else {}
+    )
+    drive = None
     for fid in tqdm(ids, desc=f"evaluate {split}", unit="frame", disable=not progress):
         frame = dataset.frame(fid)
+        sequence = frame.extra.get("sequence") or {}
+        if sequence.get("id") != drive:
+            predictor.reset_history()
+            drive = sequence.get("id")
         store = LabelStore.from_frame(depth_for_labels(frame), frame.ground_mask, frame.camera, params)
         depth, mask, segment, camera = level_frame(frame)
         hazards = hazard_table(dataset, frame.scene_id, cache)
         state_right = {}
         for h in sorted({*heights, *pair}):
             started = time.perf_counter()
-            pred = predictor.predict(frame.rgb, h, frame.camera)
+            pred = predictor.predict(frame.rgb, h, frame.camera, odometry=odometry.get(fid))
             report.latency_ms.append(1000 * (time.perf_counter() - started))
             classes = column_hazards(depth, mask, segment, camera, hazards, h, params)
             state_right[h] = report.add(pred, store.query(h), classes, predictor.tau, counted=h in heights)
@@ -156,6 +180,29 @@ def evaluate(
         report.pair_right[1] += int(differs.sum())
         report.frames += 1
     return report
+
+
+def _odometry(extras: dict[str, dict], motion: str, seed: int) -> dict[str, list[float]]:
+    """Per frame id (-> its ``extra`` metadata), the odometry a multi-frame model is given (none for
+    ``motion="none"``)."""
+    if motion == "none":
+        return {}
+    drives: dict[str, list[tuple[int, str]]] = defaultdict(list)
+    for fid, extra in extras.items():
+        sequence = extra.get("sequence")
+        if sequence:
+            drives[sequence["id"]].append((int(sequence["index"]), fid))
+    own = {fid: extras[fid]["sequence"]["odometry"] for steps in drives.values() for _, fid in steps}
+    if motion == "true":
+        return own
+    names = sorted(drives)
+    donors = np.random.default_rng(seed).permutation(len(names))
+    out = {}
+    for name, donor in zip(names, donors, strict=True):
+        mine, theirs = sorted(drives[name]), sorted(drives[names[donor]])
+        for (_, fid), (_, other) in zip(mine, theirs, strict=False):  # frames beyond the donor's length get none
+            out[fid] = own[other]
+    return out
 
 
 def _frame_ids(dataset: Dataset, split: str | None) -> list[str]:
@@ -172,10 +219,11 @@ def plot_sweep(
     *,
     split: str | None = "test",
     frames: int = 4,
-    heights: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0),
+    heights: tuple[float, ...] | None = None,
 ) -> None:
-    """For a few frames: the image with the predicted boundary for each H_max (the conditioning sweep),
-    and a top-down view of predicted (lines) vs labelled (dots) scans."""
+    """For a few frames: the image with the predicted boundary for each H_max (the conditioning sweep; default
+    five heights over the model's trained range), and a top-down view of predicted (lines) vs labelled (dots)
+    scans."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -184,6 +232,8 @@ def plot_sweep(
     dataset = Dataset(data)
     ids = _frame_ids(dataset, split)
     ids = ids[:: max(1, len(ids) // frames)][:frames]
+    if heights is None:
+        heights = tuple(round(float(h), 2) for h in np.linspace(*predictor.config.h_max_range, 5))
     fig, axes = plt.subplots(2, len(ids), figsize=(3.6 * len(ids), 6.4), squeeze=False)
     colours = plt.cm.viridis(np.linspace(0, 1, len(heights)))
     for col, fid in enumerate(ids):

@@ -14,6 +14,10 @@ from torch import nn
 from torch.nn import functional as F
 
 from agninav.perception.config import CameraInput, I2SConfig
+from agninav.perception.stereo import MotionStereo
+
+MOTION_CHANNELS = 32
+"""Channels of the motion-stereo features the column decoder fuses (multi-frame models)."""
 
 
 def sincos_1d(n: int, dim: int) -> torch.Tensor:
@@ -176,6 +180,10 @@ class ColumnDecoder(nn.Module):
     pixels, converted exactly with the camera: z = z_cam * f_y / q. An overhang with no ground contact in
     its column, or an obstacle whose contact lies below the image, has a virtual contact row (where the
     floor at its depth would be), which the network learns like any other.
+
+    With ``config.history`` > 0 the fusion also reads the motion-stereo features of earlier frames
+    (:class:`agninav.perception.stereo.MotionStereo`); they are zero without usable motion, and then the
+    decoder's answer is its single-frame one.
     """
 
     def __init__(self, config: I2SConfig) -> None:
@@ -189,8 +197,13 @@ class ColumnDecoder(nn.Module):
         with torch.no_grad():
             self.rows = int(self.stem(torch.zeros(1, 3, c.image_height, 8)).shape[2])
         self.stem.train()
+        self.motion = MotionStereo(config, MOTION_CHANNELS) if c.history else None
+        motion = MOTION_CHANNELS if c.history else 0
         self.fuse = nn.Sequential(
-            nn.Conv2d(stem + c.sdt_dim, d, 3, padding=1), nn.BatchNorm2d(d), nn.GELU(), nn.Conv2d(d, d // 2, 1)
+            nn.Conv2d(stem + c.sdt_dim + motion, d, 3, padding=1),
+            nn.BatchNorm2d(d),
+            nn.GELU(),
+            nn.Conv2d(d, d // 2, 1),
         )
         self.row_scale = c.image_height / 8  # q in pixels per unit of the raw output: starts near 3 m
         self.column = nn.Sequential(nn.Linear(self.rows * (d // 2), d), nn.GELU())
@@ -200,11 +213,26 @@ class ColumnDecoder(nn.Module):
             nn.Linear(2 * d if self.height is not None else d, d), nn.GELU(), nn.Linear(d, 3 * self.bins)
         )
 
-    def forward(self, images: torch.Tensor, features: torch.Tensor, h_max: torch.Tensor, camera: torch.Tensor):
+    def forward(
+        self,
+        images: torch.Tensor,
+        features: torch.Tensor,
+        h_max: torch.Tensor,
+        camera: torch.Tensor,
+        history: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
+    ):
+        """``history``: the earlier frames' (matching features, poses, validity) of
+        :class:`~agninav.perception.stereo.PlaneSweep` (None: none, the single-frame answer)."""
         b, m = h_max.shape
         fine = self.stem(images)  # (B, stem, rows, cols)
         coarse = F.interpolate(features, size=fine.shape[-2:], mode="bilinear", align_corners=False)
-        x = self.fuse(torch.cat([fine, coarse], 1))  # (B, d/2, rows, cols)
+        parts = [fine, coarse]
+        if self.motion is not None:
+            if history is None:
+                parts.append(fine.new_zeros(b, MOTION_CHANNELS, *fine.shape[-2:]))
+            else:
+                parts.append(self.motion(images, *history, camera, fine.shape[-2:]))
+        x = self.fuse(torch.cat(parts, 1))  # (B, d/2, rows, cols)
         x = self.column(x.permute(0, 3, 1, 2).flatten(2))  # (B, cols, d)
         x = F.interpolate(x.transpose(1, 2), size=self.config.columns, mode="linear", align_corners=False)
         x = F.gelu(self.widen(x)).transpose(1, 2)  # (B, W_s, d)

@@ -4,7 +4,11 @@ Inputs (all at the network's input resolution, see :class:`agninav.perception.co
 
 - ``images``: (B, 3, H, W) float RGB in [0, 1] (normalised with the ImageNet statistics inside);
 - ``h_max``: (B, M) collision heights in metres, one scan per entry;
-- ``camera``: (B, 5) fx, fy, cx, cy (pixels) and z_cam (metres) of the levelled camera.
+- ``camera``: (B, 5) fx, fy, cx, cy (pixels) and z_cam (metres) of the levelled camera;
+- multi-frame models (``config.history`` N > 0) also take the earlier frames: ``history_features`` (B, N, C, h, w)
+  from :meth:`I2S.match_features` of each earlier image, ``history_poses`` (B, N, 3) each earlier level camera's
+  planar pose in the current one's frame (x forward, y left, m; yaw, rad) and ``history_valid`` (B, N) 1 or 0
+  (:mod:`agninav.perception.stereo`); without them the answer is the single-frame one.
 
 Outputs: ``logit``, ``z`` and ``x`` (B, M, W_s) per scan column, in the level optical frame (x right, z
 forward, metres; validity = sigmoid(logit)), and ``depth`` (B, 2R, 2Q) auxiliary log depth.
@@ -53,11 +57,22 @@ class I2S(nn.Module):
             persistent=False,
         )
 
-    def forward(self, images: torch.Tensor, h_max: torch.Tensor, camera: torch.Tensor) -> dict[str, torch.Tensor]:
+    def forward(
+        self,
+        images: torch.Tensor,
+        h_max: torch.Tensor,
+        camera: torch.Tensor,
+        history_features: torch.Tensor | None = None,
+        history_poses: torch.Tensor | None = None,
+        history_valid: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
         x = (images - self.mean) / self.std
         features = self.sdt(self.backbone(x))
         if isinstance(self.decoder, ColumnDecoder):
-            logit, z, dx = self.decoder(x, features, h_max, camera)
+            history = None
+            if history_features is not None and self.config.history:
+                history = (history_features, history_poses, history_valid)
+            logit, z, dx = self.decoder(x, features, h_max, camera, history)
         else:
             logit, z, dx = self.decoder(features, h_max, camera)
         if self.config.conditioning == "height-bins":
@@ -67,6 +82,13 @@ class I2S(nn.Module):
         c_x, f_x = camera[:, CameraInput.CX, None], camera[:, CameraInput.FX, None]
         tangent = (self.column_centres[None, :] - c_x) / f_x  # (B, W_s)
         return {"logit": logit, "z": z, "x": z * (tangent[:, None, :] + dx), "depth": self.depth_head(features)}
+
+    def match_features(self, images: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) RGB in [0, 1] -> (B, C, h, w) matching features of a multi-frame model: what a robot
+        caches per earlier frame (:class:`agninav.perception.stereo.MatchEncoder`)."""
+        if getattr(self.decoder, "motion", None) is None:
+            raise ValueError("match_features: this model reads one frame (config.history = 0)")
+        return self.decoder.motion.match((images - self.mean) / self.std)
 
     def parameter_groups(self, backbone_lr: float, head_lr: float, weight_decay: float) -> list[dict]:
         """AdamW groups: the backbone at ``backbone_lr``, everything else at ``head_lr``."""

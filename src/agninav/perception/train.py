@@ -39,7 +39,7 @@ from agninav.atomic import atomic_write_bytes
 from agninav.config import from_dict, load_yaml
 from agninav.errors import ConfigError
 from agninav.output import claim_output_dir, job_options
-from agninav.perception.checkpoint import load_model_state, model_files, save_model
+from agninav.perception.checkpoint import load_grown_state, load_model_state, model_files, save_model
 from agninav.perception.config import INPUT_CANVASES, I2SConfig, preset
 from agninav.perception.data import HeightSampler, ScanSamples
 from agninav.perception.device import check_device_name, torch_device
@@ -58,7 +58,9 @@ class TrainArgs:
     """Dataset folder (train and val splits are used)."""
     out: str
     """Run folder."""
-    preset: str = "tiny-geo"
+    preset: str = ""
+    """Network preset (:data:`agninav.perception.config.PRESETS`); empty: ``tiny-geo``, or with ``init_from`` the
+    initial model's configuration."""
     config_file: str = ""
     """A YAML :class:`I2SConfig` to train instead of the preset (``config.yaml`` of a run has this form)."""
     epochs: int = 10
@@ -85,8 +87,10 @@ class TrainArgs:
     overwrite: bool = False
     """Replace whatever ``out`` holds."""
     init_from: str = ""
-    """Start from the weights of a trained model (a run folder or model directory) whose configuration equals
-    this run's, with a fresh optimizer and learning-rate schedule: to go on training on more data."""
+    """Start from the weights of a trained model (a run folder or model directory), with a fresh optimizer and
+    learning-rate schedule: to go on training on more data. With a ``preset`` or ``config_file`` of the same family
+    the model is grown into it (:func:`agninav.perception.checkpoint.load_grown_state`: more height bins, motion
+    stereo)."""
     input_canvas: str = ""
     """The model's :attr:`I2SConfig.input_canvas` (empty: the preset's, config file's or initial model's): how
     pitched frames are levelled for the network. It changes no weight, so a model may be fine-tuned onto another."""
@@ -242,12 +246,12 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
         if rank == 0:
             claim()  # the run must be this one: same options, same data
         config = from_dict(I2SConfig, yaml.safe_load((run / "config.yaml").read_text()), str(run / "config.yaml"))
-    elif args.init_from:
-        config = load_yaml(I2SConfig, model_files(args.init_from)[1])
     elif args.config_file:
         config = load_yaml(I2SConfig, args.config_file)
+    elif args.preset or not args.init_from:
+        config = preset(args.preset or "tiny-geo")
     else:
-        config = preset(args.preset)
+        config = load_yaml(I2SConfig, model_files(args.init_from)[1])
     if args.input_canvas and not args.resume:
         config = replace(config, input_canvas=args.input_canvas)
     torch.manual_seed(args.seed)
@@ -261,7 +265,12 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
         torch.distributed.barrier()
     model = build_model(config)
     if args.init_from:
-        load_model_state(model, model_files(args.init_from)[0])
+        weights, initial = model_files(args.init_from)
+        if load_yaml(I2SConfig, initial) == config:
+            load_model_state(model, weights)
+        else:
+            grown = load_grown_state(model, weights)
+            log.info("grew %s into this configuration: %d tensors new or grown", args.init_from, len(grown))
     model = model.to(device)
     dense = config.head == "depth"
     optimizer = torch.optim.AdamW(model.parameter_groups(args.backbone_lr, args.head_lr, args.weight_decay))
@@ -310,7 +319,7 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
         for batch in bar:
             batch = {k: v.to(device) for k, v in batch.items()}
             with torch.autocast(device.type, enabled=device.type == "cuda"):
-                out = net(batch["image"], batch["h_max"], batch["camera"])
+                out = forward_batch(net, model, batch)
             out = {k: v.float() for k, v in out.items()}
             if dense:
                 losses = depth_losses(out, batch)
@@ -350,6 +359,19 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
     return run
 
 
+def forward_batch(net: torch.nn.Module, model: I2S | DepthNet, batch: dict[str, torch.Tensor]) -> dict:
+    """The network's outputs on a batch of :class:`ScanSamples`; a multi-frame model also reads the earlier frames,
+    whose matching features are computed without gradient, as a robot caches them (``net``: the model, or its
+    distributed wrapper)."""
+    if "history_images" not in batch:
+        return net(batch["image"], batch["h_max"], batch["camera"])
+    images = batch["history_images"]
+    with torch.no_grad():
+        features = model.match_features(images.flatten(0, 1)).unflatten(0, images.shape[:2])
+    poses, valid = batch["history_poses"], batch["history_valid"]
+    return net(batch["image"], batch["h_max"], batch["camera"], features, poses, valid)
+
+
 @torch.no_grad()
 def validate(model: I2S | DepthNet, samples: ScanSamples, batch_size: int, device: torch.device) -> dict[str, float]:
     """Validation losses and, for I2S, the scan MAE (m) over obstacle columns (predicted free counts r_max)."""
@@ -367,7 +389,7 @@ def validate(model: I2S | DepthNet, samples: ScanSamples, batch_size: int, devic
     batches = 0
     for batch in loader:
         batch = {k: v.to(device) for k, v in batch.items()}
-        out = model(batch["image"], batch["h_max"], batch["camera"])
+        out = forward_batch(model, model, batch)
         losses = scan_losses(out, batch)
         total["val_validity"] += float(losses["validity"])
         total["val_regression"] += float(losses["regression"])

@@ -1,8 +1,10 @@
 """``agninav ros node``: the I2S scan node, a drop-in for a planar LiDAR (paper: a ROS 2 node on /scan).
 
 :class:`ScanNodeCore` is the node's logic, independent of the middleware: it takes sensor_msgs-shaped
-Image / CompressedImage, CameraInfo and Imu messages (any object with ROS 2's field names) and returns the
-scans to publish. Two transports carry it:
+Image / CompressedImage, CameraInfo, Imu and Odometry messages (any object with ROS 2's field names) and
+returns the scans to publish. A multi-frame model (``config.history`` > 0) reads the odometry (nav_msgs/Odometry
+on ``odom_topic``) at each image's stamp; without a reading within ``odom_tolerance_s`` of it, the answer is the
+single-frame one. Two transports carry it:
 
 - :class:`DdsTransport` (no ROS installation): CycloneDDS with ROS 2's DDS types (:mod:`agninav.ros.dds`),
   seen by a ROS 2 system that uses ``rmw_cyclonedds_cpp``;
@@ -57,6 +59,11 @@ class NodeParams:
     """CameraInfo topic; empty = use the robot profile's intrinsics."""
     imu_topic: str = "/imu"
     """Imu topic, used when the profile rectifies with the IMU; empty = none."""
+    odom_topic: str = "/odom"
+    """nav_msgs/Odometry topic a multi-frame model reads (its pose, in the odometry frame); empty = none. Unused
+    by single-frame models."""
+    odom_tolerance_s: float = 0.1
+    """Largest gap between an image's stamp and the nearest odometry reading that is still used for it."""
     scan_topic: str = "/scan"
     planner_scan_topic: str = ""
     """Also publish the 64-bin planner scan as a LaserScan here (empty = no)."""
@@ -70,7 +77,7 @@ class NodeParams:
     """An image stamped longer ago than this is stale: an all-NaN scan instead of a prediction."""
 
     def __post_init__(self) -> None:
-        for name in ("watchdog_s", "max_age_s", "watchdog_rate_hz"):
+        for name in ("watchdog_s", "max_age_s", "watchdog_rate_hz", "odom_tolerance_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} = {value}: must be a positive number")
@@ -108,15 +115,16 @@ class _Pending:
     camera: CalibratedCamera
     attitude: tuple[float, float] | None
     received_s: float
+    odometry: tuple[float, float, float] | None = None
 
 
 class ScanNodeCore:
     """The scan node without its middleware (see the module docstring).
 
     A transport hands it what has arrived since its last turn, in this order: :meth:`on_info`, :meth:`on_imu`,
-    :meth:`accept` (every image taken, newest last: the newest is kept, the others are dropped and counted),
-    :meth:`tick` (the watchdog, on the receipt time of the newest usable image, so a slow inference does not
-    look like a camera that stopped), then :meth:`infer`. Every scan it returns has the geometry of
+    :meth:`on_odom`, :meth:`accept` (every image taken, newest last: the newest is kept, the others are dropped and
+    counted), :meth:`tick` (the watchdog, on the receipt time of the newest usable image, so a slow inference does
+    not look like a camera that stopped), then :meth:`infer`. Every scan it returns has the geometry of
     :meth:`~agninav.perception.predict.I2SPredictor.unknown_scan` for the camera, and stamps never go back.
 
     Args:
@@ -141,6 +149,9 @@ class ScanNodeCore:
         self._blind = False
         self._last_watchdog = 0.0
         self._unknown: tuple[PinholeCamera, LaserScan] | None = None
+        self._odometry: deque[tuple[int, tuple[float, float, float]]] = deque(maxlen=200)
+        """(stamp_ns, (x, y, yaw)) of the latest odometry readings."""
+        self.reads_odometry = bool(params.odom_topic) and predictor.config.history > 0
 
     def _skip(self, reason: str) -> None:
         if not self.skipped[reason]:
@@ -168,6 +179,26 @@ class ScanNodeCore:
             return
         m = self.robot.camera.mount
         self.attitude = (m.pitch + pitch, m.roll + roll)
+
+    def on_odom(self, msg) -> None:
+        """A nav_msgs/Odometry reading: the base's planar pose in the odometry frame at its stamp."""
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        pose = (float(p.x), float(p.y), yaw)
+        if not all(math.isfinite(v) for v in pose):
+            self._skip("non-finite odometry")
+            return
+        stamp = _stamp_ns(msg)
+        if self._odometry and stamp < self._odometry[-1][0]:
+            self._odometry.clear()  # the odometry restarted (a new stamp base): earlier readings do not apply
+        self._odometry.append((stamp, pose))
+
+    def odometry_at(self, stamp_ns: int) -> tuple[float, float, float] | None:
+        """The odometry reading nearest an image's stamp, if within ``odom_tolerance_s`` (None otherwise)."""
+        if not self._odometry:
+            return None
+        stamp, pose = min(self._odometry, key=lambda r: abs(r[0] - stamp_ns))
+        return pose if abs(stamp - stamp_ns) <= self.params.odom_tolerance_s * 1e9 else None
 
     def accept(self, msgs: Sequence, compressed: bool = False) -> list[tuple[str, LaserScan, int]]:
         """Take the images that arrived (oldest first): the newest waits for :meth:`infer`, the others (and
@@ -203,7 +234,8 @@ class ScanNodeCore:
         if use_imu and self.attitude is None:
             self._skip(f"no Imu on {self.params.imu_topic} yet (the profile rectifies with the IMU)")
             return []
-        self._pending = _Pending(rgb, stamp, camera, self.attitude if use_imu else None, now)
+        odometry = self.odometry_at(stamp) if self.reads_odometry else None
+        self._pending = _Pending(rgb, stamp, camera, self.attitude if use_imu else None, now, odometry)
         return []
 
     def infer(self) -> list[tuple[str, LaserScan | np.ndarray, int]]:
@@ -216,7 +248,11 @@ class ScanNodeCore:
             return []
         try:
             pred = self.predictor.predict(
-                pending.rgb, self.robot.embodiment.h_max, pending.camera, attitude=pending.attitude
+                pending.rgb,
+                self.robot.embodiment.h_max,
+                pending.camera,
+                attitude=pending.attitude,
+                odometry=pending.odometry,
             )
         except (AgniNavError, ValueError, RuntimeError) as exc:  # one bad frame must not stop the node
             self._skip(f"inference failed ({exc}): NaN scan")
@@ -335,6 +371,9 @@ class DdsTransport:
             DataReader(self.participant, topic(p.info_topic, dds.CameraInfo), qos=sensor) if p.info_topic else None
         )
         self.imu_reader = DataReader(self.participant, topic(p.imu_topic, dds.Imu), qos=sensor) if p.imu_topic else None
+        self.odom_reader = (
+            DataReader(self.participant, topic(p.odom_topic, dds.Odometry), qos=sensor) if core.reads_odometry else None
+        )
         self.writers = {
             name: DataWriter(self.participant, topic(name, dds.LaserScan), qos=reliable)
             for name in (p.scan_topic, p.planner_scan_topic)
@@ -348,9 +387,10 @@ class DdsTransport:
     def spin_once(self) -> None:
         """Handle what has arrived, the watchdog, then the newest image (older ones are dropped, not queued)."""
         core = self.core
-        for reader, handler in ((self.info_reader, core.on_info), (self.imu_reader, core.on_imu)):
+        readers = ((self.info_reader, core.on_info), (self.imu_reader, core.on_imu), (self.odom_reader, core.on_odom))
+        for reader, handler in readers:
             if reader is not None:
-                for msg in _valid(reader.take(N=20)):
+                for msg in _valid(reader.take(N=50)):
                     handler(msg)
         outputs = core.accept(_valid(self.image_reader.take(N=100)), compressed=core.params.compressed)
         outputs += core.tick()
@@ -427,6 +467,7 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:
     same stop flag as on the DDS transport, so the step in progress finishes and the caller prints the summary.
     """
     import rclpy
+    from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image, Imu
@@ -473,6 +514,8 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:
         node.create_subscription(CameraInfo, p.info_topic, core.on_info, qos_profile_sensor_data)
     if p.imu_topic:
         node.create_subscription(Imu, p.imu_topic, core.on_imu, qos_profile_sensor_data)
+    if core.reads_odometry:
+        node.create_subscription(Odometry, p.odom_topic, core.on_odom, qos_profile_sensor_data)
 
     def step() -> None:
         rclpy.spin_once(node, timeout_sec=0.005)

@@ -34,6 +34,19 @@ class Pose2D:
     yaw: float
 
 
+def integrate(pose: Pose2D, v: float, w: float, dt: float) -> Pose2D:
+    """Exact unicycle motion over ``dt`` at constant (v, w) (an arc, or a line when w is 0)."""
+    if abs(w) < 1e-9:
+        return Pose2D(pose.x + v * dt * math.cos(pose.yaw), pose.y + v * dt * math.sin(pose.yaw), pose.yaw)
+    yaw = pose.yaw + w * dt
+    r = v / w
+    return Pose2D(
+        pose.x + r * (math.sin(yaw) - math.sin(pose.yaw)),
+        pose.y - r * (math.cos(yaw) - math.cos(pose.yaw)),
+        math.atan2(math.sin(yaw), math.cos(yaw)),
+    )
+
+
 def footprint_polygon(pose: Pose2D, embodiment: Embodiment) -> shapely.Polygon:
     """The footprint rectangle x in [-L2, L1], y in [-W/2, W/2] of the base frame, placed at ``pose``."""
     corners = embodiment.footprint_corners()

@@ -8,6 +8,11 @@ every frame is written atomically with its JSON last, so an interrupted run resu
 
 Everything is a function of the seed: scene i uses seed (seed, i) and frame j of it (seed, i, j), so the
 same configuration gives byte-identical frames whatever the number of workers.
+
+With ``sequence_length`` T > 1 the frames of a scene are short drives instead of independent views: each
+run of T frames follows one robot (:func:`drive`) at ``sequence_dt_s`` intervals, and every frame records its
+true pose, the odometry's (integrated from noisy wheel or leg velocities) and the commanded velocity
+(``extra["sequence"]``, ``docs/dataset.md``), for the multi-frame I2S that reads motion parallax.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from agninav.config import CalibratedCamera, CameraMount, Embodiment, PinholeCam
 from agninav.data.format import DatasetWriter, Frame
 from agninav.errors import ConfigError
 from agninav.output import claim_output_dir, job_options
-from agninav.sim.collision import CollisionWorld, Pose2D
+from agninav.sim.collision import CollisionWorld, Pose2D, integrate
 from agninav.sim.generate import LAYOUTS, generate_scene
 from agninav.sim.scene import Scene
 
@@ -41,6 +46,12 @@ MAX_PITCH_DEG = 60.0
 """Largest mounting pitch, degrees: steeper cameras see mostly floor and their level canvas grows past its limit."""
 MIN_VIEW_M = 0.8
 """Nearest obstacle allowed straight ahead of a sampled camera, so that frames do not show only a wall."""
+DRIVE_SPEED_MPS = (0.15, 0.7)
+"""Range of a drive's cruise speed: the built-in robots' v_max lie in it (DMR1 0.5, DMR5 0.7 m/s)."""
+DRIVE_TURN_RADPS = 0.8
+"""Turn rate of a drive that meets an obstacle ahead, and the scale of its yaw-rate wander."""
+DRIVE_LOOKAHEAD_M = 0.6
+"""A drive turns in place instead of moving on when the way ahead is clear for less than this."""
 
 
 @dataclass(frozen=True)
@@ -68,6 +79,12 @@ class SynthConfig:
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     motion_blur: bool = False
     shadow_size: int = 1024
+    sequence_length: int = 1
+    """Frames per drive: 1 = independent views; T > 1 = runs of T frames along one robot's path."""
+    sequence_dt_s: float = 0.2
+    """Time between the frames of a drive, seconds."""
+    odometry_noise: float = 0.03
+    """Relative standard deviation of the odometry's speed and yaw-rate readings (per frame interval)."""
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.layouts) - set(LAYOUTS))
@@ -81,13 +98,22 @@ class SynthConfig:
                 )
         if not self.camera_heights:
             raise ConfigError("camera_heights: give at least one height")
-        for name in ("scenes", "frames_per_scene", "width", "height", "workers"):
+        for name in ("scenes", "frames_per_scene", "width", "height", "workers", "sequence_length"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} = {getattr(self, name)}: must be >= 1")
         if not abs(self.pitch_deg) <= MAX_PITCH_DEG:
             raise ConfigError(f"pitch_deg = {self.pitch_deg}: must be within +-{MAX_PITCH_DEG} degrees")
         if not 10.0 <= self.hfov_deg <= 150.0:
             raise ConfigError(f"hfov_deg = {self.hfov_deg}: must be in [10, 150] degrees")
+        if self.frames_per_scene % self.sequence_length:
+            raise ConfigError(
+                f"frames_per_scene = {self.frames_per_scene}: must be a multiple of sequence_length = "
+                f"{self.sequence_length}"
+            )
+        if not (self.sequence_dt_s > 0 and self.odometry_noise >= 0):
+            raise ConfigError(
+                f"sequence_dt_s = {self.sequence_dt_s}, odometry_noise = {self.odometry_noise}: must be > 0 and >= 0"
+            )
         if not (self.val_fraction >= 0 and self.test_fraction >= 0 and self.val_fraction + self.test_fraction < 1):
             raise ConfigError(f"val_fraction + test_fraction = {self.val_fraction + self.test_fraction}: must be < 1")
 
@@ -142,6 +168,49 @@ def sample_pose(scene: Scene, world: CollisionWorld, z_cam: float, rng: np.rando
     raise ConfigError(f"scene {scene.scene_id}: found no free place to stand in 500 tries")
 
 
+@dataclass(frozen=True)
+class DriveStep:
+    """One frame of a drive: the true pose, the odometry's pose (in the drive's odometry frame, which starts at
+    the true start pose) and the velocity commanded until the next frame (m/s, rad/s)."""
+
+    pose: Pose2D
+    odometry: Pose2D
+    v: float
+    w: float
+
+
+def drive(
+    scene: Scene, world: CollisionWorld, z_cam: float, rng: np.random.Generator, steps: int, dt: float, noise: float
+) -> list[DriveStep]:
+    """A robot's path through ``scene``: ``steps`` poses ``dt`` seconds apart from a random free start.
+
+    The robot cruises at a speed drawn from :data:`DRIVE_SPEED_MPS` with a wandering yaw rate, and turns in
+    place (about a tenth of the frames: the standstill case the multi-frame network must answer like a single
+    frame) where the way ahead is clear for less than :data:`DRIVE_LOOKAHEAD_M` or the next pose would collide.
+    The odometry integrates the commanded (v, w) with relative Gaussian errors of ``noise``.
+    """
+    probe = Embodiment(h_max=z_cam, l1=STAND_CLEARANCE_M, l2=STAND_CLEARANCE_M, half_width=STAND_CLEARANCE_M)
+    pose = sample_pose(scene, world, z_cam, rng)
+    odometry = Pose2D(pose.x, pose.y, pose.yaw)
+    cruise = float(rng.uniform(*DRIVE_SPEED_MPS))
+    turn = float(rng.choice([-1.0, 1.0])) * DRIVE_TURN_RADPS
+    wander = 0.0
+    out = []
+    for _ in range(steps):
+        wander = 0.7 * wander + float(rng.normal(0.0, 0.3 * DRIVE_TURN_RADPS))
+        v, w = cruise, wander
+        ahead, _ = world.ray_cast((pose.x, pose.y), np.array([pose.yaw]), (0.0, z_cam + 0.5))
+        if ahead[0] < DRIVE_LOOKAHEAD_M + STAND_CLEARANCE_M or world.collides(integrate(pose, v, w, dt), probe):
+            v, w = 0.0, turn
+            if world.collides(integrate(pose, v, w, dt), probe):
+                w = 0.0
+        out.append(DriveStep(pose, odometry, v, w))
+        pose = integrate(pose, v, w, dt)
+        v_read, w_read = (v * (1.0 + float(rng.normal(0.0, noise))), w * (1.0 + float(rng.normal(0.0, noise))))
+        odometry = integrate(odometry, v_read, w_read, dt)
+    return out
+
+
 _RENDERER = None  # one per worker process
 
 
@@ -169,10 +238,28 @@ def render_scene(config: SynthConfig, task: SceneTask) -> int:
         writer.write_scene(scene_id, scene.to_json())
     world = CollisionWorld(scene)
     _RENDERER.set_scene(scene)
+    t_len = config.sequence_length
+    drives: dict[int, list[DriveStep]] = {}
     for j, fid in todo:
         rng = np.random.default_rng([config.seed, task.index, j])
-        z_cam = config.camera_heights[(task.index + j) % len(config.camera_heights)]
-        pose = sample_pose(scene, world, z_cam, rng)
+        s, k = divmod(j, t_len)
+        z_cam = config.camera_heights[(task.index + s) % len(config.camera_heights)]
+        extra = {"layout": task.layout, "scene_seed": task.scene_seed}
+        if t_len == 1:
+            pose = sample_pose(scene, world, z_cam, rng)
+        else:
+            if s not in drives:  # the whole drive, also when only its last frames are missing (resume)
+                drive_rng = np.random.default_rng([config.seed, task.index, s, t_len])
+                drives[s] = drive(scene, world, z_cam, drive_rng, t_len, config.sequence_dt_s, config.odometry_noise)
+            step = drives[s][k]
+            pose = step.pose
+            extra["sequence"] = {
+                "id": f"{scene_id}_q{s:03d}",
+                "index": k,
+                "time_s": round(k * config.sequence_dt_s, 9),
+                "odometry": [step.odometry.x, step.odometry.y, step.odometry.yaw],
+                "velocity": [step.v, step.w],
+            }
         mount = CameraMount(
             z_cam=z_cam,
             pitch=math.radians(
@@ -193,7 +280,7 @@ def render_scene(config: SynthConfig, task: SceneTask) -> int:
                 split=task.split,
                 source="agninav.sim (MuJoCo)",
                 segment=view.segment,
-                extra={"pose": [pose.x, pose.y, pose.yaw], "layout": task.layout, "scene_seed": task.scene_seed},
+                extra={"pose": [pose.x, pose.y, pose.yaw], **extra},
             )
         )
     return len(todo)
