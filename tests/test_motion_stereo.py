@@ -251,3 +251,45 @@ def test_the_scan_node_gives_a_multi_frame_model_the_odometry_at_each_images_sta
     assert predictor.odometry[0] == pytest.approx((0.2, 0.0, 0.3)) and predictor.odometry[1] is None
     core.on_odom(odom(now_ns - 10**9, float("nan"), 0.0))
     assert any("non-finite odometry" in r for r in core.skipped)
+
+
+def test_sharded_checkpoints_load_exactly_and_a_later_single_file_save_removes_the_shards(tmp_path):
+    from agninav.perception.checkpoint import SHARD_INDEX, load_model
+
+    torch.manual_seed(0)
+    model = I2S(motion_config()).eval()
+    weights = save_model(model, tmp_path / "m", max_shard_mb=0.05)
+    shards = sorted((tmp_path / "m").glob("model-*-of-*.safetensors"))
+    assert weights.name == SHARD_INDEX and len(shards) > 3 and not (tmp_path / "m" / "model.safetensors").exists()
+    biggest = max(t.numel() * t.element_size() for t in model.state_dict().values())
+    assert all(s.stat().st_size <= max(0.05e6, biggest) + 10_000 for s in shards)
+    loaded = load_model(tmp_path / "m")
+    assert all(
+        torch.equal(a, b) for a, b in zip(model.state_dict().values(), loaded.state_dict().values(), strict=True)
+    )
+    save_model(model, tmp_path / "m")
+    assert not list((tmp_path / "m").glob("model-*")) and not (tmp_path / "m" / SHARD_INDEX).exists()
+
+
+@pytest.mark.slow
+def test_the_gpu_recipe_runs_end_to_end_at_a_toy_size_on_the_cpu(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    bin_dir = Path(sys.executable).parent
+    env = {**os.environ, "AGNINAV": str(bin_dir / "agninav"), "PYTHON": sys.executable, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(
+        ["bash", str(root / "scripts" / "gpu_recipe.sh"), str(tmp_path / "gpu"), "--tiny"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    model = tmp_path / "gpu" / "model"
+    assert (model / "model.onnx").is_file() and (model / "model.match.onnx").is_file()
+    assert "| model | all |" in (tmp_path / "gpu" / "evaluation" / "perception.md").read_text()
+    assert max(p.stat().st_size for p in model.glob("model*.safetensors")) <= 16e6

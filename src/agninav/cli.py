@@ -394,6 +394,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             init_from=str(default_model_path()) if args.init_from == "default" else args.init_from or "",
             device=args.device,
+            precision=args.precision,
+            max_shard_mb=args.max_shard_mb,
         ),
         progress=not args.quiet,
     )
@@ -1127,6 +1129,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
+    p.add_argument(
+        "--precision",
+        default="auto",
+        choices=("auto", "fp32", "bf16"),
+        help="fp32, or bf16 autocast (weights stay fp32); auto (default): bf16 on a CUDA GPU that supports it",
+    )
+    p.add_argument(
+        "--max-shard-mb",
+        type=float,
+        default=0.0,
+        metavar="MB",
+        help="split model.safetensors into shards of at most MB megabytes (default 0: one file)",
+    )
     _add_device(p, "train")
     _add_quiet(p)
     p.add_argument("--resume", action="store_true", help="continue the run in --out (the same options it began with)")

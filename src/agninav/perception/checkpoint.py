@@ -1,12 +1,16 @@
 """I2S model files: ``model.safetensors`` (weights) beside ``config.yaml`` (the full :class:`I2SConfig`).
 
 A model path is either a run folder holding both files or the ``.safetensors`` file itself (its
-``config.yaml`` beside it, or the same name with ``.yaml``). Only safetensors and YAML are read, never a
-pickle, and a checkpoint that does not fit its configuration is refused with the names of the tensors.
+``config.yaml`` beside it, or the same name with ``.yaml``). Large models may be stored in shards, as
+Hugging Face does: ``model-00001-of-00003.safetensors``... with ``model.safetensors.index.json`` mapping each
+tensor to its shard (``save_model(max_shard_mb=...)``), for stores that limit file sizes. Only safetensors and
+YAML are read, never a pickle, and a checkpoint that does not fit its configuration is refused with the names of
+the tensors.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -27,7 +31,10 @@ def model_files(path: str | os.PathLike) -> tuple[Path, Path]:
     """
     path = Path(path)
     weights = path / "model.safetensors" if path.is_dir() else path
-    candidates = [weights.with_suffix(".yaml"), weights.parent / "config.yaml"]
+    if path.is_dir() and not weights.is_file() and (path / SHARD_INDEX).is_file():
+        weights = path / SHARD_INDEX
+    candidates = [weights.parent / "config.yaml"] if weights.name == SHARD_INDEX else []
+    candidates = candidates or [weights.with_suffix(".yaml"), weights.parent / "config.yaml"]
     config = next((c for c in candidates if c.is_file()), candidates[-1])
     for f, what in ((weights, "weights"), (config, "configuration")):
         if not f.is_file():
@@ -35,27 +42,59 @@ def model_files(path: str | os.PathLike) -> tuple[Path, Path]:
     return weights, config
 
 
-def save_model(model: I2S | DepthNet, folder: str | os.PathLike) -> Path:
-    """Write ``model.safetensors`` and ``config.yaml`` into ``folder`` atomically; returns the weights."""
+SHARD_INDEX = "model.safetensors.index.json"
+
+
+def save_model(model: I2S | DepthNet, folder: str | os.PathLike, max_shard_mb: float = 0.0) -> Path:
+    """Write ``model.safetensors`` (or, with ``max_shard_mb`` > 0 and a larger model, shards of at most that size
+    and their index) and ``config.yaml`` into ``folder`` atomically; returns the weights file (or the index).
+    The other form's files, from an earlier save, are removed."""
     from safetensors.torch import save
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    atomic_write_bytes(
-        folder / "model.safetensors", save(state, metadata={"format": "pt", "preset": model.config.preset})
-    )
+    metadata = {"format": "pt", "preset": model.config.preset}
+    limit = max_shard_mb * 1e6
+    shards: list[dict[str, torch.Tensor]] = [{}]
+    for key, tensor in state.items():
+        size = tensor.numel() * tensor.element_size()
+        if limit and shards[-1] and sum(t.numel() * t.element_size() for t in shards[-1].values()) + size > limit:
+            shards.append({})
+        shards[-1][key] = tensor
+    old_index = folder / SHARD_INDEX
+    old_shards = set(json.loads(old_index.read_text())["weight_map"].values()) if old_index.is_file() else set()
+    if len(shards) == 1:
+        atomic_write_bytes(folder / "model.safetensors", save(state, metadata=metadata))
+        weights = folder / "model.safetensors"
+        old_index.unlink(missing_ok=True)
+    else:
+        names = [f"model-{i + 1:05d}-of-{len(shards):05d}.safetensors" for i in range(len(shards))]
+        for name, shard in zip(names, shards, strict=True):
+            atomic_write_bytes(folder / name, save(shard, metadata=metadata))
+        weight_map = {key: name for name, shard in zip(names, shards, strict=True) for key in shard}
+        atomic_write_bytes(old_index, json.dumps({"metadata": metadata, "weight_map": weight_map}, indent=1).encode())
+        weights = old_index
+        (folder / "model.safetensors").unlink(missing_ok=True)
+        old_shards -= set(names)
+    for name in old_shards:
+        (folder / name).unlink(missing_ok=True)
     save_yaml(model.config, folder / "config.yaml")
-    return folder / "model.safetensors"
+    return weights
 
 
 def _read_state(weights: str | os.PathLike) -> dict[str, torch.Tensor]:
+    """The tensors of a safetensors file, or of every shard a shard index names."""
     from safetensors import SafetensorError
     from safetensors.torch import load_file
 
+    weights = Path(weights)
     try:
+        if weights.name.endswith(".index.json"):
+            files = sorted(set(json.loads(weights.read_text())["weight_map"].values()))
+            return {k: v for name in files for k, v in load_file(weights.parent / name).items()}
         return load_file(weights)
-    except (SafetensorError, OSError, ValueError) as exc:
+    except (SafetensorError, OSError, ValueError, KeyError) as exc:
         raise InputError(f"{weights}: not a readable safetensors checkpoint ({exc})") from None
 
 

@@ -48,6 +48,7 @@ from agninav.perception.model import I2S, DepthNet, build_model
 log = logging.getLogger(__name__)
 
 CURRICULA = ("progressive", "static", "scan-only")
+PRECISIONS = ("auto", "fp32", "bf16")
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,12 @@ class TrainArgs:
     input_canvas: str = ""
     """The model's :attr:`I2SConfig.input_canvas` (empty: the preset's, config file's or initial model's): how
     pitched frames are levelled for the network. It changes no weight, so a model may be fine-tuned onto another."""
+    precision: str = "auto"
+    """``fp32``, or ``bf16`` (autocast to bfloat16; the weights stay fp32); ``auto``: bf16 on a CUDA device that
+    supports it, else fp32."""
+    max_shard_mb: float = 0.0
+    """Split ``model.safetensors`` into shards of at most this many MB (0: one file), for stores with a file size
+    limit (:func:`agninav.perception.checkpoint.save_model`)."""
     device: str = "auto"
     """Where to train: ``auto`` (the first CUDA device when there is one, else the CPU), ``cpu``, ``cuda`` or
     ``cuda:N``; with torchrun on CUDA each process takes its LOCAL_RANK's device. A resumed run may change it."""
@@ -104,6 +111,10 @@ class TrainArgs:
         check_device_name(self.device)
         if self.input_canvas and self.input_canvas not in INPUT_CANVASES:
             raise ConfigError(f"input_canvas = {self.input_canvas!r}: must be one of {INPUT_CANVASES}")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"precision = {self.precision!r}: must be one of {PRECISIONS}")
+        if not self.max_shard_mb >= 0:
+            raise ConfigError(f"max_shard_mb = {self.max_shard_mb}: must be >= 0")
         if self.curriculum not in CURRICULA:
             raise ConfigError(f"curriculum = {self.curriculum!r}: must be one of {CURRICULA}")
         if self.labels not in ("colmin", "centerrow"):
@@ -186,11 +197,14 @@ def _write_yaml(path: Path, data: dict) -> None:
     atomic_write_bytes(path, yaml.safe_dump(data, sort_keys=False).encode())
 
 
-def save_training_state(run: Path, model: I2S, optimizer: torch.optim.Optimizer, state: dict) -> None:
-    """Weights, optimizer moments (flattened into safetensors) and the loop state, atomically."""
+def save_training_state(
+    run: Path, model: I2S, optimizer: torch.optim.Optimizer, state: dict, max_shard_mb: float = 0.0
+) -> None:
+    """Weights (sharded above ``max_shard_mb`` when > 0), optimizer moments (flattened into safetensors) and the loop
+    state, atomically."""
     from safetensors.torch import save
 
-    save_model(model, run)
+    save_model(model, run, max_shard_mb)
     tensors, meta = {}, {"optimizer_steps": {}}
     for index, entry in optimizer.state_dict()["state"].items():
         for name, value in entry.items():
@@ -206,7 +220,7 @@ def load_training_state(run: Path, model: I2S, optimizer: torch.optim.Optimizer)
     """Restore what :func:`save_training_state` wrote; returns the loop state."""
     from safetensors.torch import load_file
 
-    load_model_state(model, run / "model.safetensors")
+    load_model_state(model, model_files(run)[0])
     state = yaml.safe_load((run / "state.yaml").read_text())
     tensors = load_file(run / "optimizer.safetensors")
     full = optimizer.state_dict()
@@ -273,6 +287,9 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
             log.info("grew %s into this configuration: %d tensors new or grown", args.init_from, len(grown))
     model = model.to(device)
     dense = config.head == "depth"
+    bf16 = args.precision == "bf16" or (
+        args.precision == "auto" and device.type == "cuda" and torch.cuda.is_bf16_supported()
+    )
     optimizer = torch.optim.AdamW(model.parameter_groups(args.backbone_lr, args.head_lr, args.weight_decay))
     total_steps = args.epochs * math.ceil(len(train_set) / (args.batch_size * world))
 
@@ -318,7 +335,7 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
         bar = tqdm(loader, desc=f"epoch {epoch + 1}/{args.epochs}", unit="batch", disable=not progress or rank != 0)
         for batch in bar:
             batch = {k: v.to(device) for k, v in batch.items()}
-            with torch.autocast(device.type, enabled=device.type == "cuda"):
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
                 out = forward_batch(net, model, batch)
             out = {k: v.float() for k, v in out.items()}
             if dense:
@@ -346,7 +363,7 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
             for k, v in metrics.items():
                 writer.add_scalar(f"epoch/{k}", v, epoch)
             state["epoch"] = epoch + 1
-            save_training_state(run, model, optimizer, state)
+            save_training_state(run, model, optimizer, state, args.max_shard_mb)
             _write_yaml(run / "history.yaml", history)
             shown = ", ".join(f"{k} {v:.4g}" for k, v in history[-1].items() if k != "epoch")
             log.info("epoch %d/%d: %s", epoch + 1, args.epochs, shown)
