@@ -293,3 +293,17 @@ def test_the_gpu_recipe_runs_end_to_end_at_a_toy_size_on_the_cpu(tmp_path):
     assert (model / "model.onnx").is_file() and (model / "model.match.onnx").is_file()
     assert "| model | all |" in (tmp_path / "gpu" / "evaluation" / "perception.md").read_text()
     assert max(p.stat().st_size for p in model.glob("model*.safetensors")) <= 16e6
+
+
+def test_the_sweep_loss_is_low_for_scores_that_pick_the_true_depth_and_log_k_for_no_preference():
+    from agninav.perception.train import sweep_loss
+
+    depths = torch.tensor([0.5, 1.0, 2.0, 4.0])
+    true = torch.tensor([[[1.0, 2.0], [4.0, 0.5]]])  # (B, h, w) metres on the auxiliary grid
+    batch = {"depth": true.log(), "depth_mask": torch.ones(1, 2, 2)}
+    right = torch.nn.functional.one_hot(torch.tensor([[[1, 2], [3, 0]]]), 4).permute(0, 3, 1, 2).float() * 20 - 10
+    flat = torch.full((1, 4, 2, 2), 0.5)
+    assert sweep_loss({"sweep_logits": right}, batch, depths) < 1e-6
+    assert sweep_loss({"sweep_logits": flat}, batch, depths) == pytest.approx(math.log(4), rel=1e-5)
+    assert sweep_loss({"sweep_logits": torch.zeros(1, 4, 2, 2)}, batch, depths) == 0  # motion told nothing
+    assert sweep_loss({}, batch, depths) == 0

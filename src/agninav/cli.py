@@ -396,6 +396,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             device=args.device,
             precision=args.precision,
             max_shard_mb=args.max_shard_mb,
+            sweep_weight=args.sweep_weight,
         ),
         progress=not args.quiet,
     )
@@ -1129,6 +1130,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
     p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
+    p.add_argument(
+        "--sweep-weight",
+        type=float,
+        default=0.2,
+        metavar="W",
+        help="multi-frame models: weight of the plane sweep's depth loss (default 0.2; 0 = none)",
+    )
     p.add_argument(
         "--precision",
         default="auto",

@@ -222,16 +222,18 @@ class ColumnDecoder(nn.Module):
         history: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
     ):
         """``history``: the earlier frames' (matching features, poses, validity) of
-        :class:`~agninav.perception.stereo.PlaneSweep` (None: none, the single-frame answer)."""
+        :class:`~agninav.perception.stereo.PlaneSweep` (None: none, the single-frame answer). Returns (logit, z, dx,
+        plane logits of the sweep or None)."""
         b, m = h_max.shape
         fine = self.stem(images)  # (B, stem, rows, cols)
         coarse = F.interpolate(features, size=fine.shape[-2:], mode="bilinear", align_corners=False)
-        parts = [fine, coarse]
+        parts, planes = [fine, coarse], None
         if self.motion is not None:
             if history is None:
                 parts.append(fine.new_zeros(b, MOTION_CHANNELS, *fine.shape[-2:]))
             else:
-                parts.append(self.motion(images, *history, camera, fine.shape[-2:]))
+                motion, planes = self.motion(images, *history, camera, fine.shape[-2:])
+                parts.append(motion)
         x = self.fuse(torch.cat(parts, 1))  # (B, d/2, rows, cols)
         x = self.column(x.permute(0, 3, 1, 2).flatten(2))  # (B, cols, d)
         x = F.interpolate(x.transpose(1, 2), size=self.config.columns, mode="linear", align_corners=False)
@@ -250,7 +252,7 @@ class ColumnDecoder(nn.Module):
         q = (below_centre + centre_to_horizon).clamp(min=0.5)  # pixels below the horizon
         z_cam, f_y = camera[:, CameraInput.Z_CAM, None, None], camera[:, CameraInput.FY, None, None]
         z = (z_cam * f_y / q).clamp(max=1.5 * self.config.depth_max)
-        return raw[..., 0], z, torch.zeros_like(z)
+        return raw[..., 0], z, torch.zeros_like(z), planes
 
 
 class DepthHead(nn.Module):

@@ -11,7 +11,8 @@ Inputs (all at the network's input resolution, see :class:`agninav.perception.co
   (:mod:`agninav.perception.stereo`); without them the answer is the single-frame one.
 
 Outputs: ``logit``, ``z`` and ``x`` (B, M, W_s) per scan column, in the level optical frame (x right, z
-forward, metres; validity = sigmoid(logit)), and ``depth`` (B, 2R, 2Q) auxiliary log depth.
+forward, metres; validity = sigmoid(logit)), ``depth`` (B, 2R, 2Q) auxiliary log depth, and for a multi-frame model
+given earlier frames ``sweep_logits`` (B, K, h, w), the plane sweep's scores of its depth hypotheses.
 """
 
 from __future__ import annotations
@@ -68,11 +69,12 @@ class I2S(nn.Module):
     ) -> dict[str, torch.Tensor]:
         x = (images - self.mean) / self.std
         features = self.sdt(self.backbone(x))
+        planes = None
         if isinstance(self.decoder, ColumnDecoder):
             history = None
             if history_features is not None and self.config.history:
                 history = (history_features, history_poses, history_valid)
-            logit, z, dx = self.decoder(x, features, h_max, camera, history)
+            logit, z, dx, planes = self.decoder(x, features, h_max, camera, history)
         else:
             logit, z, dx = self.decoder(features, h_max, camera)
         if self.config.conditioning == "height-bins":
@@ -81,7 +83,10 @@ class I2S(nn.Module):
             logit, z, dx = (t.gather(1, index) for t in (logit, z, dx))
         c_x, f_x = camera[:, CameraInput.CX, None], camera[:, CameraInput.FX, None]
         tangent = (self.column_centres[None, :] - c_x) / f_x  # (B, W_s)
-        return {"logit": logit, "z": z, "x": z * (tangent[:, None, :] + dx), "depth": self.depth_head(features)}
+        out = {"logit": logit, "z": z, "x": z * (tangent[:, None, :] + dx), "depth": self.depth_head(features)}
+        if planes is not None:
+            out["sweep_logits"] = planes
+        return out
 
     def match_features(self, images: torch.Tensor) -> torch.Tensor:
         """(B, 3, H, W) RGB in [0, 1] -> (B, C, h, w) matching features of a multi-frame model: what a robot

@@ -135,6 +135,8 @@ class MotionStereo(nn.Module):
         self.match = MatchEncoder(config.match_dim)
         self.sweep = PlaneSweep(config)
         self.features = MotionFeatures(config.sweep_planes, out_dim)
+        self.sweep_scale = nn.Parameter(torch.tensor(10.0))
+        """Cost -> logits over the planes, for the training's sweep loss (the true depth's plane)."""
 
     def forward(
         self,
@@ -144,8 +146,8 @@ class MotionStereo(nn.Module):
         valid: torch.Tensor,
         camera: torch.Tensor,
         size: tuple[int, int],
-    ) -> torch.Tensor:
-        """Normalised current images (B, 3, H, W) and the earlier frames' cached matching features -> (B, out_dim,
-        *size)."""
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalised current images (B, 3, H, W) and the earlier frames' cached matching features -> (features
+        (B, out_dim, *size), plane logits (B, K, h, w): the scaled cost volume, zero where motion tells nothing)."""
         cost = self.sweep(self.match(images), history, poses, valid, camera[:, : CameraInput.Z_CAM])
-        return self.features(cost, size)
+        return self.features(cost, size), cost * self.sweep_scale

@@ -12,7 +12,10 @@ Losses (masked to supervised columns; unknown columns count nowhere): focal loss
 gamma 2), smooth-L1 on z and x for obstacle columns, L1 on log depth for the auxiliary head. With
 ``height_weight`` w > 1, the columns whose label depends on H_max within the sample (state or range differ
 between its heights: the overhangs a short robot passes under) weigh w times an ordinary column in the
-validity and regression means: they are ~10 % of all columns (FACTS) and carry the conditioning. The
+validity and regression means: they are ~10 % of all columns (FACTS) and carry the conditioning. A multi-frame
+model adds the sweep loss (weight ``sweep_weight``): cross-entropy of its plane sweep's scores, pooled to the
+auxiliary depth grid, against the plane nearest the true depth, where motion says anything; it teaches the
+matching features what a match is, which the scan losses alone teach slowly. The
 ``progressive`` curriculum moves the weights from depth (w_d 1, w_s 0.1) to scan (w_d 0.1, w_s 1) with a
 smooth step centred at half the epochs; ``static`` keeps w_d 0.5, w_s 1.0; ``scan-only`` w_d 0.
 
@@ -79,6 +82,8 @@ class TrainArgs:
     """Label rule: ``colmin`` (the paper) or ``centerrow`` (the label ablation)."""
     height_weight: float = 1.0
     """Weight of the H_max-dependent columns in the scan losses (1 = every column alike; see the module doc)."""
+    sweep_weight: float = 0.2
+    """Weight of a multi-frame model's sweep loss (the module docstring); 0 = none."""
     limit_frames: int = 0
     """Use only the first N frames of each split (0 = all)."""
     workers: int = 0
@@ -121,6 +126,8 @@ class TrainArgs:
             raise ConfigError(f"labels = {self.labels!r}: must be colmin or centerrow")
         if self.heights not in ("auto", "pair", "fixed"):
             raise ConfigError(f"heights = {self.heights!r}: must be auto, pair or fixed")
+        if not self.sweep_weight >= 0.0:
+            raise ConfigError(f"sweep_weight = {self.sweep_weight}: must be >= 0")
         if not self.height_weight >= 1.0:
             raise ConfigError(f"height_weight = {self.height_weight}: must be >= 1")
         if self.epochs < 1 or self.batch_size < 1:
@@ -167,6 +174,22 @@ def scan_losses(
     depth_mask = batch["depth_mask"]
     depth = (torch.abs(out["depth"] - batch["depth"]) * depth_mask).sum() / depth_mask.sum().clamp(min=1)
     return {"validity": focal_loss(out["logit"], batch["validity"], weight), "regression": regression, "depth": depth}
+
+
+def sweep_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], depths: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of the plane sweep's scores against the true depth's nearest plane (``depths``, metres), over
+    the auxiliary depth grid's cells with a measurement in the sweep's range that motion covers; 0 without it."""
+    logits = out.get("sweep_logits")
+    if logits is None:
+        return batch["depth"].new_zeros(())
+    size = batch["depth"].shape[-2:]
+    pooled = F.adaptive_avg_pool2d(logits, size)
+    covered = F.adaptive_avg_pool2d((logits != 0).float(), size).amax(1) > 0.5
+    depth = batch["depth"].exp()
+    target = (1.0 / depth[:, None] - 1.0 / depths.view(1, -1, 1, 1)).abs().argmin(1)
+    mask = batch["depth_mask"] * covered * (depth >= depths.min()) * (depth <= depths.max())
+    ce = F.cross_entropy(pooled, target, reduction="none")
+    return (ce * mask).sum() / mask.sum().clamp(min=1)
 
 
 def depth_losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -279,11 +302,8 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
         torch.distributed.barrier()
     model = build_model(config)
     if args.init_from:
-        weights, initial = model_files(args.init_from)
-        if load_yaml(I2SConfig, initial) == config:
-            load_model_state(model, weights)
-        else:
-            grown = load_grown_state(model, weights)
+        grown = load_grown_state(model, model_files(args.init_from)[0])
+        if grown:
             log.info("grew %s into this configuration: %d tensors new or grown", args.init_from, len(grown))
     model = model.to(device)
     dense = config.head == "depth"
@@ -344,6 +364,9 @@ def train(args: TrainArgs, *, progress: bool = True) -> Path:
             else:
                 losses = scan_losses(out, batch, args.height_weight)
                 loss = w_scan * (10.0 * losses["validity"] + losses["regression"]) + w_depth * losses["depth"]
+                if "sweep_logits" in out and args.sweep_weight:
+                    losses["sweep"] = sweep_loss(out, batch, model.decoder.motion.sweep.depths)
+                    loss = loss + args.sweep_weight * losses["sweep"]
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)

@@ -6,6 +6,8 @@ agninav_scan:
     compressed: false
     info_topic: /camera/camera_info     # '' = the robot profile's intrinsics
     imu_topic: /imu                     # '' = none (used only when the profile rectifies with the IMU)
+    odom_topic: /odom                   # nav_msgs/Odometry, read by a multi-frame model only; '' = none
+    odom_tolerance_s: 0.1               # the odometry reading nearest an image's stamp must be this close
     scan_topic: /scan
     planner_scan_topic: ''              # e.g. /agninav/planner_scan for the 64 bins
     debug_image_topic: ''               # e.g. /agninav/debug_image
