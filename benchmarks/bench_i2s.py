@@ -3,7 +3,9 @@
     .venv/bin/python benchmarks/bench_i2s.py [--model RUN] [--threads 2] [--calls 100]
 
 Each configuration runs in its own process (so peak resident memory is its own): the presets ``tiny-geo``,
-``tiny-depth`` (depth-colmin: the depth network then column-min), ``small-depth``,
+``tiny-geo-motion`` (the multi-frame model, fed odometry of a robot driving 5 cm per call, so every call reads
+two cached keyframes: compare it with the ``tiny-geo`` row above it), ``tiny-depth`` (depth-colmin: the depth
+network then column-min), ``small-depth``,
 ``tiny`` and ``small`` with random weights (latency does not depend on the weights), or ``--model RUN``
 for a trained one, with PyTorch and with onnxruntime (exported in the run). The input is a 640x480 RGB
 image from the DMR1 camera, so the timing includes the resize to the network input, the network, and
@@ -45,12 +47,16 @@ def _child(model: str, backend: str, threads: int, calls: int) -> dict:
     camera = load_robot("dmr1").camera
     rng = np.random.default_rng(0)
     image = rng.integers(0, 255, (camera.intrinsics.height, camera.intrinsics.width, 3), dtype=np.uint8)
-    for _ in range(5):
-        predictor.predict(image, 0.4, camera)
+
+    def odometry(i: int):  # a robot driving 0.5 m/s at 10 Hz: a keyframe every third call
+        return (0.05 * i, 0.0, 0.0) if predictor.config.history else None
+
+    for i in range(5):
+        predictor.predict(image, 0.4, camera, odometry=odometry(i))
     times = []
-    for _ in range(calls):
+    for i in range(5, 5 + calls):
         start = time.perf_counter()
-        predictor.predict(image, 0.4, camera)
+        predictor.predict(image, 0.4, camera, odometry=odometry(i))
         times.append(1000 * (time.perf_counter() - start))
     return {
         "median_ms": float(np.median(times)),
@@ -70,7 +76,8 @@ def main() -> None:
     if args.child:
         print(json.dumps(_child(args.child[0], args.child[1], args.threads, args.calls)))
         return
-    models = [args.model] if args.model else ["tiny-geo", "tiny", "tiny-depth", "small", "small-depth"]
+    presets = ["tiny-geo", "tiny-geo-motion", "tiny", "tiny-depth", "small", "small-depth"]
+    models = [args.model] if args.model else presets
     print(f"| model | backend | parameters (M) | median (ms) | p95 (ms) | peak memory (MB) |  ({args.threads} threads)")
     print("|---|---|---|---|---|---|")
     for model in models:

@@ -209,3 +209,40 @@ def test_the_ray_backend_gives_the_process_backends_results(tmp_path):
     local, on_ray = (read_results(tmp_path / b / "results.jsonl") for b in ("process", "ray"))
     strip = lambda rs: [{k: v for k, v in r.items() if k != "latency_ms"} for r in rs]  # noqa: E731
     assert strip(local) == strip(on_ray) and len(local) == 1
+
+
+def test_a_network_reads_the_trials_odometry_which_starts_at_zero_and_follows_the_motion(renderer):
+    from agninav.evaluate.closed_loop import TrialConfig, run_trial
+    from agninav.evaluate.sensing import NetworkScan
+    from agninav.perception.predict import I2SPredictor
+    from agninav.planner.dclp import DclpPlanner
+
+    inner = I2SPredictor.load("default")
+
+    class Recording:
+        config, tau, odometry, resets = inner.config, inner.tau, [], 0
+
+        def reset_history(self):
+            self.resets += 1
+
+        def predict(self, *args, odometry=None, **kwargs):
+            self.odometry.append(odometry)
+            return inner.predict(*args, **kwargs)
+
+    profile = load_robot("dmr1")
+    route = trial_routes(profile.embodiment, 1, seed=0, robot=profile.name)[0]
+    predictor = Recording()
+    result = run_trial(
+        profile,
+        route,
+        held_out_scene(route.scene_index, 0),
+        renderer,
+        NetworkScan(predictor, rectify=False),
+        DclpPlanner.default(80.0),
+        method="agninav",
+        config=TrialConfig(max_steps=30),
+    )
+    assert predictor.resets == 1 and predictor.odometry[0] == (0.0, 0.0, 0.0)
+    travelled = math.hypot(result.path[-2][0] - result.path[0][0], result.path[-2][1] - result.path[0][1])
+    last = predictor.odometry[-1]
+    assert travelled > 0.3 and abs(math.hypot(last[0], last[1]) - travelled) < 0.1 * travelled + 0.02

@@ -55,7 +55,7 @@ class Prediction:
 
 MODEL_DIR = Path(__file__).parent / "models"
 """Built-in trained models, one folder each (``model.safetensors``, ``config.yaml``, ``README.md`` card)."""
-DEFAULT_MODEL = "i2s-tiny-geo"
+DEFAULT_MODEL = "i2s-tiny-geo-motion"
 
 
 def default_model_path(name: str = DEFAULT_MODEL) -> Path:

@@ -1,4 +1,4 @@
-preset: tiny-geo
+preset: tiny-geo-motion
 image_width: 168
 image_height: 126
 backbone:
@@ -35,7 +35,15 @@ height_bins:
 - 0.8
 - 0.85
 - 0.9
+- 0.95
+- 1.0
 h_max_range:
 - 0.2
-- 0.9
+- 1.0
 depth_max: 5.0
+input_canvas: camera
+history: 2
+sweep_planes: 12
+sweep_near_m: 0.3
+match_dim: 8
+min_baseline_m: 0.05

@@ -1,0 +1,22 @@
+data: runs/seq-30k
+out: runs/i2s-motion
+preset: tiny-geo-motion
+config_file: ''
+epochs: 2
+batch_size: 32
+seed: 7
+curriculum: progressive
+backbone_lr: 0.0001
+head_lr: 0.0005
+weight_decay: 0.05
+heights: auto
+fixed_h_max: 0.6
+labels: colmin
+height_weight: 4.0
+limit_frames: 10000
+workers: 0
+resume: false
+overwrite: false
+init_from: src/agninav/perception/models/i2s-tiny-geo (stage 5)
+input_canvas: ''
+device: auto
