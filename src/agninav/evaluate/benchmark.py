@@ -704,7 +704,7 @@ def plot_gallery(path: Path, panels: list[GalleryPanel], methods: list[str], tit
     colours = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
     for ax, panel in zip(axes.ravel(), panels, strict=False):
         e, scene = panel.profile.embodiment, panel.scene
-        corners = np.array([[e.l1, e.half_width], [-e.l2, e.half_width], [-e.l2, -e.half_width], [e.l1, -e.half_width]])
+        corners = e.footprint_corners()
         for p in scene.primitives:
             if p.semantic == "ceiling":
                 continue

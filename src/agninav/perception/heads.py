@@ -136,8 +136,9 @@ class ScanFormer(nn.Module):
         self.layers = nn.ModuleList([_CrossAttentionLayer(d, c.decoder_heads) for _ in range(c.decoder_layers)])
         self.out = nn.Sequential(nn.LayerNorm(d), nn.Linear(d, d), nn.GELU(), nn.Linear(d, 3 * self.bins))
 
-    def forward(self, features: torch.Tensor, h_max: torch.Tensor, camera: torch.Tensor):
-        """features (B, C, R, Q), h_max (B, M) -> raw (logit, z, dx): (B, M, W_s) or per bin (B, K, W_s)."""
+    def forward(self, features: torch.Tensor, h_max: torch.Tensor):
+        """features (B, C, R, Q), h_max (B, M) -> raw (logit, z, dx): (B, M, W_s) or per bin (B, K, W_s). (It
+        regresses z itself, so it needs no camera.)"""
         b, m = h_max.shape
         memory = self.memory(features.flatten(2).transpose(1, 2))  # (B, R*Q, d)
         q = (self.queries + self.query_pos)[None].expand(b, -1, -1)

@@ -76,7 +76,7 @@ class I2S(nn.Module):
                 history = (history_features, history_poses, history_valid)
             logit, z, dx, planes = self.decoder(x, features, h_max, camera, history)
         else:
-            logit, z, dx = self.decoder(features, h_max, camera)
+            logit, z, dx = self.decoder(features, h_max)
         if self.config.conditioning == "height-bins":
             logit, z, dx = cumulative_over_bins(logit, z, dx, self.config.depth_max)
             index = select_bins(h_max, self.edges)[..., None].expand(-1, -1, logit.shape[-1])

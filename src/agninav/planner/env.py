@@ -72,6 +72,21 @@ OBS = {
 }
 """Named slices of the observation vector."""
 OBS_SIZE = 140
+
+
+def assemble_observation(parts: dict[str, np.ndarray]) -> np.ndarray:
+    """The observation from its named parts (:data:`OBS`), each (..., width of its slice), in the layout's order:
+    the one place the layout is written out (training, bounds and the deployed planner use it)."""
+    if set(parts) != set(OBS):
+        raise ValueError(f"observation parts {sorted(parts)}: need exactly {sorted(OBS)}")
+    arrays = [np.asarray(parts[name], np.float32) for name in OBS]
+    for name, array in zip(OBS, arrays, strict=True):
+        width = OBS[name].stop - OBS[name].start
+        if array.shape[-1] != width:
+            raise ValueError(f"observation part {name!r} has width {array.shape[-1]}: expected {width}")
+    return np.concatenate(arrays, axis=-1)
+
+
 _WORLD_TRIES = 50
 
 
@@ -205,25 +220,27 @@ def observation_bounds(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
     backs a held robot up)."""
     # The back-up's top speed, and a millimetre per second for the float32 rounding of the commands near it.
     v_low = -(ShieldConfig.backup_mps + 1e-3) if config.shield and config.shield_backup else 0.0
-    low = np.concatenate(
-        [
-            np.full(128, config.range_min),
-            [0.0, 0.0, 0.0],
-            [0.0, -1.0, -1.0],
-            [v_low, -W_RANGE[1]],
-            [V_RANGE[0], W_RANGE[0], A_RANGE[0], ALPHA_RANGE[0]],
-        ]
+    low = assemble_observation(
+        {
+            "scan": np.full(PLANNER_BINS, config.range_min),
+            "memory": np.full(PLANNER_BINS, config.range_min),
+            "footprint": [0.0, 0.0, 0.0],
+            "goal": [0.0, -1.0, -1.0],
+            "velocity": [v_low, -W_RANGE[1]],
+            "limits": [V_RANGE[0], W_RANGE[0], A_RANGE[0], ALPHA_RANGE[0]],
+        }
     )
-    high = np.concatenate(
-        [
-            np.full(128, config.range_max),
-            [MAX_SIDE_M] * 3,
-            [50.0, 1.0, 1.0],
-            [V_RANGE[1], W_RANGE[1]],
-            [V_RANGE[1], W_RANGE[1], A_RANGE[1], ALPHA_RANGE[1]],
-        ]
+    high = assemble_observation(
+        {
+            "scan": np.full(PLANNER_BINS, config.range_max),
+            "memory": np.full(PLANNER_BINS, config.range_max),
+            "footprint": [MAX_SIDE_M] * 3,
+            "goal": [50.0, 1.0, 1.0],
+            "velocity": [V_RANGE[1], W_RANGE[1]],
+            "limits": [V_RANGE[1], W_RANGE[1], A_RANGE[1], ALPHA_RANGE[1]],
+        }
     )
-    return low.astype(np.float32), high.astype(np.float32)
+    return low, high
 
 
 class BatchedNavEnv:
@@ -361,16 +378,15 @@ class BatchedNavEnv:
     def observe(self, rows: np.ndarray | None = None) -> np.ndarray:
         """(N, 140) float32 observations of the latest scan (see :meth:`sense`); with ``rows``, of those only."""
         index = slice(None) if rows is None else rows
-        return np.concatenate(
-            [
-                self.ranges[index],
-                self.memory.ring(rows),
-                self.footprint[index],
-                self.goal_in_robot_frame(index),
-                self.velocity[index],
-                self.limits[index],
-            ],
-            axis=1,
+        return assemble_observation(
+            {
+                "scan": self.ranges[index],
+                "memory": self.memory.ring(rows),
+                "footprint": self.footprint[index],
+                "goal": self.goal_in_robot_frame(index),
+                "velocity": self.velocity[index],
+                "limits": self.limits[index],
+            }
         )
 
     # --- dynamics ---------------------------------------------------------------------------------------

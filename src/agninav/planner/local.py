@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agninav.errors import InputError
-from agninav.planner.env import OBS, EnvConfig
+from agninav.planner.env import OBS, EnvConfig, assemble_observation
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
 from agninav.planner.seen import SeenSpace
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
@@ -143,10 +143,16 @@ class LocalPlanner:
                     self._spin_steps = round(sg.spin_max_s / c.dt)
         distance, bearing = float(np.linalg.norm(goal)), math.atan2(goal[1], goal[0])
         self._bearing = bearing
-        ring = self.memory.ring()[0]
-        return np.concatenate(
-            [scan, ring, fp_net, [distance, math.sin(bearing), math.cos(bearing)], vel, lim_net]
-        ).astype(np.float32)
+        return assemble_observation(
+            {
+                "scan": scan,
+                "memory": self.memory.ring()[0],
+                "footprint": fp_net,
+                "goal": [distance, math.sin(bearing), math.cos(bearing)],
+                "velocity": vel,
+                "limits": lim_net,
+            }
+        )
 
     def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
         """The raw (v, w) for an observation; :meth:`act` then applies the limits and window."""
