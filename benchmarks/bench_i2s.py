@@ -1,6 +1,6 @@
 """I2S speed: image in -> LaserScan out, median and p95 latency and peak memory, per preset and backend.
 
-    .venv/bin/python benchmarks/bench_i2s.py [--model RUN] [--threads 2] [--calls 100]
+    .venv/bin/python benchmarks/bench_i2s.py [--model RUN | --presets tiny-geo,tiny-geo-motion] [--threads 2]
 
 Each configuration runs in its own process (so peak resident memory is its own): the presets ``tiny-geo``,
 ``tiny-geo-motion`` (the multi-frame model, fed odometry of a robot driving 5 cm per call, so every call reads
@@ -69,6 +69,7 @@ def _child(model: str, backend: str, threads: int, calls: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", help="a trained run folder (default: the presets with random weights)")
+    parser.add_argument("--presets", help="comma-separated presets to time (default: all of them)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--calls", type=int, default=100)
     parser.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
@@ -77,7 +78,7 @@ def main() -> None:
         print(json.dumps(_child(args.child[0], args.child[1], args.threads, args.calls)))
         return
     presets = ["tiny-geo", "tiny-geo-motion", "tiny", "tiny-depth", "small", "small-depth"]
-    models = [args.model] if args.model else presets
+    models = [args.model] if args.model else args.presets.split(",") if args.presets else presets
     print(f"| model | backend | parameters (M) | median (ms) | p95 (ms) | peak memory (MB) |  ({args.threads} threads)")
     print("|---|---|---|---|---|---|")
     for model in models:

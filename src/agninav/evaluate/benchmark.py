@@ -85,6 +85,9 @@ class MethodSpec:
     """The planner's stall recoveries, as deployed (:class:`agninav.planner.dclp.DclpPlanner`): a stalled or held
     robot is given subgoals over its scan memory (:mod:`agninav.planner.subgoal`) and first turned in place
     toward them; False for the ablation."""
+    odometry: bool = True
+    """The perception network is given the trial's odometry (a multi-frame I2S reads it); False for the ablation:
+    its single-frame answer."""
     about: str = ""
 
 
@@ -104,6 +107,9 @@ METHODS = {
         "network",
         subgoal=False,
         about="ablation: I2S + DRL-DCLP without the stall recoveries (subgoals over the memory, the turn in place)",
+    ),
+    "agninav-single-frame": MethodSpec(
+        "network", odometry=False, about="ablation: I2S without odometry (its single-frame answer) + DRL-DCLP"
     ),
     "agninav-no-backup": MethodSpec(
         "network", planner="dclp-no-backup", about="ablation: I2S + DRL-DCLP, the shield not backing a held robot up"
@@ -310,7 +316,8 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
     trial = trial or config.trial_config()
     fov = camera_fov_deg(profile)
     if spec.scan == "network":
-        source = NetworkScan(_predictor(config.model_for(item.method), spec.rule), rectify=profile.rectify_with_imu)
+        predictor = _predictor(config.model_for(item.method), spec.rule)
+        source = NetworkScan(predictor, rectify=profile.rectify_with_imu, odometry=spec.odometry)
     elif spec.scan == "gt":
         source = GroundTruthColumnMin()
     else:

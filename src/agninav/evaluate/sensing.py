@@ -50,17 +50,18 @@ class NetworkScan:
     Args:
         predictor: the loaded network.
         rectify: level each image with the IMU attitude first (the robot profile's ``rectify_with_imu``).
+        odometry: give the network the robot's odometry (a multi-frame I2S reads it; False: its single-frame answer).
     """
 
-    def __init__(self, predictor: I2SPredictor, rectify: bool) -> None:
-        self.predictor, self.rectify = predictor, rectify
+    def __init__(self, predictor: I2SPredictor, rectify: bool, odometry: bool = True) -> None:
+        self.predictor, self.rectify, self.odometry = predictor, rectify, odometry
 
     def reset(self) -> None:
         """A new trial: a multi-frame network forgets the earlier frames."""
         self.predictor.reset_history()
 
     def scan(self, view: View, h_max: float) -> tuple[PlannerScan, Prediction]:
-        odometry = (view.odometry.x, view.odometry.y, view.odometry.yaw)
+        odometry = (view.odometry.x, view.odometry.y, view.odometry.yaw) if self.odometry else None
         pred = self.predictor.predict(
             view.rgb, h_max, view.nominal, attitude=view.attitude if self.rectify else None, odometry=odometry
         )

@@ -213,9 +213,9 @@ class I2SPredictor:
         def run(images, h_max, camera, history=None):
             feed = {"images": images.astype(np.float16) if half else images, "h_max": h_max, "camera": camera}
             if config.history:
-                n = config.history
+                n, shape = config.history, (config.match_dim, -(-config.image_height // 2), -(-config.image_width // 2))
                 features, poses, valid = history or (
-                    np.zeros((1, n, *match(images).shape[1:]), np.float32),
+                    np.zeros((1, n, *shape), np.float32),
                     np.zeros((1, n, 3), np.float32),
                     np.zeros((1, n), np.float32),
                 )
