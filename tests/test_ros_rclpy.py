@@ -50,7 +50,8 @@ class _FakeNode:
 
 
 def _install_fake_rclpy(monkeypatch, node, spin_once):
-    """``rclpy``, ``rclpy.qos``, ``rclpy.signals`` and ``sensor_msgs.msg`` modules with what run_rclpy uses."""
+    """``rclpy``, ``rclpy.qos``, ``rclpy.signals``, ``sensor_msgs.msg`` and ``nav_msgs.msg`` modules with what
+    run_rclpy uses."""
     calls = {"init": [], "shutdown": 0}
     rclpy = types.ModuleType("rclpy")
     rclpy.init = lambda **kwargs: calls["init"].append(kwargs)
@@ -67,12 +68,16 @@ def _install_fake_rclpy(monkeypatch, node, spin_once):
     msg = types.ModuleType("sensor_msgs.msg")
     for name in ("CameraInfo", "CompressedImage", "Image", "Imu", "LaserScan"):
         setattr(msg, name, type(name, (_Msg,), {}))
+    nav = types.ModuleType("nav_msgs.msg")
+    nav.Odometry = type("Odometry", (_Msg,), {})
     for name, module in {
         "rclpy": rclpy,
         "rclpy.qos": qos,
         "rclpy.signals": signals,
         "sensor_msgs": types.ModuleType("sensor_msgs"),
         "sensor_msgs.msg": msg,
+        "nav_msgs": types.ModuleType("nav_msgs"),
+        "nav_msgs.msg": nav,
     }.items():
         monkeypatch.setitem(sys.modules, name, module)
     return calls

@@ -467,7 +467,6 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:
     same stop flag as on the DDS transport, so the step in progress finishes and the caller prints the summary.
     """
     import rclpy
-    from nav_msgs.msg import Odometry
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image, Imu
@@ -514,7 +513,9 @@ def run_rclpy(core: ScanNodeCore, duration_s: float = math.inf) -> None:
         node.create_subscription(CameraInfo, p.info_topic, core.on_info, qos_profile_sensor_data)
     if p.imu_topic:
         node.create_subscription(Imu, p.imu_topic, core.on_imu, qos_profile_sensor_data)
-    if core.reads_odometry:
+    if core.reads_odometry:  # nav_msgs only where a multi-frame model needs it
+        from nav_msgs.msg import Odometry
+
         node.create_subscription(Odometry, p.odom_topic, core.on_odom, qos_profile_sensor_data)
 
     def step() -> None:
