@@ -307,3 +307,15 @@ def test_the_sweep_loss_is_low_for_scores_that_pick_the_true_depth_and_log_k_for
     assert sweep_loss({"sweep_logits": flat}, batch, depths) == pytest.approx(math.log(4), rel=1e-5)
     assert sweep_loss({"sweep_logits": torch.zeros(1, 4, 2, 2)}, batch, depths) == 0  # motion told nothing
     assert sweep_loss({}, batch, depths) == 0
+
+
+def test_the_gather_sampler_gives_grid_samples_values():
+    from agninav.perception.stereo import sample_bilinear
+
+    torch.manual_seed(0)
+    features = torch.randn(2, 5, 9, 13)
+    u, v = torch.rand(2, 400) * 17 - 2, torch.rand(2, 400) * 13 - 2  # inside, on the edges and outside the map
+    u[:, :3], v[:, :3] = torch.tensor([0.0, 12.0, 12.5]), torch.tensor([0.0, 8.0, 3.0])
+    grid = torch.stack([u / 12 * 2 - 1, v / 8 * 2 - 1], -1)[:, :, None]
+    expected = torch.nn.functional.grid_sample(features, grid, align_corners=True, padding_mode="zeros")[..., 0]
+    assert torch.allclose(sample_bilinear(features, u, v), expected, atol=1e-5)

@@ -58,6 +58,24 @@ def relative_pose(earlier: np.ndarray, current: np.ndarray) -> np.ndarray:
     return np.array([c * dx + s * dy, -s * dx + c * dy, yaw], np.float32)
 
 
+def sample_bilinear(features: torch.Tensor, u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Bilinear samples of ``features`` (B, C, h, w) at pixel positions ``u`` (column) and ``v`` (row), (B, P) each
+    -> (B, C, P); corners outside the map count zero. The values of ``F.grid_sample(align_corners=True,
+    padding_mode="zeros")``, written with gathers because onnxruntime's GridSample is 2.6x slower on a CPU."""
+    b, c, h, w = features.shape
+    flat = features.reshape(b, c, h * w)
+    u0, v0 = torch.floor(u), torch.floor(v)
+    out = features.new_zeros(b, c, u.shape[1])
+    for du in (0.0, 1.0):
+        for dv in (0.0, 1.0):
+            uu, vv = u0 + du, v0 + dv
+            weight = (1.0 - (u - uu).abs()) * (1.0 - (v - vv).abs())
+            weight = weight * ((uu >= 0) & (uu <= w - 1) & (vv >= 0) & (vv <= h - 1)).to(weight.dtype)
+            index = (vv.clamp(0, h - 1) * w + uu.clamp(0, w - 1)).long()
+            out = out + torch.gather(flat, 2, index[:, None, :].expand(-1, c, -1)) * weight[:, None, :]
+    return out
+
+
 class PlaneSweep(nn.Module):
     """The cost volume (B, K, h, w) of the current features against N earlier frames (see the module docstring)."""
 
@@ -91,17 +109,13 @@ class PlaneSweep(nn.Module):
         in_front = ahead > 0.05
         depth = torch.where(in_front, ahead, torch.ones_like(ahead))
         u_e, v_e = torch.broadcast_tensors(fx * (-side) / depth + cx, fy * down / depth + cy)  # (B, N, K, h, w) px
-        grid = torch.stack([u_e / (2.0 * (w - 1)) * 2.0 - 1.0, v_e / (2.0 * (h - 1)) * 2.0 - 1.0], -1)
-        inside = (in_front & (grid.abs() <= 1.0).all(-1)).expand(b, n, k, h, w)
+        u_half, v_half = u_e / 2.0, v_e / 2.0  # the features' pixels
+        inside = in_front & (u_half >= 0) & (u_half <= w - 1) & (v_half >= 0) & (v_half <= h - 1)
         baseline = torch.sqrt(poses[..., 0] ** 2 + poses[..., 1] ** 2)  # (hypot has no ONNX form)
         usable = (valid > 0.5) & (baseline >= self.min_baseline_m)  # (B, N)
         mask = (inside & usable.view(b, n, 1, 1, 1)).to(current.dtype)
-        warped = F.grid_sample(
-            history.reshape(b * n, c, h, w),
-            grid.reshape(b * n, k * h, w, 2),
-            mode="bilinear",
-            padding_mode="zeros",
-            align_corners=True,
+        warped = sample_bilinear(
+            history.reshape(b * n, c, h, w), u_half.reshape(b * n, k * h * w), v_half.reshape(b * n, k * h * w)
         ).view(b, n, c, k, h, w)
         correlation = (warped * current[:, None, :, None]).sum(2) * mask  # (B, N, K, h, w)
         seen = mask.sum(2, keepdim=True)
