@@ -10,7 +10,7 @@ import pytest
 from agninav.errors import ConfigError
 from agninav.planner.env import OBS, EnvConfig
 from agninav.planner.local import LocalPlanner
-from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner
+from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner, closed_gaps
 
 FOOTPRINT = (0.2, 0.2, 0.3)
 
@@ -171,3 +171,64 @@ def test_the_way_round_a_box_keeps_its_side_until_the_other_is_clearly_shorter()
     fresh = SubgoalPlanner(SubgoalConfig(side_switch_m=0.0))
     assert np.sign(fresh.subgoal(box, np.array([3.0, 0.1]), FOOTPRINT)[1]) == 1
     assert np.sign(fresh.subgoal(box, np.array([3.0, -0.1]), FOOTPRINT)[1]) == -1  # without hysteresis it flips
+
+
+
+def _post(x: float, y: float, radius: float = 0.03) -> np.ndarray:
+    """Points round a post at (x, y), base frame, metres."""
+    a = np.linspace(0, 2 * math.pi, 12, endpoint=False)
+    return np.stack([x + radius * np.cos(a), y + radius * np.sin(a)], -1)
+
+
+def test_a_gap_narrower_than_the_body_is_closed_and_a_wider_one_is_not():
+    wide_body = (0.17, 0.17, 0.4)  # DMR3: 0.8 m wide, needs 0.83 m with the clearance
+    narrow = np.concatenate([_post(1.5, 0.35), _post(1.5, -0.35)])  # 0.64 m between the posts' faces
+    closed = closed_gaps(narrow, wide_body, 0.03, 2.5, 0.05)
+    across = closed[np.abs(closed[:, 0] - 1.5) < 0.05]
+    assert len(across) and across[:, 1].min() < -0.25 and across[:, 1].max() > 0.25  # a wall from post to post
+    wide = np.concatenate([_post(1.5, 0.5), _post(1.5, -0.5)])  # 0.94 m: passable
+    assert len(closed_gaps(wide, wide_body, 0.03, 2.5, 0.05)) == 0
+    assert len(closed_gaps(narrow, (0.17, 0.17, 0.2), 0.03, 2.5, 0.05)) == 0  # a 0.4 m wide body passes it
+    around_robot = np.concatenate([_post(0.0, 0.44), _post(0.0, -0.44)])  # the robot stands in a 0.82 m gap
+    assert len(closed_gaps(around_robot, wide_body, 0.03, 2.5, 0.05)) == 0
+
+
+class _Recorder(LocalPlanner):
+    """A policy that stands still and keeps the observations it is given."""
+
+    def command(self, obs, footprint, limits):
+        self.seen_obs = obs
+        return 0.0, 0.0
+
+
+@pytest.mark.parametrize("close", [True, False])
+def test_the_policy_sees_a_wall_across_a_gap_it_cannot_pass_and_the_shield_the_real_scan(close):
+    assert not SubgoalConfig().close_gaps  # off by default: a tie in the closed loop
+    config = EnvConfig(fov_deg=80.0)
+    planner = _Recorder(config, subgoal=SubgoalConfig(close_gaps=close))
+    posts = np.concatenate([_post(1.5, 0.35), _post(1.5, -0.35)])
+    ranges = np.full(64, np.inf)
+    angles = planner.angles.astype(np.float64)
+    for x, y in posts:  # what a scan of the two posts reads
+        b = int(np.argmin(np.abs(angles - math.atan2(y, x))))
+        ranges[b] = min(ranges[b], math.hypot(x, y))
+    planner.act(ranges, np.array([4.0, 0.0]), (0.0, 0.0), (0.17, 0.17, 0.4), (0.5, 1.5, 0.8, 3.0))
+    ahead = planner.seen_obs[OBS["scan"]][np.abs(angles) < 0.1]
+    if close:
+        assert np.all(ahead < 1.6)  # the wall between the posts
+    else:
+        assert np.all(ahead == config.range_max)
+    assert np.array_equal(planner._scan == config.range_max, ~np.isfinite(ranges))  # the shield's: real readings
+
+
+def test_closing_gaps_leaves_what_the_policy_sees_of_a_wall_and_a_post_as_it_is():
+    # points along a wall and round a thick post, no gap between them: the scan and the ring the policy is given
+    # stay as they are (a segment along the wall lies on it; one across the post lies behind its face)
+    wall = np.stack([np.full(60, 1.2), np.linspace(-1.5, 1.5, 60)], -1)
+    points = np.concatenate([wall, _post(0.4, -0.9, 0.15)])  # 0.65 m apart: a 0.36 m wide body passes
+    planner = LocalPlanner(EnvConfig(fov_deg=80.0), subgoal=SubgoalConfig(close_gaps=True))
+    gaps = closed_gaps(points, (0.285, 0.285, 0.18), 0.03, 2.5, 0.05)
+    scan, ring = planner._with_points(np.full(64, 5.0), np.full(64, 5.0, np.float32), points)
+    scan_closed, ring_closed = planner._with_points(scan, ring, gaps)
+    np.testing.assert_allclose(scan_closed, scan, atol=1e-3)
+    np.testing.assert_allclose(ring_closed, ring, atol=1e-3)

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 import shapely
+from tqdm import tqdm
 
 from agninav.config import load_robot
 from agninav.errors import ConfigError
@@ -190,8 +191,11 @@ def load_run_config(run: str | Path) -> BenchmarkConfig:
     return BenchmarkConfig(**{**fields, "out": str(run), "resume": False, "overwrite": False})
 
 
-def diagnose_run(run: str | Path, methods: tuple[str, ...] = (), workers: int = 1) -> list[Diagnosis]:
-    """Diagnose every failed trial of the benchmark run in ``run`` (of ``methods``; default all)."""
+def diagnose_run(
+    run: str | Path, methods: tuple[str, ...] = (), workers: int = 1, progress: bool = True
+) -> list[Diagnosis]:
+    """Diagnose every failed trial of the benchmark run in ``run`` (of ``methods``; default all), with a progress
+    bar of the replays on stderr unless ``progress`` is False."""
     config = load_run_config(run)
     results = read_results(Path(run) / "results.jsonl")
     if not results:
@@ -203,10 +207,11 @@ def diagnose_run(run: str | Path, methods: tuple[str, ...] = (), workers: int = 
     failed.sort(key=lambda r: (r["method"], r["robot"], r["index"]))
     runnable = benchmark.exported(config)
     jobs = [(r, runnable) for r in failed]
+    bar = functools.partial(tqdm, total=len(jobs), desc="replays", disable=not progress)
     if workers == 1:
-        return [diagnose_trial(job) for job in jobs]
+        return [diagnose_trial(job) for job in bar(jobs)]
     with multiprocessing.get_context("spawn").Pool(workers, initializer=benchmark._init_process) as pool:
-        return pool.map(diagnose_trial, jobs)
+        return list(bar(pool.imap(diagnose_trial, jobs)))
 
 
 def diagnosis_report(diagnoses: list[Diagnosis], run: str | Path) -> str:

@@ -27,7 +27,7 @@ from agninav.planner.env import OBS, EnvConfig, assemble_observation
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
 from agninav.planner.seen import SeenSpace
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window
-from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner
+from agninav.planner.subgoal import SubgoalConfig, SubgoalPlanner, closed_gaps
 from agninav.scan import PLANNER_BINS
 
 log = logging.getLogger(__name__)
@@ -75,6 +75,8 @@ class LocalPlanner:
         """Control steps left of a turn in place toward the (sub)goal (a stall's recovery)."""
         self._bearing = 0.0
         """Bearing of the goal given to the policy at the last observation, radians."""
+        self._scan = np.full(PLANNER_BINS, config.range_max, np.float32)
+        """The scan of the last observation as the shield checks it, metres (the policy's may hold closed gaps)."""
         self.decisions: list[Decision] | None = None
         """Set to a list to have every :meth:`act` that reaches the policy append its :class:`Decision`."""
 
@@ -143,16 +145,38 @@ class LocalPlanner:
                     self._spin_steps = round(sg.spin_max_s / c.dt)
         distance, bearing = float(np.linalg.norm(goal)), math.atan2(goal[1], goal[0])
         self._bearing = bearing
+        self._scan = scan.astype(np.float32)  # as the observation holds it
+        memory = self.memory.ring()[0]
+        if self.subgoal is not None and self.subgoal.config.close_gaps:
+            sg = self.subgoal.config
+            gaps = closed_gaps(self.memory.points(0), fp, sg.clearance_m, sg.gaps_within_m, sg.cell_m)
+            scan, memory = self._with_points(scan, memory, gaps)
         return assemble_observation(
             {
                 "scan": scan,
-                "memory": self.memory.ring()[0],
+                "memory": memory,
                 "footprint": fp_net,
                 "goal": [distance, math.sin(bearing), math.cos(bearing)],
                 "velocity": vel,
                 "limits": lim_net,
             }
         )
+
+    def _with_points(self, scan: np.ndarray, memory: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``scan`` (at the view's bins) and ``memory`` (the ring's 360 deg bins) with (Q, 2) base-frame points
+        added as obstacles: each bin the nearer of its reading and the nearest point in it."""
+        if len(points) == 0:
+            return scan, memory
+        ranges, bearings = np.hypot(points[:, 0], points[:, 1]), np.arctan2(points[:, 1], points[:, 0])
+        ring = memory.astype(np.float64)
+        bins = np.minimum(((bearings + math.pi) * (len(ring) / (2 * math.pi))).astype(np.int64), len(ring) - 1)
+        np.minimum.at(ring, bins, ranges)
+        half = (self.angles[1] - self.angles[0]) / 2
+        in_view = (bearings >= self.angles[0] - half) & (bearings < self.angles[-1] + half)
+        view = scan.copy()
+        index = np.minimum(((bearings[in_view] - self.angles[0] + half) / (2 * half)).astype(np.int64), len(view) - 1)
+        np.minimum.at(view, index, np.maximum(ranges[in_view], self.config.range_min))
+        return view, ring.astype(memory.dtype)
 
     def command(self, obs: np.ndarray, footprint: np.ndarray, limits: np.ndarray) -> tuple[float, float]:
         """The raw (v, w) for an observation; :meth:`act` then applies the limits and window."""
@@ -189,7 +213,7 @@ class LocalPlanner:
             velocity = np.nan_to_num(np.asarray(velocity, dtype=np.float64))
             remembered = self.memory.points(0)
             backing = self.shield.backing_m.get(0, 0.0)
-            v, w = self.shield.filter((v, w), obs[OBS["scan"]], velocity, footprint, limits, remembered, 0, self.seen)
+            v, w = self.shield.filter((v, w), self._scan, velocity, footprint, limits, remembered, 0, self.seen)
             if spinning and abs(w) < 0.5 * abs(window[1]):  # the shield refuses the turn: the policy takes over
                 self._spin_steps = 0
         if self.decisions is not None:

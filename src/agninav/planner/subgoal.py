@@ -84,6 +84,15 @@ class SubgoalConfig:
     moved, and the robot chattered in front of it (the closed loop's DMR1 and DMR2 in scene 13, docs/results)."""
     side_radius_m: float = 0.5
     """The way's side is that of the cell this far from the robot through which it leaves, metres."""
+    close_gaps: bool = False
+    """Show the policy a wall across every gap between two obstacle points nearer each other than the body's
+    width plus ``clearance_m`` (:func:`closed_gaps`), within ``gaps_within_m`` of the robot: gaps the body
+    cannot pass (the grid treats them as no way); the shield keeps checking the real points only. DRL-DCLP,
+    trained in worlds without such layouts, steered a 0.8 m wide body again and again at the 0.72 m between a
+    table leg and a pillar (the closed loop's DMR3). Off: in the closed loop it freed such trials and lost as
+    many elsewhere, with more collisions (a tie; docs/results/closed-loop-2026-12-24-gaps.md)."""
+    gaps_within_m: float = 2.5
+    """How far from the robot gaps are closed, metres."""
     replan: Literal["stalled", "always"] = "stalled"
     """When the policy is given the way around rather than the goal: ``stalled`` (a stalled or held robot, for
     ``follow_s`` at most), or ``always`` (every step whose straight line to the goal is blocked in the grid, as
@@ -92,6 +101,42 @@ class SubgoalConfig:
     def __post_init__(self) -> None:
         if self.replan not in ("stalled", "always"):
             raise ConfigError(f"replan = {self.replan!r}: must be 'stalled' or 'always'")
+
+
+def closed_gaps(points: np.ndarray, footprint, clearance_m: float, within_m: float, spacing_m: float) -> np.ndarray:
+    """(Q, 2) points along every segment between two of ``points`` that are nearer each other than the body's
+    width plus ``clearance_m`` (a gap it cannot pass), every ``spacing_m``; segments that reach within
+    ``clearance_m`` of the footprint are left open (the robot stands in that gap and must be able to leave it).
+
+    Args:
+        points: (P, 2) obstacle points, base frame (x forward, y left), metres.
+        footprint: (L1, L2, W/2), metres.
+        clearance_m: room the body needs beyond its width, metres.
+        within_m: only points this near the robot are joined, metres.
+        spacing_m: the points are first thinned to one per cell of this side, and segments sampled as finely.
+    """
+    from scipy.spatial import cKDTree
+
+    l1, l2, half_width = (float(f) for f in footprint)
+    points = np.asarray(points, np.float64).reshape(-1, 2)
+    points = points[np.hypot(points[:, 0], points[:, 1]) <= within_m]
+    if len(points) < 2:
+        return np.zeros((0, 2))
+    _, first = np.unique(np.floor(points / spacing_m), axis=0, return_index=True)
+    points = points[first]  # real points, one per cell: a segment along a surface stays on it
+    width = 2.0 * half_width + clearance_m
+    tree = cKDTree(points)
+    pairs = tree.query_pairs(width, output_type="ndarray")
+    a, b = points[pairs[:, 0]], points[pairs[:, 1]]
+    # A segment whose middle is near an obstacle point runs along a surface (or across a nook the body does not
+    # fit either): nothing to close. One across free floor is a gap.
+    keep = tree.query((a + b) / 2)[0] > 2.0 * spacing_m
+    a, b = a[keep], b[keep]
+    t = np.linspace(0.0, 1.0, max(2, int(math.ceil(width / spacing_m)) + 1))[None, :, None]
+    samples = a[:, None] + t * (b - a)[:, None]  # (pairs, samples, 2)
+    x, y = samples[..., 0], samples[..., 1]
+    on_robot = (x > -l2 - clearance_m) & (x < l1 + clearance_m) & (np.abs(y) < half_width + clearance_m)
+    return samples[~on_robot.any(axis=1)].reshape(-1, 2)
 
 
 class SubgoalPlanner:
