@@ -1285,7 +1285,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--methods",
         help="comma-separated methods (default agninav,depth-colmin,depth-centerrow,gt-depth-colmin,lidar-2d,"
         "agninav-dwa); ablations i2s-centerrow-labels, i2s-single-height, i2s-scan-only, i2s-static need "
-        "--model; controls mismatch-hmax, mismatch-footprint",
+        "--model; controls mismatch-hmax, mismatch-footprint; orbslam3-dwa (ORB-SLAM3 on a pre-built map + DWA) needs "
+        "the GPL extra: pip install -e '.[orbslam]'",
     )
     p.add_argument("--trials", type=int, default=0, help="routes per robot (default 40 wheeled, 20 legged)")
     p.add_argument("--seed", type=int, default=0, help="route and noise seed (default 0)")

@@ -35,6 +35,7 @@ from agninav.config import BUILTIN_ROBOTS, Embodiment, RobotProfile, load_robot
 from agninav.errors import ConfigError
 from agninav.evaluate.closed_loop import (
     ERROR_BIN_M,
+    OTHER_OUTCOMES,
     STOPPED_NEAR_M,
     FaultConfig,
     TrialConfig,
@@ -55,7 +56,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-SCAN_SOURCES = ("network", "gt", "lidar")
+SCAN_SOURCES = ("network", "gt", "lidar", "orbslam")
 PLANNERS = ("dclp", "dclp-no-backup", "dclp-blind-backup", "dclp-unshielded", "dwa")
 
 
@@ -64,7 +65,9 @@ class MethodSpec:
     """How one compared method senses and plans."""
 
     scan: str
-    """``network`` (a perception network), ``gt`` (perfect depth + column-min) or ``lidar`` (2D LiDAR)."""
+    """``network`` (a perception network), ``gt`` (perfect depth + column-min), ``lidar`` (2D LiDAR) or
+    ``orbslam`` (monocular ORB-SLAM3 on a pre-built map of the scene; the scan is that map's occupancy at
+    H_max seen from its pose, and the planner follows an A* path: :mod:`agninav.baselines.orbslam_nav`)."""
     planner: str = "dclp"
     """``dclp`` (DRL-DCLP behind the safety shield as deployed, :func:`agninav.planner.dclp.default_shield`),
     ``dclp-no-backup`` (the shield does not back a held robot up), ``dclp-blind-backup`` (it backs up without
@@ -100,6 +103,13 @@ METHODS = {
     "gt-depth-colmin": MethodSpec("gt", about="perfect depth camera + column-min + DRL-DCLP (upper bound)"),
     "lidar-2d": MethodSpec("lidar", about="planar LiDAR at 0.30 m + DRL-DCLP"),
     "agninav-dwa": MethodSpec("network", planner="dwa", about="I2S + DWA"),
+    "orbslam3-dwa": MethodSpec(
+        "orbslam",
+        planner="dwa",
+        subgoal=False,
+        about="monocular ORB-SLAM3 on a pre-built map + A* on the occupancy at H_max + DWA along the path "
+        "(the paper's ORB-SLAM3 + TEB; GPL extra: pip install -e '.[orbslam]')",
+    ),
     "agninav-unshielded": MethodSpec(
         "network", planner="dclp-unshielded", about="ablation: I2S + DRL-DCLP without the safety shield"
     ),
@@ -250,6 +260,18 @@ def _renderer(size: tuple[int, int]):
     return _CACHE["renderer"]
 
 
+def _tracking_renderer(size: tuple[int, int]):
+    """A second renderer, for a localizer's frames (ORB-SLAM3 at its resolution), kept beside the trial's."""
+    from agninav.sim.render import SceneRenderer
+
+    if _CACHE.get("tracking_renderer_size") != size:
+        if "tracking_renderer" in _CACHE:
+            _CACHE["tracking_renderer"].close()
+        _CACHE["tracking_renderer"] = SceneRenderer(*size, shadow_size=1024)
+        _CACHE["tracking_renderer_size"] = size
+    return _CACHE["tracking_renderer"]
+
+
 def _scene(index: int, seed: int):
     if _CACHE.get("scene_key") != (index, seed):
         _CACHE["scene"], _CACHE["scene_key"] = held_out_scene(index, seed), (index, seed)
@@ -298,7 +320,7 @@ def mismatched(profile: RobotProfile, kind: str) -> Embodiment:
 def method_planner(method: str, profile: RobotProfile, config: BenchmarkConfig, trial: TrialConfig):
     """The planner ``method`` drives ``profile`` with (cached in this process, reset by each trial)."""
     spec = METHODS[method]
-    env = planner_config(profile, trial, lidar=spec.scan == "lidar")
+    env = planner_config(profile, trial, lidar=spec.scan in ("lidar", "orbslam"))  # a map has no blind range
     return _planner(spec.planner, config.policy, env, spec.subgoal)
 
 
@@ -320,6 +342,8 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
         source = NetworkScan(predictor, rectify=profile.rectify_with_imu, odometry=spec.odometry)
     elif spec.scan == "gt":
         source = GroundTruthColumnMin()
+    elif spec.scan == "orbslam":
+        return _run_orbslam(item, config, trial, profile)
     else:
         source = PlanarLidar(EnvConfig(fov_deg=fov).bin_angles(), LIDAR_HEIGHT_M, seed=item.route.scene_index)
     given = mismatched(profile, spec.mismatch) if spec.mismatch else None
@@ -335,6 +359,56 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
         given=given,
         seed=config.seed,
     )
+
+
+def _run_orbslam(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig, profile: RobotProfile) -> TrialResult:
+    """A trial of the ORB-SLAM3 baseline: the global path and the mapping pass in the trial's scene, then the
+    trial on the localizer's pose (:mod:`agninav.baselines.orbslam_nav`); one ORB-SLAM3 per trial."""
+    from agninav.baselines.orb_vocabulary import vocabulary_path
+    from agninav.baselines.orbslam_nav import MapScan, OrbNavConfig, OrbSlamLocalizer
+    from agninav.planner.env import EnvConfig
+    from agninav.sim.collision import CollisionWorld
+
+    scene = _scene(item.route.scene_index, config.seed)
+    nav = OrbNavConfig()
+    localizer = OrbSlamLocalizer(profile, _tracking_renderer(nav.image_size(profile)), vocabulary_path(), trial.dt, nav)
+    try:
+        seed = [config.seed, item.route.scene_index, zlib.crc32(profile.name.encode())]
+        localizer.prepare(scene, CollisionWorld(scene), item.route.start, item.route.goal, seed)
+        return run_trial(
+            profile,
+            item.route,
+            scene,
+            _renderer(trial.image_size),
+            MapScan(EnvConfig(fov_deg=camera_fov_deg(profile)).bin_angles()),
+            method_planner(item.method, profile, config, trial),
+            method=item.method,
+            config=trial,
+            seed=config.seed,
+            localizer=localizer,
+        )
+    finally:
+        localizer.close()
+
+
+def check_method_extras(methods) -> None:
+    """Check that the optional packages the methods need are installed (and build the ORB vocabulary once,
+    before the workers would each build it).
+
+    Raises:
+        ConfigError: naming the install command of a missing extra.
+    """
+    if not any(METHODS[m].scan == "orbslam" for m in methods):
+        return
+    from agninav.baselines.orb_vocabulary import vocabulary_path
+    from agninav.baselines.orbslam import OrbSlamUnavailableError, import_pyorbslam3
+
+    try:
+        import_pyorbslam3()
+    except OrbSlamUnavailableError as exc:
+        names = [m for m in methods if METHODS[m].scan == "orbslam"]
+        raise ConfigError(f"methods {names}: {exc}") from None
+    vocabulary_path()
 
 
 def _run_packed(args: tuple[WorkItem, BenchmarkConfig]) -> dict:
@@ -465,6 +539,7 @@ def run_benchmark(config: BenchmarkConfig, *, progress: bool = True) -> Path:
     out = Path(config.out)
     for robot in config.robots:
         load_robot(robot)  # a bad profile or model is reported before anything is written
+    check_method_extras(config.methods)
     for method in config.methods:
         location = Path(_model_location(config.model_for(method)))
         if METHODS[method].scan == "network" and not location.exists():
@@ -492,13 +567,13 @@ def run_benchmark(config: BenchmarkConfig, *, progress: bool = True) -> Path:
 
 
 def rates(results: list[dict], seed: int = 0) -> dict:
-    """Counts and 95 % bootstrap intervals of success, collision and other (timeout or stuck)."""
+    """Counts and 95 % bootstrap intervals of success, collision and other (timeout, stuck or lost track)."""
     outcomes = np.array([r["outcome"] for r in results])
     out = {"trials": len(results)}
     for name, hit in (
         ("success", outcomes == "success"),
         ("collision", outcomes == "collision"),
-        ("other", np.isin(outcomes, ("timeout", "stuck"))),
+        ("other", np.isin(outcomes, OTHER_OUTCOMES)),
     ):
         out[name] = int(hit.sum())
         out[f"{name}_ci"] = bootstrap_interval(hit, seed=seed)
@@ -548,7 +623,7 @@ def with_stopped_near(results: list[dict], seed: int) -> list[dict]:
 
     filled, worlds, embodiments = [], {}, {}
     for r in results:
-        if r["outcome"] in ("stuck", "timeout") and "stopped_near" not in r:
+        if r["outcome"] in OTHER_OUTCOMES and "stopped_near" not in r:
             if r["index"] not in worlds:  # every method drives the same scenes
                 worlds[r["index"]] = CollisionWorld(held_out_scene(r["index"], seed))
             if r["robot"] not in embodiments:
@@ -561,13 +636,13 @@ def with_stopped_near(results: list[dict], seed: int) -> list[dict]:
 
 def failure_causes(results: list[dict]) -> dict[str, dict[str, int]]:
     """What the failed trials ended at, by object class: ``collision`` (the obstacle hit) and ``stopped``
-    (stuck or timed out: the nearest obstacle within :data:`STOPPED_NEAR_M` of the footprint, ``open floor``
+    (stuck, timed out or lost track: the nearest obstacle within :data:`STOPPED_NEAR_M` of the footprint, ``open floor``
     when none was that near), each {class: count}, most frequent first."""
     causes: dict[str, dict[str, int]] = {"collision": defaultdict(int), "stopped": defaultdict(int)}
     for r in results:
         if r["outcome"] == "collision":
             causes["collision"][object_class(r["collision_with"])] += 1
-        elif r["outcome"] in ("stuck", "timeout"):
+        elif r["outcome"] in OTHER_OUTCOMES:
             causes["stopped"][object_class(r["stopped_near"]) if r["stopped_near"] else "open floor"] += 1
     return {k: dict(sorted(v.items(), key=lambda kv: (-kv[1], kv[0]))) for k, v in causes.items()}
 
@@ -590,7 +665,8 @@ def write_reports(results: list[dict], config: BenchmarkConfig) -> Path:
         "# Closed-loop benchmark",
         "",
         f"Seed {config.seed}; faults {'on' if config.faults else 'off'}; {'quick mode; ' if config.quick else ''}"
-        "success / collision / other (timeout or stuck) with 95 % bootstrap percentile intervals (B = 10,000).",
+        "success / collision / other (timeout, stuck or lost track) with 95 % bootstrap percentile intervals "
+        "(B = 10,000).",
         "",
         "| robot | method | S | C | O |",
         "|---|---|---|---|---|",
@@ -629,8 +705,8 @@ def write_reports(results: list[dict], config: BenchmarkConfig) -> Path:
         "",
         "## What the failed trials ended at",
         "",
-        "Collisions: the obstacle hit. Stopped (stuck or timed out): the nearest obstacle reaching into the "
-        f"robot's [0, H_max] within {STOPPED_NEAR_M:g} m of its footprint at the end, or open floor.",
+        "Collisions: the obstacle hit. Stopped (stuck, timed out or lost track): the nearest obstacle reaching "
+        f"into the robot's [0, H_max] within {STOPPED_NEAR_M:g} m of its footprint at the end, or open floor.",
         "",
         "| robot | method | collisions with | stopped at |",
         "|---|---|---|---|",

@@ -9,6 +9,10 @@ jumped over).
 
 Outcomes (DESIGN.md section 5): ``success`` (footprint centre within 0.3 m of the goal), ``collision``,
 ``timeout`` (500 steps) or ``stuck`` (commanded speed below 0.02 m/s for 15 s); the last two are "other".
+A method with its own localizer (``localizer``: ORB-SLAM3 on a pre-built map, :mod:`agninav.baselines.orbslam_nav`)
+drives on the pose it estimates, not the true one: without a pose the planner gets an all-NaN scan (and
+stops), and a localizer without a pose for ``TrialConfig.lost_s`` ends the trial as ``lost``, a third kind of
+"other" (the paper's unrecoverable tracking loss).
 
 Faults (:class:`FaultConfig`) drop frames, blur them, change their exposure and make the IMU worse. A
 watchdog gives the planner an all-NaN scan (which stops it) when the newest scan is older than 0.3 s;
@@ -22,6 +26,7 @@ import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -40,7 +45,9 @@ from agninav.sim.collision import CollisionWorld, Pose2D, integrate
 from agninav.sim.render import SceneRenderer
 from agninav.sim.scene import Scene
 
-OUTCOMES = ("success", "collision", "timeout", "stuck")
+OUTCOMES = ("success", "collision", "timeout", "stuck", "lost")
+OTHER_OUTCOMES = ("timeout", "stuck", "lost")
+"""The outcomes tallied as "other" (O of S / C / O)."""
 ERROR_BIN_M = 0.01
 """Scan errors are kept as a histogram of 1 cm bins (0-5 m) to merge trials exactly to the centimetre."""
 STOPPED_NEAR_M = 0.3
@@ -80,6 +87,9 @@ class TrialConfig:
     imu: ImuModel = field(default_factory=ImuModel)
     odometry_noise: float = 0.03
     """Relative std of the wheel or leg odometry's (v, w) readings per step (what a multi-frame I2S reads)."""
+    lost_s: float = 5.0
+    """A method with its own localizer that has had no pose for this long has lost its track for good: the
+    trial ends as ``lost``, seconds (ORB-SLAM3's own grace period, 3 s with a predicted pose, comes first)."""
 
 
 @dataclass
@@ -121,6 +131,30 @@ class TrialResult:
     perception: dict = field(default_factory=dict)
     """Scan errors on the frames of the trial: ``error_hist`` (1 cm bins), ``fn`` {class: [missed, n]},
     ``fp`` [false, n]; empty for methods without a perception network."""
+    localization: dict = field(default_factory=dict)
+    """A method with its own localizer: ``frames`` (frames it was given), ``located`` (those it gave a pose
+    for), ``error_m`` [median, p95, max] of its position error, ``yaw_error_deg`` [median, p95], and what the
+    localizer adds (:meth:`Localizer.stats`); empty for the other methods."""
+
+
+class Localizer(Protocol):
+    """A method's own pose source (``run_trial(localizer=...)``): it tracks its own frames, rendered at its
+    ``image_size`` by its ``renderer`` from the true camera pose, and the planner is given its pose."""
+
+    image_size: tuple[int, int]
+    renderer: SceneRenderer
+
+    def reset(self) -> None:
+        """A new trial."""
+
+    def locate(self, rgb: np.ndarray, t: float) -> Pose2D | None:
+        """The robot's world pose from the frame taken at trial time ``t`` (seconds), None without one."""
+
+    def goal(self, pose: Pose2D, goal: tuple[float, float]) -> tuple[float, float]:
+        """Where the planner steers from the estimated ``pose`` toward the route's ``goal`` (world, metres)."""
+
+    def stats(self) -> dict:
+        """Figures of the trial for :attr:`TrialResult.localization`."""
 
 
 def trial_camera(profile: RobotProfile, config: TrialConfig) -> CalibratedCamera:
@@ -132,11 +166,17 @@ def _seed_of(*names: str) -> list[int]:
     return [zlib.crc32(n.encode()) for n in names]
 
 
-def _apply_faults(rgb: np.ndarray, faults: FaultConfig, rng: np.random.Generator) -> np.ndarray:
-    image = rgb.astype(np.float32) * rng.uniform(1 - faults.exposure, 1 + faults.exposure)
-    if rng.random() < faults.blur_rate:
-        k = int(rng.integers(2, faults.blur_px + 1))
-        image = cv2.filter2D(image, -1, np.full((1, k), 1.0 / k, np.float32))
+def _draw_faults(faults: FaultConfig, rng: np.random.Generator) -> tuple[float, int]:
+    """(exposure gain, blur length in pixels, 0 for none) of one frame."""
+    gain = float(rng.uniform(1 - faults.exposure, 1 + faults.exposure))
+    k = int(rng.integers(2, faults.blur_px + 1)) if rng.random() < faults.blur_rate else 0
+    return gain, k
+
+
+def _apply_faults(rgb: np.ndarray, gain: float, blur_px: int) -> np.ndarray:
+    image = rgb.astype(np.float32) * gain
+    if blur_px:
+        image = cv2.filter2D(image, -1, np.full((1, blur_px), 1.0 / blur_px, np.float32))
     return np.clip(image, 0, 255).astype(np.uint8)
 
 
@@ -163,6 +203,7 @@ def run_trial(
     given: Embodiment | None = None,
     seed: int = 0,
     on_step: Callable[[StepRecord], None] | None = None,
+    localizer: Localizer | None = None,
 ) -> TrialResult:
     """Drive ``route`` once.
 
@@ -176,6 +217,10 @@ def run_trial(
         given: the c_e given to perception and planner (default the true one; the mismatch control differs).
         seed: noise seed; the same for every method, so all methods see the same gait, IMU and faults.
         on_step: called with every step's record (e.g. to write a bag).
+        localizer: the method's own pose source (module docstring): each arrived frame is rendered for it
+            too, at its size, with its own noise stream (the trial's draws stay as for every other method) and
+            the frame's faults (blur scaled to its width); the planner's scan source finds its pose in
+            ``View.estimate``, and the planner steers to ``localizer.goal`` from that pose.
     """
     world = CollisionWorld(scene)
     if renderer.scene is not scene:
@@ -193,6 +238,15 @@ def run_trial(
     planner.reset()
     if hasattr(source, "reset"):
         source.reset()
+    if localizer is not None:
+        localizer.reset()
+        if localizer.renderer.scene is not scene:
+            localizer.renderer.set_scene(scene)
+        # Its frames have their own noise stream: the trial's draws, and so every other method's trials, stay.
+        localizer_rng = np.random.default_rng([seed, route.scene_index, *_seed_of(profile.name), 2])
+        localizer_camera = CalibratedCamera(profile.camera.intrinsics.resized(*localizer.image_size), nominal.mount)
+        blur_scale = localizer.image_size[0] / nominal.intrinsics.width
+    estimate, located_t, located, tracked_frames, locate_ms = None, 0.0, [], 0, 0.0
     # The odometry has its own noise stream: the other draws, and so every method's trials, stay as they were.
     odometry_rng = np.random.default_rng([seed, route.scene_index, *_seed_of(profile.name), 1])
     pose, velocity = route.start, (0.0, 0.0)
@@ -214,15 +268,32 @@ def run_trial(
         arrived = not (faults and rng.random() < faults.drop_rate)
         rgb = None
         if arrived:
-            rgb = _apply_faults(frame.rgb, faults, rng) if faults else frame.rgb
+            drawn = _draw_faults(faults, rng) if faults else None
+            rgb = _apply_faults(frame.rgb, *drawn) if drawn else frame.rgb
             attitude = (
                 camera.mount.pitch + imu_bias[0] + rng.normal(0, imu_noise),
                 camera.mount.roll + imu_bias[1] + rng.normal(0, imu_noise),
             )
-            view = View(rgb, frame.depth, frame.ground_mask, camera, nominal, attitude, pose, world, odometry)
+            if localizer is not None:
+                started = time.perf_counter()
+                tracked_camera = CalibratedCamera(localizer_camera.intrinsics, camera.mount)
+                tracked = localizer.renderer.render(tracked_camera, pose, localizer_rng).rgb
+                if drawn:
+                    tracked = _apply_faults(tracked, drawn[0], round(drawn[1] * blur_scale))
+                latency["render"][-1] += 1000 * (time.perf_counter() - started)
+                started = time.perf_counter()
+                estimate = localizer.locate(tracked, t)
+                locate_ms = 1000 * (time.perf_counter() - started)
+                tracked_frames += 1
+                if estimate is not None:
+                    located_t = t
+                    located.append(
+                        (math.hypot(estimate.x - pose.x, estimate.y - pose.y), abs(_wrap(estimate.yaw - pose.yaw)))
+                    )
+            view = View(rgb, frame.depth, frame.ground_mask, camera, nominal, attitude, pose, world, odometry, estimate)
             started = time.perf_counter()
             scan, pred = source.scan(view, given.h_max)
-            latency["perception"].append(1000 * (time.perf_counter() - started))
+            latency["perception"].append(1000 * (time.perf_counter() - started) + locate_ms)
             last_scan, last_scan_t = scan, t
             if pred is not None:
                 seen = Frame("trial", frame.rgb, frame.depth, frame.ground_mask, camera, segment=frame.segment)
@@ -233,8 +304,15 @@ def run_trial(
         fresh = last_scan is not None and t - last_scan_t <= config.watchdog_s + 1e-9
         scan_in = last_scan.ranges if fresh else np.full(PLANNER_BINS, np.nan, np.float32)
         stale += not fresh
-        goal_x, goal_y = route.goal[0] - pose.x, route.goal[1] - pose.y
-        c, s = math.cos(pose.yaw), math.sin(pose.yaw)
+        believed, goal = pose, route.goal
+        if localizer is not None:  # the planner knows only the localizer's pose
+            if estimate is None:
+                scan_in = np.full(PLANNER_BINS, np.nan, np.float32)
+            else:
+                believed = estimate
+                goal = localizer.goal(estimate, route.goal)
+        goal_x, goal_y = goal[0] - believed.x, goal[1] - believed.y
+        c, s = math.cos(believed.yaw), math.sin(believed.yaw)
         goal_base = np.array([c * goal_x + s * goal_y, -s * goal_x + c * goal_y])
         started = time.perf_counter()
         command = planner.act(scan_in, goal_base, velocity, footprint, limits)
@@ -256,6 +334,9 @@ def run_trial(
         if math.hypot(route.goal[0] - pose.x, route.goal[1] - pose.y) <= config.success_radius:
             outcome = "success"
             break
+        if localizer is not None and estimate is None and t - located_t >= config.lost_s - 1e-9:
+            outcome = "lost"
+            break
         still = still + 1 if abs(command[0]) < config.stuck_speed else 0
         if still * config.dt >= config.stuck_s:
             outcome = "stuck"
@@ -270,11 +351,27 @@ def run_trial(
         start=(route.start.x, route.start.y, route.start.yaw),
         goal=route.goal,
         collision_with=hit_name,
-        stopped_near=stopped_at(world, pose, true_c) if outcome in ("stuck", "timeout") else "",
+        stopped_near=stopped_at(world, pose, true_c) if outcome in OTHER_OUTCOMES else "",
         stale_steps=stale,
         latency_ms={k: [round(v, 3) for v in vals] for k, vals in latency.items()},
         perception=_perception_counts(report) if report.errors else {},
+        localization={} if localizer is None else _localization_summary(localizer, tracked_frames, located),
     )
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _localization_summary(localizer: Localizer, frames: int, located: list) -> dict:
+    out = {"frames": frames, "located": len(located)}
+    if located:
+        e = np.asarray(located)
+        out["error_m"] = [round(float(v), 4) for v in (np.median(e[:, 0]), np.percentile(e[:, 0], 95), e[:, 0].max())]
+        out["yaw_error_deg"] = [
+            round(math.degrees(float(v)), 2) for v in (np.median(e[:, 1]), np.percentile(e[:, 1], 95))
+        ]
+    return {**out, **localizer.stats()}
 
 
 def stopped_at(world: CollisionWorld, pose: Pose2D, embodiment: Embodiment) -> str:

@@ -7,7 +7,7 @@ trials that changed, and an exact McNemar test on the changed pairs (is "more su
 collisions" more than the chaotic divergence of a closed loop produces?), then lists every changed trial
 with what it ended at and the first step at which its two paths part.
 
-Outcomes are compared as S / C / O (``success``, ``collision``, other = ``timeout`` or ``stuck``), as in the
+Outcomes are compared as S / C / O (``success``, ``collision``, other = ``timeout``, ``stuck`` or ``lost``), as in the
 benchmark's tables.
 """
 
@@ -27,7 +27,7 @@ OUTCOME_CLASSES = ("success", "collision", "other")
 
 
 def outcome_class(outcome: str) -> str:
-    """``success``, ``collision`` or ``other`` (a trial that timed out or got stuck)."""
+    """``success``, ``collision`` or ``other`` (a trial that timed out, got stuck or lost its track)."""
     return outcome if outcome in ("success", "collision") else "other"
 
 
@@ -78,7 +78,7 @@ def mcnemar_p(gained: int, lost: int) -> float:
 def _ended_at(r: dict) -> str:
     if r["outcome"] == "collision":
         return f"hit {object_class(r['collision_with'])}"
-    if r["outcome"] in ("stuck", "timeout"):
+    if r["outcome"] in ("stuck", "timeout", "lost"):
         near = r.get("stopped_near", "")
         return f"{r['outcome']} at {object_class(near)}" if near else f"{r['outcome']}, open floor"
     return "goal"
@@ -98,8 +98,8 @@ def compare_report(pairs: list[PairedTrial], label_a: str, label_b: str) -> str:
     lines = [
         f"# Trial by trial: {label_a} and {label_b}",
         "",
-        f"{len(pairs)} paired trials; S / C / O = success / collision / other (timeout or stuck). Gained and lost "
-        "count the trials that changed; p is the two-sided exact McNemar test on them.",
+        f"{len(pairs)} paired trials; S / C / O = success / collision / other (timeout, stuck or lost). Gained and "
+        "lost count the trials that changed; p is the two-sided exact McNemar test on them.",
         "",
         "| robot | trials | A: S/C/O | B: S/C/O | successes +/- | p | collisions +/- | p | changed |",
         "|---|---|---|---|---|---|---|---|---|",

@@ -42,6 +42,9 @@ class View:
     world: CollisionWorld
     odometry: Pose2D
     """The robot's pose in its odometry frame (integrated from noisy (v, w) readings since the trial began)."""
+    estimate: Pose2D | None = None
+    """The pose the method's own localizer gave for this frame (world frame; None without a localizer or a
+    pose): what a map-based method's scan is taken from (:class:`agninav.baselines.orbslam_nav.MapScan`)."""
 
 
 class NetworkScan:
