@@ -113,6 +113,17 @@ def mapping_drive(path: np.ndarray, start: Pose2D, dt: float, config: OrbNavConf
     return poses
 
 
+def _run_lengths(states: list[TrackState]) -> str:
+    """``ok 120, recently_lost 8, ...``: the tracking states of a frame sequence, run-length coded."""
+    runs: list[list] = []
+    for state in states:
+        if runs and runs[-1][0] is state:
+            runs[-1][1] += 1
+        else:
+            runs.append([state, 1])
+    return ", ".join(f"{s.value} {n}" for s, n in runs)
+
+
 def camera_position(pose: Pose2D, camera: CalibratedCamera) -> np.ndarray:
     """(3,) world position of the optical centre of ``camera`` on a robot at ``pose``, metres."""
     return (_world_base(pose) @ optical_to_base(camera.mount))[:3, 3]
@@ -195,11 +206,23 @@ class OrbSlamLocalizer:
         rng = np.random.default_rng([*seed, 3])
         states, estimated, truth = [], [], []
         self.tracker.localization_mode(False)
+        lost_since, frozen = None, False
         for pose in mapping_drive(self.path, start, self.dt, self.config):
             rgb = self.renderer.render(self.camera, pose, rng).rgb
-            state, t_map_camera = self.tracker.track(rgb, self._tick())
+            t = self._tick()
+            state, t_map_camera = self.tracker.track(rgb, t)
             if state is TrackState.NOT_INITIALISED and states and states[-1] is not TrackState.NOT_INITIALISED:
                 estimated, truth = [], []  # ORB-SLAM3 began a new map: only the last (the active one) counts
+            if state is TrackState.RECENTLY_LOST and not frozen:
+                lost_since = t if lost_since is None else lost_since
+                if t - lost_since >= self.config.relocalise_s:  # before ORB-SLAM3 would begin a new map
+                    self.tracker.localization_mode(True)
+                    frozen = True
+            elif state is TrackState.OK:
+                lost_since = None
+                if frozen:  # tracked again on the map: mapping goes on
+                    self.tracker.localization_mode(False)
+                    frozen = False
             states.append(state)
             if state is TrackState.OK:
                 estimated.append(t_map_camera[:3, 3])
@@ -210,6 +233,7 @@ class OrbSlamLocalizer:
             "frames": len(states),
             "ok": ok,
             "aligned": len(estimated),
+            "sequence": _run_lengths(states),
             "path_m": round(float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum()), 3),
         }
         if len(estimated) >= self.config.mapping_min_ok:

@@ -361,7 +361,69 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
     )
 
 
+ORBSLAM_ATTEMPTS = 2
+"""Tries of an ORB-SLAM3 trial whose process ORB-SLAM3 aborted (module :func:`_run_orbslam`)."""
+
+
 def _run_orbslam(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig, profile: RobotProfile) -> TrialResult:
+    """A trial of the ORB-SLAM3 baseline in a child process of its own.
+
+    ORB-SLAM3 can end the process from native code (seen once in 8 trials: Sophus's ``SO3::exp failed`` on
+    a NaN rotation, then abort), which would take the benchmark or its worker with it. The trial is tried
+    again (ORB-SLAM3 is not deterministic); when it aborts :data:`ORBSLAM_ATTEMPTS` times it is counted
+    ``lost`` (the method failed to localise), its ``localization`` naming the exit status.
+    """
+    import pickle
+    import subprocess
+    import sys
+    import tempfile
+
+    code = "from agninav.evaluate.benchmark import _orbslam_child; _orbslam_child()"
+    status = []
+    for _ in range(ORBSLAM_ATTEMPTS):
+        with tempfile.TemporaryDirectory(prefix="agninav-orbslam-trial-") as folder:
+            out = Path(folder) / "result.pickle"
+            done = subprocess.run(
+                [sys.executable, "-c", code, str(out)],
+                input=pickle.dumps((item, config, trial)),
+                stdout=subprocess.DEVNULL,  # ORB-SLAM3 prints its progress
+                stderr=subprocess.PIPE,
+                check=False,
+            )
+            if done.returncode == 0 and out.is_file():
+                return pickle.loads(out.read_bytes())  # written by our own child process just now
+        tail = done.stderr.decode(errors="replace").strip().splitlines()[-1:] or [""]
+        status.append(f"exit {done.returncode}: {tail[0][:200]}")
+        log.warning(
+            "%s/%s/%d: ORB-SLAM3 ended its process (%s)", item.robot, item.method, item.route.scene_index, status[-1]
+        )
+    r = item.route
+    return TrialResult(
+        robot=profile.name,
+        method=item.method,
+        index=r.scene_index,
+        outcome="lost",
+        steps=0,
+        path=[(r.start.x, r.start.y, r.start.yaw)],
+        start=(r.start.x, r.start.y, r.start.yaw),
+        goal=r.goal,
+        latency_ms={stage: [] for stage in ("render", "perception", "planner", "collision")},
+        localization={"crashed": status},
+    )
+
+
+def _orbslam_child() -> None:
+    """The child process of :func:`_run_orbslam`: (item, config, trial) pickled on stdin, the result to argv[1]."""
+    import pickle
+    import sys
+
+    _init_process()
+    item, config, trial = pickle.loads(sys.stdin.buffer.read())  # from our own parent process
+    result = _orbslam_trial(item, config, trial, load_robot(item.robot))
+    Path(sys.argv[1]).write_bytes(pickle.dumps(result))
+
+
+def _orbslam_trial(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig, profile: RobotProfile) -> TrialResult:
     """A trial of the ORB-SLAM3 baseline: the global path and the mapping pass in the trial's scene, then the
     trial on the localizer's pose (:mod:`agninav.baselines.orbslam_nav`); one ORB-SLAM3 per trial."""
     from agninav.baselines.orb_vocabulary import vocabulary_path
