@@ -173,7 +173,6 @@ def test_the_way_round_a_box_keeps_its_side_until_the_other_is_clearly_shorter()
     assert np.sign(fresh.subgoal(box, np.array([3.0, -0.1]), FOOTPRINT)[1]) == -1  # without hysteresis it flips
 
 
-
 def _post(x: float, y: float, radius: float = 0.03) -> np.ndarray:
     """Points round a post at (x, y), base frame, metres."""
     a = np.linspace(0, 2 * math.pi, 12, endpoint=False)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agninav.errors import InputError
-from agninav.planner.env import OBS, EnvConfig, assemble_observation
+from agninav.planner.env import EnvConfig, assemble_observation
 from agninav.planner.sampling import A_RANGE, ALPHA_RANGE, MAX_SIDE_M, MIN_SIDE_M, V_RANGE, W_RANGE
 from agninav.planner.seen import SeenSpace
 from agninav.planner.shield import SafetyShield, ShieldConfig, within_window

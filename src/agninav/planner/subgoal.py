@@ -132,7 +132,7 @@ def closed_gaps(points: np.ndarray, footprint, clearance_m: float, within_m: flo
     # fit either): nothing to close. One across free floor is a gap.
     keep = tree.query((a + b) / 2)[0] > 2.0 * spacing_m
     a, b = a[keep], b[keep]
-    t = np.linspace(0.0, 1.0, max(2, int(math.ceil(width / spacing_m)) + 1))[None, :, None]
+    t = np.linspace(0.0, 1.0, max(2, math.ceil(width / spacing_m) + 1))[None, :, None]
     samples = a[:, None] + t * (b - a)[:, None]  # (pairs, samples, 2)
     x, y = samples[..., 0], samples[..., 1]
     on_robot = (x > -l2 - clearance_m) & (x < l1 + clearance_m) & (np.abs(y) < half_width + clearance_m)
