@@ -242,6 +242,8 @@ class OrbSlamTracker:
         self._last_time = -math.inf
         self._lost_since: float | None = None
         self._localization = False
+        self.slam_lost = False
+        """The last frame was ORB-SLAM3's own LOST (not the grace period run out: see :class:`TrackState`)."""
 
     @property
     def localization_only(self) -> bool:
@@ -284,6 +286,7 @@ class OrbSlamTracker:
                 raise InputError("depth: given to a monocular tracker (use OrbSlamConfig(mode='rgbd'))")
             result = self._slam.track_monocular(np.ascontiguousarray(image), float(time_s))
         self._last_time = time_s
+        self.slam_lost = result.state.name == "LOST"
         state = _STATE_OF.get(result.state.name, TrackState.LOST)
         if state is TrackState.RECENTLY_LOST:
             if self._lost_since is None:

@@ -4,7 +4,8 @@ As the paper has it (pre-built maps of the evaluation environments), each trial 
 
 1. **Global path** on the known 2D occupancy of the scene at the robot's H_max (:mod:`global_path`: A* over
    the routes module's grid, obstacles inflated by the footprint).
-2. **Mapping pass**: a camera at the robot's mount drives that path from the start to the goal (pure pursuit,
+2. **Mapping pass**: a camera at the robot's mount drives that path from the start to the goal and back, then
+   turns in place to the start heading (pure pursuit,
    :attr:`OrbNavConfig.mapping_speed_mps`, turns limited to :attr:`OrbNavConfig.mapping_turn_radps`), MuJoCo
    renders every frame at :attr:`OrbNavConfig.image_size` (monocular ORB-SLAM3 needs resolution: it tracked
    the project's renders at 960x720, tests/test_orbslam.py) and ORB-SLAM3 maps them. The map's frame and
@@ -18,12 +19,13 @@ As the paper has it (pre-built maps of the evaluation environments), each trial 
    error becomes a collision or a wrong turn, and a lost track a stop, as on a real robot with a pre-built
    map. A timed-elastic-band planner (the paper's TEB) is not built: the DWA stands in, named as such.
 
-Relocalisation: in localization mode ORB-SLAM3 only tracks with its motion model or the reference keyframe
-and never relocalises against the whole map (nor reports LOST); while mapping it relocalises on every frame
-of a short loss and, after 3 s, starts a new map. So on a loss (and on the trial's first frame, where the
-camera jumps from the pass's end back to the start) the localizer resumes mapping for up to
-:attr:`OrbNavConfig.relocalise_s` (less than ORB-SLAM3's 3 s, so no new map is begun) and stops it again at
-the first pose; after that window only localization-mode tracking may recover. The closed loop ends a
+Relocalisation: in localization mode ORB-SLAM3 tracks with its motion model or the reference keyframe and
+relocalises against the whole map only once it is LOST, which it never declares there by itself; while mapping
+it relocalises on every frame of a short loss and, after 3 s, declares LOST and on the next frame starts a new
+map. So on a loss the localizer resumes mapping for up to :attr:`OrbNavConfig.relocalise_s` (less than ORB-SLAM3's
+3 s) and stops it again at the first pose, or at once when ORB-SLAM3 declares LOST (from then on it relocalises
+on every frame in localization mode). The pass ends where the trial begins, so its first frame continues the
+track. The closed loop ends a
 trial whose localizer had no pose for :attr:`~agninav.evaluate.closed_loop.TrialConfig.lost_s` as ``lost``.
 
 The trial renders its usual frame too (the other methods' random draws stay as they are); the localizer's
@@ -111,6 +113,12 @@ def mapping_drive(path: np.ndarray, start: Pose2D, dt: float, config: OrbNavConf
         pose = integrate(pose, v, w, dt)
         poses.append(pose)
     return poses
+
+
+def _turn(yaw: float, to: float, dt: float, config: OrbNavConfig) -> list[float]:
+    """Headings of a turn in place from ``yaw`` to ``to`` at the mapping pass's turn rate, one per ``dt``."""
+    steps = math.ceil(abs(_wrap(to - yaw)) / (config.mapping_turn_radps * dt))
+    return [yaw + _wrap(to - yaw) * (i + 1) / steps for i in range(steps)]
 
 
 def _run_lengths(states: list[TrackState]) -> str:
@@ -207,13 +215,21 @@ class OrbSlamLocalizer:
         states, estimated, truth = [], [], []
         self.tracker.localization_mode(False)
         lost_since, frozen = None, False
-        for pose in mapping_drive(self.path, start, self.dt, self.config):
+        there = mapping_drive(self.path, start, self.dt, self.config)
+        back = mapping_drive(self.path[::-1], there[-1], self.dt, self.config)
+        # Back to the start and facing as the trial will: monocular ORB-SLAM3 initialises its map only after
+        # some parallax, so the first frames of the way there are not in it, and a trial that began where the
+        # pass ended (at the goal) found its motion model 5-10 m off; it then never relocalised (0 of 51 frames).
+        turn = [Pose2D(back[-1].x, back[-1].y, yaw) for yaw in _turn(back[-1].yaw, start.yaw, self.dt, self.config)]
+        for pose in there + back[1:] + turn:
             rgb = self.renderer.render(self.camera, pose, rng).rgb
             t = self._tick()
             state, t_map_camera = self.tracker.track(rgb, t)
             if state is TrackState.NOT_INITIALISED and states and states[-1] is not TrackState.NOT_INITIALISED:
                 estimated, truth = [], []  # ORB-SLAM3 began a new map: only the last (the active one) counts
-            if state is TrackState.RECENTLY_LOST and not frozen:
+            if self.tracker.slam_lost:  # declared LOST: relocalises on every frame in localization mode
+                self.tracker.localization_mode(True)
+            elif state is TrackState.RECENTLY_LOST and not frozen:
                 lost_since = t if lost_since is None else lost_since
                 if t - lost_since >= self.config.relocalise_s:  # before ORB-SLAM3 would begin a new map
                     self.tracker.localization_mode(True)
@@ -289,9 +305,13 @@ class OrbSlamLocalizer:
             self._mapping(False)
             self._map_lost, self._relocalise_until = True, None
             log.warning("ORB-SLAM3 left the pre-built map at t = %.1f s: no pose for the rest of the trial", t)
+        elif self.tracker.slam_lost:  # ORB-SLAM3's own LOST: while mapping its next frame would begin a new map,
+            self._mapping(False)  # in localization mode it relocalises against the whole map on every frame
+            self._relocalise_until = None
         elif self._relocalise_until is None and not self._window_used:
             self._mapping(True)  # a loss: ORB-SLAM3 relocalises against the whole map only while mapping
             self._relocalise_until, self._window_used = t + self.config.relocalise_s, True
+
         elif self._relocalise_until is not None and t >= self._relocalise_until:
             self._mapping(False)  # before ORB-SLAM3's own 3 s, after which it would begin a new map
             self._relocalise_until = None
