@@ -136,9 +136,10 @@ class LocalPlanner:
                 scan[None], self.angles, c.view_blind_m, c.memory_see_through_m, c.memory_see_through_scans, seen[None]
             )
         if self.subgoal is not None:
+            remembered = self.memory.points(0)  # the latest scan's points included; closed_gaps reads them too
             stalled_before = self.subgoal.following > 0
             held = self.shield is not None and self.shield.backing_m.get(0, 0.0) > 0.0  # backing up since the last step
-            goal = self.subgoal.guide(self.memory.points(0), goal, fp, held=held)
+            goal = self.subgoal.guide(remembered, goal, fp, held=held)
             if self.subgoal.following and not stalled_before:  # a stall begins: turn toward the way first?
                 sg = self.subgoal.config
                 if abs(math.atan2(goal[1], goal[0])) > math.radians(sg.spin_above_deg):
@@ -149,7 +150,7 @@ class LocalPlanner:
         memory = self.memory.ring()[0]
         if self.subgoal is not None and self.subgoal.config.close_gaps:
             sg = self.subgoal.config
-            gaps = closed_gaps(self.memory.points(0), fp, sg.clearance_m, sg.gaps_within_m, sg.cell_m)
+            gaps = closed_gaps(remembered, fp, sg.clearance_m, sg.gaps_within_m, sg.cell_m)
             scan, memory = self._with_points(scan, memory, gaps)
         return assemble_observation(
             {

@@ -38,6 +38,7 @@ import cv2
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from agninav.errors import ConfigError
 
@@ -115,8 +116,6 @@ def closed_gaps(points: np.ndarray, footprint, clearance_m: float, within_m: flo
         within_m: only points this near the robot are joined, metres.
         spacing_m: the points are first thinned to one per cell of this side, and segments sampled as finely.
     """
-    from scipy.spatial import cKDTree
-
     l1, l2, half_width = (float(f) for f in footprint)
     points = np.asarray(points, np.float64).reshape(-1, 2)
     points = points[np.hypot(points[:, 0], points[:, 1]) <= within_m]
