@@ -145,6 +145,22 @@ def test_the_predictor_keeps_keyframes_from_odometry_and_onnx_matches_it(tmp_pat
         predictor.predict(frame.rgb, 0.95, frame.camera)
 
 
+def test_a_multi_frame_model_exports_to_fp16_and_runs_close_to_fp32(tmp_path, sample_data):
+    torch.manual_seed(0)
+    save_model(I2S(motion_config()).eval(), tmp_path / "run")
+    export_onnx(tmp_path / "run", tmp_path / "run" / "model.onnx")
+    export_onnx(tmp_path / "run", tmp_path / "run" / "model-fp16.onnx", fp16=True)
+    assert (tmp_path / "run" / "model-fp16.match.onnx").is_file()
+    frame = Dataset(sample_data).frame("f08")
+    scans = []
+    for name in ("model.onnx", "model-fp16.onnx"):
+        predictor = I2SPredictor.load(tmp_path / "run" / name)
+        predictor.predict(frame.rgb, 0.6, frame.camera, odometry=(0.0, 0.0, 0.0))
+        scans.append(predictor.predict(frame.rgb, 0.6, frame.camera, odometry=(0.3, 0.0, 0.05)).z)
+    finite = np.isfinite(scans[0]) & np.isfinite(scans[1])
+    assert finite.any() and np.abs(scans[0][finite] - scans[1][finite]).max() < 0.05  # metres
+
+
 @pytest.fixture(scope="module")
 def drives(tmp_path_factory):
     """Two MuJoCo scenes, each two drives of four frames at the tiny network's resolution."""

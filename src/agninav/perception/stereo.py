@@ -98,8 +98,9 @@ class PlaneSweep(nn.Module):
         b, n, c, h, w = history.shape
         k = self.depths.shape[0]
         fx, fy, cx, cy = (camera[:, i].view(b, 1, 1, 1, 1) for i in range(4))
-        u = 2.0 * torch.arange(w, dtype=current.dtype, device=current.device).view(1, 1, 1, 1, w)
-        v = 2.0 * torch.arange(h, dtype=current.dtype, device=current.device).view(1, 1, 1, h, 1)
+        # Integer ranges cast afterwards: ONNX export has no float16 Range.
+        u = 2.0 * torch.arange(w, device=current.device).to(current.dtype).view(1, 1, 1, 1, w)
+        v = 2.0 * torch.arange(h, device=current.device).to(current.dtype).view(1, 1, 1, h, 1)
         d = self.depths.to(current.dtype).view(1, 1, k, 1, 1)
         forward, left, down = d, -(u - cx) / fx * d, (v - cy) / fy * d  # (B, 1, K, h or 1, w or 1)
         px, py, yaw = (poses[..., i].view(b, n, 1, 1, 1) for i in range(3))
