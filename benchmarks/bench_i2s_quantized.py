@@ -45,7 +45,7 @@ def main() -> None:
 
     from agninav.config import load_robot
     from agninav.data.sample import render_sample_frame
-    from agninav.perception.predict import I2SPredictor, default_model_path, export_onnx
+    from agninav.perception.predict import I2SPredictor, default_model_path, export_onnx, match_model_path
 
     model = default_model_path() if args.model == "default" else Path(args.model)
     work = Path(tempfile.mkdtemp())
@@ -54,57 +54,88 @@ def main() -> None:
     frames = [render_sample_frame(load_robot(name).camera, frame_id=name) for name in ("dmr1", "dmr4", "dmr5")]
     calibration_heights, held_out_heights = np.linspace(0.2, 0.9, 8), np.linspace(0.25, 0.85, 6)
 
+    # Calibration inputs: the feeds fp32 gets on the sample frames, a multi-frame model's with keyframes of a
+    # drive forward (odometry 0.3 m per frame), so that its motion inputs are calibrated too.
     reference = I2SPredictor.load(fp32, threads=args.threads)
-    recorded: list[dict[str, np.ndarray]] = []
-    run = reference._run
+    multi_frame = bool(reference.config.history)
+    scan_feeds: list[dict[str, np.ndarray]] = []
+    match_feeds: list[dict[str, np.ndarray]] = []
+    run, match = reference._run, reference._match
 
-    def recording_run(images, h_max, camera):
-        recorded.append({"images": images, "h_max": h_max, "camera": camera})
-        return run(images, h_max, camera)
+    def recording_run(images, h_max, camera, history=None):
+        feed = {"images": images, "h_max": h_max, "camera": camera}
+        if history is not None:
+            feed.update(zip(("history_features", "history_poses", "history_valid"), history, strict=True))
+        if history is not None or not multi_frame:  # (a multi-frame graph needs every input fed)
+            scan_feeds.append(feed)
+        return run(images, h_max, camera, history)
 
-    reference._run = recording_run
+    def recording_match(images):
+        match_feeds.append({"images": images})
+        return match(images)
+
+    reference._run, reference._match = recording_run, recording_match
     for f in frames:
-        for h in calibration_heights:
-            reference.predict(f.rgb, float(h), f.camera)
-    reference._run = run
+        for i, h in enumerate(calibration_heights):
+            reference.predict(f.rgb, float(h), f.camera, odometry=(0.3 * i, 0.0, 0.0) if multi_frame else None)
+        reference.reset_history()
+    reference._run, reference._match = run, match
 
-    class Inputs(CalibrationDataReader):
-        def __init__(self) -> None:
-            self.feeds = iter(recorded)
+    class Feeds(CalibrationDataReader):
+        def __init__(self, feeds: list[dict[str, np.ndarray]]) -> None:
+            self.feeds = iter(feeds)
 
         def get_next(self) -> dict[str, np.ndarray] | None:
             return next(self.feeds, None)
 
-    prepared = work / "prepared.onnx"
-    quant_pre_process(str(fp32), str(prepared))
+    graphs = [(fp32, scan_feeds)] + ([(match_model_path(fp32), match_feeds)] if multi_frame else [])
     static, dynamic = work / "int8-static.onnx", work / "int8-dynamic.onnx"
-    quantize_static(
-        str(prepared),
-        str(static),
-        Inputs(),
-        quant_format=QuantFormat.QDQ,
-        per_channel=True,
-        activation_type=QuantType.QUInt8,
-        weight_type=QuantType.QInt8,
-        op_types_to_quantize=["MatMul", "Gemm", "Conv"],
-    )
-    quantize_dynamic(str(prepared), str(dynamic), weight_type=QuantType.QInt8)
+    for source, feeds in graphs:
+        prepared = source.with_name("prepared.onnx")
+        quant_pre_process(str(source), str(prepared))
+        suffix = ".match.onnx" if source.name.endswith(".match.onnx") else ".onnx"
+        quantize_static(
+            str(prepared),
+            str(static.with_suffix(suffix)),
+            Feeds(feeds),
+            quant_format=QuantFormat.QDQ,
+            per_channel=True,
+            activation_type=QuantType.QUInt8,
+            weight_type=QuantType.QInt8,
+            op_types_to_quantize=["MatMul", "Gemm", "Conv"],
+        )
+        quantize_dynamic(str(prepared), str(dynamic.with_suffix(suffix)), weight_type=QuantType.QInt8)
     for path in (static, dynamic):
         shutil.copy(fp32.with_suffix(".yaml"), path.with_suffix(".yaml"))
 
+    def drive(predictor: I2SPredictor, f, h: float, step: int):
+        """One prediction of a drive forward at 0.05 m per frame (a multi-frame model keeps keyframes)."""
+        return predictor.predict(f.rgb, h, f.camera, odometry=(0.05 * step, 0.0, 0.0) if multi_frame else None)
+
     def latency_ms(predictor: I2SPredictor) -> float:
-        image, camera = frames[0].rgb, frames[0].camera
-        for _ in range(5):
-            predictor.predict(image, 0.4, camera)
+        predictor.reset_history()
+        for step in range(5):
+            drive(predictor, frames[0], 0.4, step)
         times = []
-        for _ in range(args.calls):
+        for step in range(5, 5 + args.calls):
             start = time.perf_counter()
-            predictor.predict(image, 0.4, camera)
+            drive(predictor, frames[0], 0.4, step)
             times.append(time.perf_counter() - start)
         return statistics.median(times) * 1e3
 
+    # Held out: other heights, each frame the sixth of a drive (five keyframes behind it for a multi-frame model).
     held_out = [(f, float(h)) for f in frames for h in held_out_heights]
-    expected = [reference.predict(f.rgb, h, f.camera) for f, h in held_out]
+
+    def held_out_scans(predictor: I2SPredictor) -> list:
+        scans = []
+        for f, h in held_out:
+            predictor.reset_history()
+            for step in range(0, 5 * 6, 6):
+                drive(predictor, f, h, step)
+            scans.append(drive(predictor, f, h, 30))
+        return scans
+
+    expected = held_out_scans(reference)
     base_ms = latency_ms(reference)
     print(
         f"{model.name}, onnxruntime CPU, {args.threads} thread(s), {args.calls} calls, {len(held_out)} held-out inputs"
@@ -117,8 +148,7 @@ def main() -> None:
         predictor = I2SPredictor.load(path, threads=args.threads)
         ms = latency_ms(predictor)
         dz, flips, columns = [], 0, 0
-        for (f, h), ref in zip(held_out, expected, strict=True):
-            got = predictor.predict(f.rgb, h, f.camera)
+        for ref, got in zip(expected, held_out_scans(predictor), strict=True):
             both = (ref.validity >= reference.tau) & (got.validity >= reference.tau)
             dz.extend(np.abs(got.z[both] - ref.z[both]))
             flips += int(((ref.validity >= reference.tau) != (got.validity >= reference.tau)).sum())

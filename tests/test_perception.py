@@ -395,6 +395,16 @@ def test_cli_trains_evaluates_and_exports(sample_data, tmp_path, capsys):
     assert (run / "model.onnx").is_file() and (run / "model.yaml").is_file()
 
 
+def test_cli_exports_the_built_in_model_into_the_working_directory(tmp_path, monkeypatch):
+    from agninav.cli import main
+    from agninav.perception.predict import DEFAULT_MODEL, match_model_path
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["export", "--model", "default", "--fp16"]) == 0
+    out = tmp_path / f"{DEFAULT_MODEL}-model-fp16.onnx"
+    assert out.is_file() and out.with_suffix(".yaml").is_file() and match_model_path(out).is_file()
+
+
 def test_levelled_network_input_replicates_the_border_instead_of_black_wedges():
     from agninav.config import CalibratedCamera, CameraMount
     from agninav.geometry import rectify_image

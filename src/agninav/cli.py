@@ -440,11 +440,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from agninav.perception.predict import export_onnx
+    from agninav.perception.predict import DEFAULT_MODEL, default_model_path, export_onnx
 
-    out = Path(args.out) if args.out else Path(args.model) / ("model-fp16.onnx" if args.fp16 else "model.onnx")
-    check_output_path(out, overwrite=args.overwrite, inputs=[args.model])
-    export_onnx(args.model, out, fp16=args.fp16)
+    name = "model-fp16.onnx" if args.fp16 else "model.onnx"
+    if args.model == "default":  # the built-in model: written to the working directory, not into the package
+        model, default_out = default_model_path(), Path(f"{DEFAULT_MODEL}-{name}")
+    else:
+        model, default_out = Path(args.model), Path(args.model) / name
+    out = Path(args.out) if args.out else default_out
+    check_output_path(out, overwrite=args.overwrite, inputs=[model])
+    export_onnx(model, out, fp16=args.fp16)
     print(f"wrote {out} and {out.with_suffix('.yaml')}")
     return 0
 
@@ -1211,12 +1216,20 @@ def build_parser() -> argparse.ArgumentParser:
         "export",
         help="export an I2S model to ONNX for onnxruntime",
         description="Write MODEL.onnx (inputs images, h_max, camera; outputs logit, z, x) and its config YAML; "
-        "`I2SPredictor.load(MODEL.onnx)` runs it with onnxruntime.",
+        "a multi-frame model also takes its history inputs and writes its matching-feature graph to "
+        "MODEL.match.onnx. `I2SPredictor.load(MODEL.onnx)` runs it with onnxruntime.",
     )
-    p.add_argument("--model", required=True, metavar="RUN", help="run folder or model.safetensors")
+    p.add_argument(
+        "--model", required=True, metavar="RUN", help="run folder, model.safetensors, or default (the built-in model)"
+    )
     p.add_argument("--format", default="onnx", choices=("onnx",), help="export format (onnx)")
     p.add_argument("--fp16", action="store_true", help="half-precision weights and image input")
-    p.add_argument("--out", metavar="FILE", help="output file (default RUN/model.onnx)")
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help="output file (default RUN/model.onnx, or RUN/model-fp16.onnx with --fp16; for the built-in model "
+        "MODEL-model.onnx in the working directory)",
+    )
     _add_overwrite(p, "replace an existing output file")
     p.set_defaults(func=_cmd_export)
 
