@@ -21,7 +21,7 @@ import numpy as np
 from agninav.config import CalibratedCamera, CameraMount, PinholeCamera
 from agninav.data.sample import Box, ray_cast
 from agninav.geometry import rectify_depth
-from agninav.labels import OBSTACLE, LabelParams, _classify, _kernel_at, _labels_from_columns, column_min
+from agninav.labels import OBSTACLE, LabelParams, _level_frame_labels, column_min
 from agninav.reference import nearest_in_band
 
 H_MAX = 0.42
@@ -36,10 +36,8 @@ SCENE = (
 def same_k_labels(depth: np.ndarray, ground: np.ndarray, cam: CalibratedCamera):
     """The labels as they were made before: levelled onto an image of the camera's own K."""
     level_depth, level_ground, level = rectify_depth(depth, ground, cam)
-    params = LabelParams()
-    z, blind, reach, n_valid, n_inv, _ = _kernel_at(level_depth, level_ground, level, H_MAX, params.r_min, params.r_max)
-    state = _classify(z, blind, reach, n_valid, n_inv, level.intrinsics.height, params)
-    return _labels_from_columns(z, state, blind, level, H_MAX)
+    rows = np.full(level.intrinsics.width, level.intrinsics.height)
+    return _level_frame_labels(level_depth, level_ground, level, H_MAX, LabelParams(), rows)[0]
 
 
 def main() -> None:

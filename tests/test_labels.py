@@ -32,7 +32,7 @@ from conftest import far_room, render, small_camera
 def assert_same_labels(a, b):
     np.testing.assert_array_equal(a.state, b.state)
     for name in ("z", "x", "range", "blind_depth"):
-        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-6, atol=1e-6, err_msg=name)
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
 
 
 boxes = st.builds(

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from numba.extending import overload
 
 from agninav.config import H_MAX_LIMIT_M, CalibratedCamera
 from agninav.errors import InputError
@@ -154,97 +155,234 @@ class EmptyDepthError(InputError):
 
 
 # ---------------------------------------------------------------------------------------------------------
-# The compiled kernel: two passes over the image in row-major order, with per-column accumulators.
+# The compiled kernel: one bottom-up walk over the rows; per row, the rule's float64 tests become float32 depth
+# bounds (exactly), and each row is two vectorised passes over its columns.
+
+_F32_INF_BITS = 0x7F800000
+"""Bit pattern of float32 +inf: the non-negative float32 values, ordered as their bit patterns, end there."""
 
 
 @numba.njit(cache=True, nogil=True)
-def _column_min_kernel(depth, to_metres, ground, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
-    """One pass over the image, bottom row first, with per-column accumulators.
+def _rule_test(test, d, slope, z_cam, h_max, bound):  # pragma: no cover
+    """One of the rule's per-pixel tests at depth ``d`` (metres), in the arithmetic of the rule: 0 d >= bound,
+    1 d > bound, 2 h < 0, 3 h <= H_max, 4 h >= 0, 5 h > H_max, with h = z_cam - slope d."""
+    if test == 0:
+        return d >= bound
+    if test == 1:
+        return d > bound
+    h = z_cam - slope * d
+    if test == 2:
+        return h < 0.0
+    if test == 3:
+        return h <= h_max
+    if test == 4:
+        return h >= 0.0
+    return h > h_max
 
-    Bottom-up, the rays of a level camera come in order of increasing band-entry depth, so the first
-    interval that does not touch the running stretch ends the contiguous stretch from the blind depth.
-    The inner loop is branch-free over columns so that it vectorises. A camera above the band sees none
-    of it at or above the horizon: those rows only add to the counts.
+
+@numba.njit(cache=True, nogil=True)
+def _least_float32(test, guess, slope, z_cam, h_max, bound, bits, value):  # pragma: no cover
+    """Bit pattern of the least non-negative float32 depth at which ``test`` (false up to some depth, true from
+    there on) holds; _F32_INF_BITS + 1 when it never does. Searches outwards from ``guess`` (metres) with doubling
+    steps, then bisects, evaluating the test itself: a few evaluations when the guess is a few ulps off, and no
+    rounding argument needed. ``bits`` (1,) int32 and ``value``, its float32 view, are scratch."""
+
+    def holds(b):
+        bits[0] = b
+        return _rule_test(test, np.float64(value[0]), slope, z_cam, h_max, bound)
+
+    value[0] = np.float32(min(max(guess, 0.0), 3.4028234663852886e38))
+    start = np.int64(bits[0])
+    step = 1
+    if holds(start):  # search down for a depth where it fails
+        lo, hi = start - 1, start
+        while lo >= 0 and holds(lo):
+            hi, step = lo, 2 * step
+            lo = hi - step
+        lo = max(lo, -1)
+    else:  # search up for a depth where it holds
+        lo, hi = start, start + 1
+        while hi < _F32_INF_BITS and not holds(hi):
+            lo, step = hi, 2 * step
+            hi = lo + step
+        if hi >= _F32_INF_BITS:
+            if not holds(_F32_INF_BITS):
+                return _F32_INF_BITS + 1
+            hi = _F32_INF_BITS
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if holds(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _band_entry(slope, z_cam, h_max):  # pragma: no cover
+    """(enter, leave_cap), metres: a ray of this slope is inside the band [0, H_max] from forward depth ``enter``
+    to min(d, ``leave_cap``) -- down, where it meets the floor; up, where it leaves the band through H_max. A camera
+    above the band sees none of it at or above the horizon (enter +inf)."""
+    above = z_cam > h_max
+    inv_slope = 1.0 / slope if slope != 0.0 else np.inf
+    enter = ((z_cam - h_max) * inv_slope if slope > 0.0 else np.inf) if above else 0.0
+    leave_cap = z_cam * inv_slope if slope > 0.0 else ((z_cam - h_max) * inv_slope if slope < 0.0 else np.inf)
+    return enter, leave_cap
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
+    """Per row v, the rule's float64 tests of a pixel as float32 depth bounds, exactly: a valid non-ground pixel
+    is an obstacle candidate (Eq. 8) iff lo[v] <= d <= hi[v]; its ray is inside the band before it ends iff
+    d >= enter[v] (+inf: never). Each test is monotone in d, so the float32 depths that pass it are an interval."""
+    bits = np.zeros(1, np.int32)
+    value = bits.view(np.float32)
+    lo_out = np.empty(rows, np.float32)
+    hi_out = np.empty(rows, np.float32)
+    enter_out = np.full(rows, np.inf, np.float32)
+    # In range [r_min, r_max], and > 0 (0 is no measurement): the least positive float32 has bit pattern 1.
+    lo_range = max(_least_float32(0, r_min, 0.0, 0.0, 0.0, r_min, bits, value), 1)
+    hi_range = _least_float32(1, r_max, 0.0, 0.0, 0.0, r_max, bits, value) - 1
+    for v in range(rows):
+        slope = (v - cy) / fy
+        lo, hi = lo_range, hi_range
+        if slope > 0.0:  # h falls with d: h >= 0 bounds d above, h <= H_max below
+            hi = min(hi, _least_float32(2, z_cam / slope, slope, z_cam, h_max, 0.0, bits, value) - 1)
+            lo = max(lo, _least_float32(3, (z_cam - h_max) / slope, slope, z_cam, h_max, 0.0, bits, value))
+        elif slope < 0.0:  # h rises with d
+            lo = max(lo, _least_float32(4, z_cam / slope, slope, z_cam, h_max, 0.0, bits, value))
+            hi = min(hi, _least_float32(5, (z_cam - h_max) / slope, slope, z_cam, h_max, 0.0, bits, value) - 1)
+        elif not (0.0 <= z_cam <= h_max):  # a level ray stays at z_cam
+            lo = _F32_INF_BITS + 1
+        bits[0] = min(lo, _F32_INF_BITS)
+        lo_out[v] = value[0]
+        bits[0] = max(hi, 0)
+        hi_out[v] = value[0] if hi >= lo else np.float32(-1.0)
+        enter, leave_cap = _band_entry(slope, z_cam, h_max)
+        if enter <= leave_cap and enter < np.inf:
+            bits[0] = _least_float32(0, enter, 0.0, 0.0, 0.0, enter, bits, value)
+            enter_out[v] = value[0]
+    return lo_out, hi_out, enter_out
+
+
+def _row_metres(row, divisor, scratch):  # pragma: no cover
+    """(W,) float32 metres of one depth row (compiled per dtype below)."""
+    raise NotImplementedError
+
+
+@overload(_row_metres, jit_options={"nogil": True})
+def _row_metres_compiled(row, divisor, scratch):  # pragma: no cover
+    """float32 metres are used in place; other dtypes convert into ``scratch``. For every uint16 value,
+    float32(raw) / 1000f == float32(raw * 0.001) (checked for all 65,536), the rule's conversion."""
+    if row.dtype == numba.float32:
+        return lambda row, divisor, scratch: row
+
+    def convert(row, divisor, scratch):
+        for u in range(row.shape[0]):
+            scratch[u] = np.float32(row[u]) / divisor
+        return scratch
+
+    return convert
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_candidates(d, ground, lo, hi, v, z, row, n_valid, n_invalid_obstacle):  # pragma: no cover
+    """One row's pass of counts and obstacle candidates. Strictly nearer: of equal depths the lowest row (met
+    first) sets z and is the attributed row."""
+    for u in range(d.shape[0]):
+        valid = (d[u] > 0.0) & (d[u] < np.inf)
+        n_valid[u] += valid
+        n_invalid_obstacle[u] += (not valid) & (not ground[u])
+        nearer = (not ground[u]) & (d[u] >= lo) & (d[u] <= hi) & (d[u] < z[u])
+        z[u] = d[u] if nearer else z[u]
+        row[u] = v if nearer else row[u]
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_visibility(d, enter_f32, enter, leave_cap, blind, reach, open_stretch):  # pragma: no cover
+    """One row's pass of the visibility stretch: its rays are in the band from ``enter`` to min(d, leave_cap);
+    the first interval that does not touch the running stretch ends it (bottom-up, band entries only grow)."""
+    for u in range(d.shape[0]):
+        present = (d[u] > 0.0) & (d[u] < np.inf) & (d[u] >= enter_f32) & open_stretch[u]
+        first = present & (blind[u] == np.inf)
+        joins = present & (enter <= reach[u])
+        leave = min(np.float64(d[u]), leave_cap)
+        blind[u] = enter if first else blind[u]
+        reach[u] = leave if first else (max(reach[u], leave) if joins else reach[u])
+        open_stretch[u] = open_stretch[u] & ((not present) | first | joins)
+
+
+@numba.njit(cache=True, nogil=True)
+def _column_min_kernel(depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
+    """Per column of a level frame, bottom row first: the nearest candidate (float32 metres, +inf none) and its
+    row, the blind depth and the reach of the visibility stretch (metres), the valid and invalid non-ground counts.
+
+    Bottom-up, the rays of a level camera come in order of increasing band-entry depth, so the first interval
+    that does not touch the running stretch ends the contiguous stretch from the blind depth. Each row's passes
+    are functions of their own, and the rows are counted up: LLVM vectorises a pass only so.
     """
     rows, cols = depth.shape
-    z = np.full(cols, np.inf)
+    lo, hi, enter_f32 = _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max)
+    z = np.full(cols, np.inf, np.float32)
+    row = np.full(cols, -1, np.int32)
+    n_valid = np.zeros(cols, np.int32)
+    n_invalid_obstacle = np.zeros(cols, np.int32)
     blind = np.full(cols, np.inf)
     reach = np.full(cols, -np.inf)
     open_stretch = np.ones(cols, np.bool_)
-    n_valid = np.zeros(cols, np.int64)
-    n_invalid_obstacle = np.zeros(cols, np.int64)
-    row = np.full(cols, -1, np.int64)
-    above = z_cam > h_max
-    entry_height = z_cam - h_max
-    for v in range(rows - 1, -1, -1):
-        slope = (v - cy) / fy
-        if above and slope <= 0.0:
-            for u in range(cols):
-                d = np.float64(np.float32(depth[v, u] * to_metres))
-                valid = (d > 0.0) & (d < np.inf)
-                n_valid[u] += valid
-                n_invalid_obstacle[u] += (not valid) & (not ground[v, u])
-            continue
-        inv_slope = 1.0 / slope if slope != 0.0 else np.inf
-        # This row's rays are inside the band [0, H_max] from depth `enter` to min(d, leave_cap).
-        enter = (entry_height * inv_slope if slope > 0.0 else np.inf) if above else 0.0
-        # Down: where the ray meets the floor; up: where it leaves the band through H_max.
-        leave_cap = z_cam * inv_slope if slope > 0.0 else (entry_height * inv_slope if slope < 0.0 else np.inf)
-        for u in range(cols):
-            d = np.float64(np.float32(depth[v, u] * to_metres))
-            g = ground[v, u]
-            valid = (d > 0.0) & (d < np.inf)
-            n_valid[u] += valid
-            n_invalid_obstacle[u] += (not valid) & (not g)
-            # Obstacle candidate (Eq. 8): non-ground, depth in range, height in [0, H_max].
-            h = z_cam - slope * d
-            candidate = valid & (not g) & (d >= r_min) & (d <= r_max) & (h >= 0.0) & (h <= h_max)
-            # Strictly nearer: of equal depths the lowest row (met first) sets z and is the attributed row.
-            nearer = candidate & (d < z[u])
-            z[u] = d if nearer else z[u]
-            row[u] = v if nearer else row[u]
-            leave = min(d, leave_cap)
-            present = valid & (enter <= leave) & open_stretch[u]
-            first = present & (blind[u] == np.inf)
-            joins = present & (enter <= reach[u])
-            blind[u] = enter if first else blind[u]
-            reach[u] = leave if first else (max(reach[u], leave) if joins else reach[u])
-            open_stretch[u] = open_stretch[u] & ~(present & ~first & ~joins)
+    scratch = np.empty(cols, np.float32)
+    for i in range(rows):
+        v = rows - 1 - i
+        d = _row_metres(depth[v], divisor, scratch)
+        _row_candidates(d, ground[v], lo[v], hi[v], v, z, row, n_valid, n_invalid_obstacle)
+        if enter_f32[v] < np.inf:
+            enter, leave_cap = _band_entry((v - cy) / fy, z_cam, h_max)
+            _row_visibility(d, enter_f32[v], enter, leave_cap, blind, reach, open_stretch)
     return z, blind, reach, n_valid, n_invalid_obstacle, row
+
+
+@numba.njit(cache=True, nogil=True)
+def _labels_kernel(z, blind, reach, n_valid, n_invalid_obstacle, rows, r_max, eta_d, eta_o, cx, fx):  # pragma: no cover
+    """ScanLabels arrays (z, x, range, state, blind depth) from the column kernel's accumulators; ``rows`` (W,)
+    the measured rows of each column, the base of the coverage fractions."""
+    cols = z.shape[0]
+    z_out = np.empty(cols, np.float32)
+    x_out = np.full(cols, np.nan, np.float32)
+    r_out = np.empty(cols, np.float32)
+    state = np.empty(cols, np.int8)
+    blind_out = np.empty(cols, np.float32)
+    for u in range(cols):
+        blind_out[u] = blind[u] if blind[u] < np.inf else np.nan
+        if z[u] < np.inf:
+            zu = np.float64(z[u])
+            xu = (u - cx) * zu / fx
+            z_out[u], x_out[u], r_out[u], state[u] = zu, xu, np.hypot(xu, zu), OBSTACLE
+        elif (
+            blind[u] < np.inf
+            and reach[u] >= r_max
+            and n_valid[u] >= eta_d * rows[u]
+            and n_invalid_obstacle[u] <= eta_o * rows[u]
+        ):
+            z_out[u], r_out[u], state[u] = np.inf, np.inf, FREE
+        else:
+            z_out[u], r_out[u], state[u] = np.nan, np.nan, UNKNOWN
+    return z_out, x_out, r_out, state, blind_out
 
 
 def _kernel_at(depth, ground_mask, camera: CalibratedCamera, h_max: float, r_min: float, r_max: float):
     """:func:`_column_min_kernel` over a level frame at one H_max."""
     k = camera.intrinsics
-    to_metres = 1.0 / depth_metres_divisor(depth)
-    return _column_min_kernel(depth, to_metres, ground_mask, k.fy, k.cy, camera.mount.z_cam, h_max, r_min, r_max)
+    divisor = np.float32(depth_metres_divisor(depth))
+    return _column_min_kernel(depth, divisor, ground_mask, k.fy, k.cy, camera.mount.z_cam, h_max, r_min, r_max)
 
 
-def _classify(z, blind, reach, n_valid, n_invalid_obstacle, rows, params: LabelParams):
-    obstacle = np.isfinite(z)
-    observed = np.isfinite(blind) & (reach >= params.r_max)
-    covered = (n_valid >= params.eta_d * rows) & (n_invalid_obstacle <= params.eta_o * rows)
-    return np.where(obstacle, OBSTACLE, np.where(observed & covered, FREE, UNKNOWN)).astype(np.int8)
-
-
-def _labels_from_columns(z, state, blind, camera: CalibratedCamera, h_max: float) -> ScanLabels:
+def _level_frame_labels(depth, ground_mask, camera: CalibratedCamera, h_max: float, params: LabelParams, rows):
+    """(ScanLabels, whether any pixel has valid depth) of a level frame whose columns have ``rows`` (W,) measured
+    rows."""
+    z, blind, reach, n_valid, n_inv, _ = _kernel_at(depth, ground_mask, camera, h_max, params.r_min, params.r_max)
     k = camera.intrinsics
-    u = np.arange(k.width, dtype=np.float64)
-    obstacle = state == OBSTACLE
-    z_out = np.where(obstacle, z, np.where(state == FREE, np.inf, np.nan))
-    # Columns without an obstacle have z = inf: their lateral offset is never formed (0 * inf at u = c_x).
-    x_out = np.full(k.width, np.nan)
-    x_out[obstacle] = (u[obstacle] - k.cx) * z[obstacle] / k.fx
-    with np.errstate(invalid="ignore"):
-        r_out = np.where(obstacle, np.hypot(x_out, z_out), z_out)
-    return ScanLabels(
-        z=z_out.astype(np.float32),
-        x=x_out.astype(np.float32),
-        range=r_out.astype(np.float32),
-        state=state,
-        blind_depth=np.where(np.isfinite(blind), blind, np.nan).astype(np.float32),
-        h_max=h_max,
-    )
+    arrays = _labels_kernel(z, blind, reach, n_valid, n_inv, rows, params.r_max, params.eta_d, params.eta_o, k.cx, k.fx)
+    return ScanLabels(*arrays, h_max=h_max), bool(n_valid.any())
 
 
 def _level_frame(depth, ground_mask, camera: CalibratedCamera):
@@ -292,11 +430,10 @@ def column_min(
     h_max = check_h_max(h_max)
     _check_frame(depth, ground_mask, camera)
     depth, ground_mask, camera, rows = _level_frame(depth, ground_mask, camera)
-    z, blind, reach, n_valid, n_inv, _ = _kernel_at(depth, ground_mask, camera, h_max, params.r_min, params.r_max)
-    if strict and not n_valid.any():
+    labels, any_valid = _level_frame_labels(depth, ground_mask, camera, h_max, params, rows)
+    if strict and not any_valid:
         raise EmptyDepthError("depth has no valid measurement (all 0, NaN or inf)")
-    state = _classify(z, blind, reach, n_valid, n_inv, rows, params)
-    return _labels_from_columns(z, state, blind, camera, h_max)
+    return labels
 
 
 def column_min_rows(
@@ -323,7 +460,7 @@ def column_min_rows(
     if not camera.mount.is_level:
         raise InputError("column_min_rows needs a level frame: rectify it first (geometry.rectify_depth)")
     *_, rows = _kernel_at(depth, ground_mask, camera, h_max, r_min, r_max)
-    return rows
+    return rows.astype(np.int64)
 
 
 def center_row(
