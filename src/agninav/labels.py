@@ -640,7 +640,10 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
             if ground[v, u] or d < r_min or d > r_max:
                 continue
             h = z_cam - slope * d
-            if 0.0 <= h <= h_limit:
+            # Most candidates (a face seen up the column) are at or above the last step's height and no nearer:
+            # the staircase drops them, and this check does so without its search.
+            dropped = n_cand > 0 and h >= cand_h[n_cand - 1] and d >= cand_d[n_cand - 1]
+            if 0.0 <= h <= h_limit and not dropped:
                 n_cand = _staircase_insert(cand_h, cand_d, n_cand, h, d)
         if reaches:
             observed_from[u] = z_cam - e
