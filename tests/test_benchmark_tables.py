@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from agninav.errors import ConfigError
-from agninav.evaluate.benchmark import BenchmarkConfig, MethodSpec, write_reports
+from agninav.evaluate.benchmark import BenchmarkConfig
+from agninav.evaluate.methods import MethodSpec
+from agninav.evaluate.report import write_reports
 from agninav.evaluate.stats import bootstrap_interval
 
 

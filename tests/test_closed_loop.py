@@ -73,7 +73,7 @@ def test_a_route_needs_the_shields_clearance_all_along_its_path(extra_m):
 
 
 def test_nearest_obstacle_is_the_nearest_in_band_one_and_failures_are_classed():
-    from agninav.evaluate.benchmark import failure_causes, with_stopped_near
+    from agninav.evaluate.report import failure_causes, with_stopped_near
     from agninav.sim.collision import footprint_polygon
 
     robot = load_robot("dmr4")

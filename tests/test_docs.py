@@ -44,7 +44,7 @@ def test_robot_table_matches_the_profiles(name):
 
 
 def test_benchmark_methods_table_lists_every_method():
-    from agninav.evaluate.benchmark import METHODS
+    from agninav.evaluate.methods import METHODS
 
     section = (DOCS / "benchmark.md").read_text().split("## Methods")[1].split("\n## ")[0]
     listed = re.findall(r"^\| `([a-z0-9-]+)` \|", section, re.MULTILINE)

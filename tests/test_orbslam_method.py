@@ -88,7 +88,7 @@ def test_the_carrot_runs_ahead_along_the_path_and_ends_at_the_goal():
 
 
 def test_the_method_without_the_extra_is_a_config_error_naming_the_install(monkeypatch):
-    from agninav.evaluate.benchmark import METHODS, check_method_extras
+    from agninav.evaluate.methods import METHODS, check_method_extras
 
     assert METHODS["orbslam3-dwa"].scan == "orbslam"
     monkeypatch.setitem(sys.modules, "pyorbslam3", None)  # makes `import pyorbslam3` fail
@@ -98,8 +98,8 @@ def test_the_method_without_the_extra_is_a_config_error_naming_the_install(monke
 
 
 def test_lost_is_an_other_outcome_in_the_tables():
-    from agninav.evaluate.benchmark import failure_causes, rates
     from agninav.evaluate.compare import outcome_class
+    from agninav.evaluate.report import failure_causes, rates
 
     results = [
         {"outcome": o, "stopped_near": "", "collision_with": "wall_3"}

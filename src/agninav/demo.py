@@ -111,8 +111,9 @@ def closed_loop_demo(out: Path, seed: int = 0, max_steps: int = 500) -> list[str
     """One route per built-in robot through one held-out scene, driven by the built-in models."""
     from dataclasses import asdict
 
-    from agninav.evaluate.benchmark import GalleryPanel, planner_config, plot_gallery
+    from agninav.evaluate.benchmark import planner_config
     from agninav.evaluate.closed_loop import TrialConfig, run_trial
+    from agninav.evaluate.gallery import GalleryPanel, plot_gallery
     from agninav.evaluate.record import TrialRecorder
     from agninav.evaluate.routes import held_out_scene, plan_route
     from agninav.evaluate.sensing import NetworkScan

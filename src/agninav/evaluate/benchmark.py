@@ -18,37 +18,30 @@ import json
 import logging
 import math
 import os
-import re
 import signal
 import zlib
-from collections import defaultdict
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
 from tqdm import tqdm
 
-from agninav.atomic import atomic_output, atomic_write_bytes
+from agninav.atomic import atomic_write_bytes
 from agninav.config import BUILTIN_ROBOTS, Embodiment, RobotProfile, load_robot
 from agninav.errors import ConfigError
 from agninav.evaluate.closed_loop import (
-    ERROR_BIN_M,
-    OTHER_OUTCOMES,
-    STOPPED_NEAR_M,
     FaultConfig,
     TrialConfig,
     TrialResult,
     run_trial,
-    stopped_at,
     trial_camera,
 )
+from agninav.evaluate.methods import DEFAULT_METHODS, METHODS, QUICK_METHODS, check_method_extras  # noqa: F401
 from agninav.evaluate.motion import gait_of
+from agninav.evaluate.report import object_class, write_reports  # noqa: F401
 from agninav.evaluate.routes import Route, held_out_scene, trial_routes
-from agninav.evaluate.stats import bootstrap_interval
 from agninav.output import claim_output_dir, job_options
-from agninav.perception.evaluate import HAZARDS
 
 if TYPE_CHECKING:
     from agninav.planner.env import EnvConfig
@@ -56,89 +49,6 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-SCAN_SOURCES = ("network", "gt", "lidar", "orbslam")
-PLANNERS = ("dclp", "dclp-no-backup", "dclp-blind-backup", "dclp-unshielded", "dwa")
-
-
-@dataclass(frozen=True)
-class MethodSpec:
-    """How one compared method senses and plans."""
-
-    scan: str
-    """``network`` (a perception network), ``gt`` (perfect depth + column-min), ``lidar`` (2D LiDAR) or
-    ``orbslam`` (monocular ORB-SLAM3 on a pre-built map of the scene; the scan is that map's occupancy at
-    H_max seen from its pose, and the planner follows an A* path: :mod:`agninav.baselines.orbslam_nav`)."""
-    planner: str = "dclp"
-    """``dclp`` (DRL-DCLP behind the safety shield as deployed, :func:`agninav.planner.dclp.default_shield`),
-    ``dclp-no-backup`` (the shield does not back a held robot up), ``dclp-blind-backup`` (it backs up without
-    keeping the footprint over seen floor), ``dclp-unshielded`` or ``dwa`` (the DWA baseline)."""
-    model: str = "default"
-    """Perception model: a built-in name, or "" when the user must give one (``models``)."""
-    rule: str = "colmin"
-
-    def __post_init__(self) -> None:
-        for name, value, allowed in (("scan", self.scan, SCAN_SOURCES), ("planner", self.planner, PLANNERS)):
-            if value not in allowed:
-                raise ConfigError(f"MethodSpec.{name} = {value!r}: unknown; choose from {list(allowed)}")
-
-    """For a depth network: ``colmin`` or ``centerrow``."""
-    mismatch: str = ""
-    """Configuration-mismatch control: ``h_max`` or ``footprint`` of another robot given to a correct robot."""
-    subgoal: bool = True
-    """The planner's stall recoveries, as deployed (:class:`agninav.planner.dclp.DclpPlanner`): a stalled or held
-    robot is given subgoals over its scan memory (:mod:`agninav.planner.subgoal`) and first turned in place
-    toward them; False for the ablation."""
-    odometry: bool = True
-    """The perception network is given the trial's odometry (a multi-frame I2S reads it); False for the ablation:
-    its single-frame answer."""
-    about: str = ""
-
-
-METHODS = {
-    "agninav": MethodSpec("network", about="I2S + DRL-DCLP"),
-    "depth-colmin": MethodSpec("network", model="i2s-tiny-depth", about="monocular depth + column-min + DRL-DCLP"),
-    "depth-centerrow": MethodSpec(
-        "network", model="i2s-tiny-depth", rule="centerrow", about="monocular depth, centre row + DRL-DCLP"
-    ),
-    "gt-depth-colmin": MethodSpec("gt", about="perfect depth camera + column-min + DRL-DCLP (upper bound)"),
-    "lidar-2d": MethodSpec("lidar", about="planar LiDAR at 0.30 m + DRL-DCLP"),
-    "agninav-dwa": MethodSpec("network", planner="dwa", about="I2S + DWA"),
-    "orbslam3-dwa": MethodSpec(
-        "orbslam",
-        planner="dwa",
-        subgoal=False,
-        about="monocular ORB-SLAM3 on a pre-built map + A* on the occupancy at H_max + DWA along the path "
-        "(the paper's ORB-SLAM3 + TEB; GPL extra: pip install -e '.[orbslam]')",
-    ),
-    "agninav-unshielded": MethodSpec(
-        "network", planner="dclp-unshielded", about="ablation: I2S + DRL-DCLP without the safety shield"
-    ),
-    "agninav-no-recovery": MethodSpec(
-        "network",
-        subgoal=False,
-        about="ablation: I2S + DRL-DCLP without the stall recoveries (subgoals over the memory, the turn in place)",
-    ),
-    "agninav-single-frame": MethodSpec(
-        "network", odometry=False, about="ablation: I2S without odometry (its single-frame answer) + DRL-DCLP"
-    ),
-    "agninav-no-backup": MethodSpec(
-        "network", planner="dclp-no-backup", about="ablation: I2S + DRL-DCLP, the shield not backing a held robot up"
-    ),
-    "agninav-blind-backup": MethodSpec(
-        "network",
-        planner="dclp-blind-backup",
-        about="ablation: I2S + DRL-DCLP, the shield backing a held robot up over unseen floor too",
-    ),
-    "i2s-centerrow-labels": MethodSpec("network", model="", about="ablation: I2S trained on centre-row labels"),
-    "i2s-single-height": MethodSpec("network", model="", about="ablation: I2S trained at one H_max"),
-    "i2s-scan-only": MethodSpec("network", model="", about="ablation: I2S trained without the depth stage"),
-    "i2s-static": MethodSpec("network", model="", about="ablation: I2S trained with static loss weights"),
-    "mismatch-hmax": MethodSpec("network", mismatch="h_max", about="control: another robot's H_max"),
-    "mismatch-footprint": MethodSpec("network", mismatch="footprint", about="control: another robot's footprint"),
-}
-"""Every method ``agninav benchmark --methods`` knows."""
-DEFAULT_METHODS = ("agninav", "depth-colmin", "depth-centerrow", "gt-depth-colmin", "lidar-2d", "agninav-dwa")
-QUICK_METHODS = ("agninav", "gt-depth-colmin", "lidar-2d", "agninav-dwa")
 LIDAR_HEIGHT_M = 0.30
 
 
@@ -453,26 +363,6 @@ def _orbslam_trial(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig, 
         localizer.close()
 
 
-def check_method_extras(methods) -> None:
-    """Check that the optional packages the methods need are installed (and build the ORB vocabulary once,
-    before the workers would each build it).
-
-    Raises:
-        ConfigError: naming the install command of a missing extra.
-    """
-    if not any(METHODS[m].scan == "orbslam" for m in methods):
-        return
-    from agninav.baselines.orb_vocabulary import vocabulary_path
-    from agninav.baselines.orbslam import OrbSlamUnavailableError, import_pyorbslam3
-
-    try:
-        import_pyorbslam3()
-    except OrbSlamUnavailableError as exc:
-        names = [m for m in methods if METHODS[m].scan == "orbslam"]
-        raise ConfigError(f"methods {names}: {exc}") from None
-    vocabulary_path()
-
-
 def _run_packed(args: tuple[WorkItem, BenchmarkConfig]) -> dict:
     return asdict(run_item(*args))
 
@@ -626,278 +516,3 @@ def run_benchmark(config: BenchmarkConfig, *, progress: bool = True) -> Path:
             os.fsync(sink.fileno())
             done.append(result)
     return write_reports(done, config)
-
-
-def rates(results: list[dict], seed: int = 0) -> dict:
-    """Counts and 95 % bootstrap intervals of success, collision and other (timeout, stuck or lost track)."""
-    outcomes = np.array([r["outcome"] for r in results])
-    out = {"trials": len(results)}
-    for name, hit in (
-        ("success", outcomes == "success"),
-        ("collision", outcomes == "collision"),
-        ("other", np.isin(outcomes, OTHER_OUTCOMES)),
-    ):
-        out[name] = int(hit.sum())
-        out[f"{name}_ci"] = bootstrap_interval(hit, seed=seed)
-    return out
-
-
-def perception_summary(results: list[dict]) -> dict | None:
-    """Scan MAE, p95 and FN / FP rates over the frames of the given trials (None without perception)."""
-    counted = [r["perception"] for r in results if r.get("perception")]
-    if not counted:
-        return None
-    hist = np.sum([np.asarray(p["error_hist"]) for p in counted], axis=0)
-    centres = np.arange(len(hist)) * ERROR_BIN_M
-    n = hist.sum()
-    out = {"columns": int(n), "mae": float((hist * centres).sum() / max(n, 1))}
-    out["p95"] = float(centres[np.searchsorted(np.cumsum(hist), 0.95 * n)]) if n else float("nan")
-    for c in HAZARDS:
-        bad, total = (sum(p["fn"][c][i] for p in counted) for i in (0, 1))
-        out[f"fn_{c}"] = bad / total if total else float("nan")
-    bad, total = (sum(p["fp"][i] for p in counted) for i in (0, 1))
-    out["fp"] = bad / total if total else float("nan")
-    return out
-
-
-def latency_summary(results: list[dict]) -> dict:
-    """Median and p95 ms per stage, and closed-loop steps per second (compute only) of the given trials."""
-    stages = defaultdict(list)
-    for r in results:
-        for stage, values in r["latency_ms"].items():
-            stages[stage].extend(values)
-    out = {s: (float(np.median(v)), float(np.percentile(v, 95))) for s, v in stages.items() if v}
-    steps = sum(r["steps"] for r in results)
-    total_ms = sum(sum(sum(v) for v in r["latency_ms"].values()) for r in results)
-    out["steps_per_s"] = 1000 * steps / total_ms if total_ms else float("nan")
-    return out
-
-
-def object_class(name: str) -> str:
-    """A scene object's class from its name: ``table_leg_13`` -> ``table_leg``."""
-    return re.sub(r"_\d+$", "", name)
-
-
-def with_stopped_near(results: list[dict], seed: int) -> list[dict]:
-    """The results with ``stopped_near`` filled in where older code did not record it (from the last pose
-    of the path, in the trial's scene)."""
-    from agninav.sim.collision import CollisionWorld, Pose2D
-
-    filled, worlds, embodiments = [], {}, {}
-    for r in results:
-        if r["outcome"] in OTHER_OUTCOMES and "stopped_near" not in r:
-            if r["index"] not in worlds:  # every method drives the same scenes
-                worlds[r["index"]] = CollisionWorld(held_out_scene(r["index"], seed))
-            if r["robot"] not in embodiments:
-                embodiments[r["robot"]] = load_robot(r["robot"]).embodiment
-            name = stopped_at(worlds[r["index"]], Pose2D(*r["path"][-1]), embodiments[r["robot"]])
-            r = {**r, "stopped_near": name}
-        filled.append(r)
-    return filled
-
-
-def failure_causes(results: list[dict]) -> dict[str, dict[str, int]]:
-    """What the failed trials ended at, by object class: ``collision`` (the obstacle hit) and ``stopped``
-    (stuck, timed out or lost track: the nearest obstacle within :data:`STOPPED_NEAR_M` of the footprint, ``open floor``
-    when none was that near), each {class: count}, most frequent first."""
-    causes: dict[str, dict[str, int]] = {"collision": defaultdict(int), "stopped": defaultdict(int)}
-    for r in results:
-        if r["outcome"] == "collision":
-            causes["collision"][object_class(r["collision_with"])] += 1
-        elif r["outcome"] in OTHER_OUTCOMES:
-            causes["stopped"][object_class(r["stopped_near"]) if r["stopped_near"] else "open floor"] += 1
-    return {k: dict(sorted(v.items(), key=lambda kv: (-kv[1], kv[0]))) for k, v in causes.items()}
-
-
-def _pct(count: int, n: int, ci: tuple[float, float]) -> str:
-    interval = "n/a" if np.isnan(ci[0]) else f"{100 * ci[0]:.0f}-{100 * ci[1]:.0f} %"
-    return f"{count}/{n} [{interval}]"
-
-
-def write_reports(results: list[dict], config: BenchmarkConfig) -> Path:
-    """``tables.md``, ``summary.json`` and the galleries from the trial results."""
-    out = Path(config.out)
-    results = with_stopped_near(results, config.seed)
-    groups = defaultdict(list)
-    for r in results:
-        groups[(r["robot"], r["method"])].append(r)
-    robots = [load_robot(n).name for n in config.robots]
-    methods = list(config.methods)
-    lines = [
-        "# Closed-loop benchmark",
-        "",
-        f"Seed {config.seed}; faults {'on' if config.faults else 'off'}; {'quick mode; ' if config.quick else ''}"
-        "success / collision / other (timeout, stuck or lost track) with 95 % bootstrap percentile intervals "
-        "(B = 10,000).",
-        "",
-        "| robot | method | S | C | O |",
-        "|---|---|---|---|---|",
-    ]
-    summary: dict = {"config": asdict(config), "rates": {}, "perception": {}, "latency": {}}
-    for robot in robots:
-        for method in methods:
-            rs = groups.get((robot, method), [])
-            if not rs:
-                continue
-            rate = rates(rs, config.seed)
-            summary["rates"][f"{robot}/{method}"] = rate
-            n = rate["trials"]
-            lines.append(
-                f"| {robot} | {method} | {_pct(rate['success'], n, rate['success_ci'])} | "
-                f"{_pct(rate['collision'], n, rate['collision_ci'])} | {_pct(rate['other'], n, rate['other_ci'])} |"
-            )
-    lines += [
-        "",
-        "## Perception on the frames seen in the trials",
-        "",
-        "Column-min labels of the rendered depth at the H_max given to perception; MAE and p95 over labelled "
-        "obstacle columns (predicted free = r_max), FN per hazard class, FP over labelled free columns.",
-        "",
-        "| method | columns | MAE (m) | p95 (m) | " + " | ".join(f"FN {c}" for c in HAZARDS) + " | FP |",
-        "|---|---|---|---|" + "---|" * (len(HAZARDS) + 1),
-    ]
-    for method in methods:
-        p = perception_summary([r for r in results if r["method"] == method])
-        if p is None:
-            continue
-        summary["perception"][method] = p
-        fns = " | ".join(f"{100 * p[f'fn_{c}']:.1f} %" for c in HAZARDS)
-        lines.append(f"| {method} | {p['columns']} | {p['mae']:.3f} | {p['p95']:.2f} | {fns} | {100 * p['fp']:.1f} % |")
-    lines += [
-        "",
-        "## What the failed trials ended at",
-        "",
-        "Collisions: the obstacle hit. Stopped (stuck, timed out or lost track): the nearest obstacle reaching "
-        f"into the robot's [0, H_max] within {STOPPED_NEAR_M:g} m of its footprint at the end, or open floor.",
-        "",
-        "| robot | method | collisions with | stopped at |",
-        "|---|---|---|---|",
-    ]
-    summary["failures"] = {}
-    for robot in robots:
-        for method in methods:
-            causes = failure_causes(groups.get((robot, method), []))
-            if not any(causes.values()):
-                continue
-            summary["failures"][f"{robot}/{method}"] = causes
-            cells = (", ".join(f"{name} {n}" for name, n in causes[k].items()) or "-" for k in causes)
-            lines.append(f"| {robot} | {method} | " + " | ".join(cells) + " |")
-    stages = ("render", "perception", "planner", "collision")
-    lines += [
-        "",
-        "## Latency per control step (median / p95 ms, one core per worker)",
-        "",
-        "| method | " + " | ".join(stages) + " | steps/s |",
-        "|---|" + "---|" * (len(stages) + 1),
-    ]
-    for method in methods:
-        lat = latency_summary([r for r in results if r["method"] == method])
-        if "steps_per_s" not in lat or not any(s in lat for s in stages):
-            continue
-        summary["latency"][method] = lat
-        cells = " | ".join(f"{lat[s][0]:.1f} / {lat[s][1]:.1f}" if s in lat else "-" for s in stages)
-        lines.append(f"| {method} | {cells} | {lat['steps_per_s']:.1f} |")
-    path = out / "tables.md"
-    atomic_write_bytes(path, ("\n".join(lines) + "\n").encode())
-    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=1).encode())
-    for robot in robots:
-        robot_results = [r for r in results if r["robot"] == robot]
-        if robot_results:
-            panels = benchmark_panels(robot_results, load_robot(robot), config.seed)
-            title = f"{robot}: closed-loop trajectories (footprint of {methods[0]} every 1 s)"
-            plot_gallery(out / f"gallery_{robot}.png", panels, methods, title)
-    return path
-
-
-@dataclass(frozen=True)
-class GalleryPanel:
-    """One picture of a gallery: a scene, the robot and the trials driven in it."""
-
-    title: str
-    scene: object
-    profile: RobotProfile
-    results: list[dict]
-
-
-def benchmark_panels(results: list[dict], profile: RobotProfile, seed: int, max_routes: int = 12):
-    """One panel per route of one robot (the first ``max_routes``)."""
-    routes = sorted({r["index"] for r in results})[:max_routes]
-    return [
-        GalleryPanel(
-            f"route {i} ({(scene := held_out_scene(i, seed)).layout})",
-            scene,
-            profile,
-            [r for r in results if r["index"] == i],
-        )
-        for i in routes
-    ]
-
-
-def plot_gallery(path: Path, panels: list[GalleryPanel], methods: list[str], title: str) -> None:
-    """Top-down trajectories, one panel per (scene, robot), every method in its colour: obstacles reaching below
-    the robot's H_max dark, those entirely above it hatched, the first method's footprint every 1 s, S and E,
-    collisions as red crosses."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Polygon
-
-    cols = min(4, len(panels))
-    rows = math.ceil(len(panels) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.2 * rows + 0.5), squeeze=False)
-    colours = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
-    for ax, panel in zip(axes.ravel(), panels, strict=False):
-        e, scene = panel.profile.embodiment, panel.scene
-        corners = e.footprint_corners()
-        for p in scene.primitives:
-            if p.semantic == "ceiling":
-                continue
-            blocking = p.z_min <= e.h_max
-            ax.add_patch(
-                Polygon(_primitive_outline(p), color="0.35" if blocking else "0.82", hatch=None if blocking else "///")
-            )
-        for r in panel.results:
-            pts = np.asarray(r["path"])
-            c = colours.get(r["method"], "k")
-            ax.plot(pts[:, 0], pts[:, 1], "-", color=c, lw=1.1)
-            if r["method"] == methods[0]:
-                for x, y, yaw in pts[::10]:
-                    ca, sa = math.cos(yaw), math.sin(yaw)
-                    ax.add_patch(Polygon(corners @ np.array([[ca, sa], [-sa, ca]]) + (x, y), fill=False, ec=c, lw=0.5))
-            if r["outcome"] == "collision":
-                ax.plot(pts[-1, 0], pts[-1, 1], "x", color="red", ms=9, mew=2)
-        first = panel.results[0]
-        ax.plot(*first["start"][:2], "g^", ms=8)
-        ax.text(*first["start"][:2], " S", fontsize=8)
-        ax.plot(*first["goal"], "r*", ms=10)
-        ax.text(*first["goal"], " E", fontsize=8)
-        x0, y0, x1, y1 = scene.bounds
-        ax.set_xlim(x0 - 0.2, x1 + 0.2)
-        ax.set_ylim(y0 - 0.2, y1 + 0.2)
-        ax.set_aspect("equal")
-        ax.set_title(panel.title, fontsize=8)
-        ax.tick_params(labelsize=6)
-    for ax in axes.ravel()[len(panels) :]:
-        ax.axis("off")
-    handles = [plt.Line2D([], [], color=colours[m], label=m) for m in methods]
-    handles += [
-        plt.Line2D([], [], color="red", marker="x", ls="", label="collision"),
-        Polygon([[0, 0]], color="0.35", label="reaches below H_max"),
-        Polygon([[0, 0]], color="0.82", hatch="///", label="entirely above H_max"),
-    ]
-    fig.legend(handles=handles, loc="lower center", ncol=min(5, len(handles)), fontsize=7)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)
-
-
-def _primitive_outline(p) -> np.ndarray:
-    if p.shape == "cylinder":
-        a = np.linspace(0, 2 * math.pi, 20, endpoint=False)
-        return np.stack([p.x + p.size[0] * np.cos(a), p.y + p.size[0] * np.sin(a)], 1)
-    hx, hy = p.size[0] / 2, p.size[1] / 2
-    c, s = math.cos(p.yaw), math.sin(p.yaw)
-    return np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]]) @ np.array([[c, s], [-s, c]]) + (p.x, p.y)

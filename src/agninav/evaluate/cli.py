@@ -96,7 +96,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 def benchmark_config(args: argparse.Namespace):
     """The :class:`~agninav.evaluate.benchmark.BenchmarkConfig` of ``agninav benchmark``'s options."""
-    from agninav.evaluate.benchmark import DEFAULT_METHODS, QUICK_METHODS, BenchmarkConfig
+    from agninav.evaluate.benchmark import BenchmarkConfig
+    from agninav.evaluate.methods import DEFAULT_METHODS, QUICK_METHODS
 
     models = key_values(args.model, "--model", "i2s-single-height=runs/i2s-single")
     methods = args.methods.split(",") if args.methods else QUICK_METHODS if args.quick else DEFAULT_METHODS

@@ -21,7 +21,8 @@ from pathlib import Path
 from scipy.stats import binomtest
 
 from agninav.errors import ConfigError
-from agninav.evaluate.benchmark import object_class, read_results
+from agninav.evaluate.benchmark import read_results
+from agninav.evaluate.report import object_class
 
 OUTCOME_CLASSES = ("success", "collision", "other")
 

@@ -42,7 +42,8 @@ from tqdm import tqdm
 from agninav.config import load_robot
 from agninav.errors import ConfigError
 from agninav.evaluate import benchmark
-from agninav.evaluate.benchmark import BenchmarkConfig, WorkItem, object_class, read_results
+from agninav.evaluate.benchmark import BenchmarkConfig, WorkItem, read_results
+from agninav.evaluate.report import object_class
 from agninav.evaluate.routes import GRID_M, held_out_scene, passable
 from agninav.sim.collision import CollisionWorld, Pose2D, footprint_polygon
 
