@@ -50,7 +50,11 @@ def plot_gallery(path: Path, panels: list[GalleryPanel], methods: list[str], tit
 
     cols = min(4, len(panels))
     rows = math.ceil(len(panels) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.2 * rows + 0.5), squeeze=False)
+    n_legend = len(methods) + 3
+    legend_cols = max(1, min(n_legend, int(3.6 * cols / 1.7)))  # entries about 1.7 in wide: all fit in the width
+    legend_in = 0.2 * math.ceil(n_legend / legend_cols) + 0.15
+    height = 3.2 * rows + 0.45 + legend_in
+    fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, height), squeeze=False)
     colours = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
     for ax, panel in zip(axes.ravel(), panels, strict=False):
         e, scene = panel.profile.embodiment, panel.scene
@@ -82,6 +86,8 @@ def plot_gallery(path: Path, panels: list[GalleryPanel], methods: list[str], tit
         ax.set_ylim(y0 - 0.2, y1 + 0.2)
         ax.set_aspect("equal")
         ax.set_title(panel.title, fontsize=8)
+        ax.set_xlabel("x (m, world)", fontsize=6)
+        ax.set_ylabel("y (m, world)", fontsize=6)
         ax.tick_params(labelsize=6)
     for ax in axes.ravel()[len(panels) :]:
         ax.axis("off")
@@ -91,9 +97,9 @@ def plot_gallery(path: Path, panels: list[GalleryPanel], methods: list[str], tit
         Polygon([[0, 0]], color="0.35", label="reaches below H_max"),
         Polygon([[0, 0]], color="0.82", hatch="///", label="entirely above H_max"),
     ]
-    fig.legend(handles=handles, loc="lower center", ncol=min(5, len(handles)), fontsize=7)
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
+    fig.legend(handles=handles, loc="lower center", ncol=legend_cols, fontsize=7)
+    fig.suptitle(title, fontsize=9, wrap=True)
+    fig.tight_layout(rect=(0, legend_in / height, 1, 1 - 0.35 / height))
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
