@@ -92,3 +92,35 @@ def test_every_documented_command_parses():
         except SystemExit:
             failures.append(f"{name}: agninav {line}")
     assert not failures, "documented commands the CLI refuses:\n" + "\n".join(failures)
+
+
+README_REDUCED = {"--scenes": "24", "--frames-per-scene": "1", "--epochs": "1"}
+"""Sizes of the README's chain reduced for the test (the same commands, fewer scenes, frames and epochs)."""
+README_COVERED_ELSEWHERE = ("planner", "benchmark", "diagnose", "ros")
+"""Commands of the chain that run for minutes; their own tests run them (test_planner, test_closed_loop,
+test_diagnose, test_ros_node)."""
+
+
+@pytest.mark.slow
+def test_the_readme_chain_runs_in_order_on_a_fresh_folder(tmp_path, monkeypatch):
+    """The README's first block, as written but smaller, in order, in an empty working directory: a flag or a
+    default that no longer fits the next command (a synth resolution the built-in network cannot take) fails."""
+    import shlex
+
+    pytest.importorskip("mujoco")
+    from agninav.cli import main
+
+    use = (DOCS.parent / "README.md").read_text().split("## Use", 1)[1]
+    block = re.search(r"```bash\n(.*?)```", use, re.DOTALL).group(1)
+    lines = [line.split(" #")[0].strip() for line in re.sub(r"\\\n\s*", " ", block).splitlines()]
+    commands = [shlex.split(line.removeprefix(".venv/bin/agninav ")) for line in lines if line]
+    monkeypatch.chdir(tmp_path)
+    ran = []
+    for words in commands:
+        if words[0] in README_COVERED_ELSEWHERE:
+            continue
+        words = [README_REDUCED.get(prev, word) for prev, word in zip(["", *words], words, strict=False)]
+        assert main(words) == 0, f"agninav {shlex.join(words)}"
+        ran.append(words[0])
+    assert ran[:3] == ["robots", "sample", "labels"] and "train" in ran and "export" in ran
+    assert (tmp_path / "runs" / "i2s" / "model.onnx").is_file()
