@@ -124,15 +124,17 @@ def contact_sheet(
 
     columns = ("RGB", "depth (0-8 m)", "ground mask", *(f"labels, H_max {h:.2f} m" for h in h_values))
     fig, axes = plt.subplots(len(frames), len(columns), figsize=(3.0 * len(columns), 2.4 * len(frames)), squeeze=False)
+    legend = None
     for row, frame in zip(axes, frames, strict=True):
         row[0].imshow(frame.rgb)
-        row[1].imshow(np.where(frame.depth > 0, frame.depth, np.nan), cmap="turbo", vmin=0.0, vmax=8.0)
+        depth = row[1].imshow(np.where(frame.depth > 0, frame.depth, np.nan), cmap="turbo", vmin=0.0, vmax=8.0)
         row[2].imshow(frame.ground_mask, cmap="gray")
         mount = frame.camera.mount
         rgb, level = level_view(frame.rgb, frame.camera)
         for ax, h in zip(row[3:], h_values, strict=True):
             labels = column_min(depth_for_labels(frame), frame.ground_mask, frame.camera, h)
             draw_scan_on_image(ax, rgb, labels, level)
+            legend = legend or ax.get_legend_handles_labels()  # one legend for the sheet, below it
             ax.get_legend().remove()
         for ax in row:
             ax.set_xticks([])
@@ -141,10 +143,18 @@ def contact_sheet(
         row[0].set_ylabel(f"{frame.frame_id}\nz_cam {mount.z_cam:.2f} m", fontsize=7)
     for ax, name in zip(axes[0], columns, strict=True):
         ax.set_title(name, fontsize=9)
+    bar = fig.colorbar(depth, cax=axes[-1, 1].inset_axes((0.0, -0.1, 1.0, 0.05)), orientation="horizontal")
+    bar.ax.tick_params(labelsize=6)
+    bar.set_label("depth (m); white: no measurement", fontsize=6)
+    legend_in = 0.8  # the depth colour bar below the last row, then the legend
+    height = fig.get_figheight() + legend_in
+    fig.set_figheight(height)
+    if legend:
+        fig.legend(*legend, loc="lower center", ncol=len(legend[1]), fontsize=8)
     fig.suptitle(
         title or "dataset contact sheet (red: obstacle floor contact; green/grey ticks: free/unknown)", fontsize=10
     )
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, legend_in / height, 1, 1))
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
