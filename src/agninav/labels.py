@@ -234,12 +234,15 @@ def _band_entry(slope, z_cam, h_max):  # pragma: no cover
 def _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
     """Per row v, the rule's float64 tests of a pixel as float32 depth bounds, exactly: a valid non-ground pixel
     is an obstacle candidate (Eq. 8) iff lo[v] <= d <= hi[v]; its ray is inside the band before it ends iff
-    d >= enter[v] (+inf: never). Each test is monotone in d, so the float32 depths that pass it are an interval."""
+    d >= enter_f32[v] (+inf: never). Each test is monotone in d, so the float32 depths that pass it are an interval.
+    Also the row's float64 band entry and leave cap (:func:`_band_entry`) for the visibility pass."""
     bits = np.zeros(1, np.int32)
     value = bits.view(np.float32)
     lo_out = np.empty(rows, np.float32)
     hi_out = np.empty(rows, np.float32)
-    enter_out = np.full(rows, np.inf, np.float32)
+    enter_f32 = np.full(rows, np.inf, np.float32)
+    enter_out = np.empty(rows)
+    leave_cap_out = np.empty(rows)
     # In range [r_min, r_max], and > 0 (0 is no measurement): the least positive float32 has bit pattern 1.
     lo_range = max(_least_float32(0, r_min, 0.0, 0.0, 0.0, r_min, bits, value), 1)
     hi_range = _least_float32(1, r_max, 0.0, 0.0, 0.0, r_max, bits, value) - 1
@@ -259,10 +262,11 @@ def _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
         bits[0] = max(hi, 0)
         hi_out[v] = value[0] if hi >= lo else np.float32(-1.0)
         enter, leave_cap = _band_entry(slope, z_cam, h_max)
+        enter_out[v], leave_cap_out[v] = enter, leave_cap
         if enter <= leave_cap and enter < np.inf:
             bits[0] = _least_float32(0, enter, 0.0, 0.0, 0.0, enter, bits, value)
-            enter_out[v] = value[0]
-    return lo_out, hi_out, enter_out
+            enter_f32[v] = value[0]
+    return lo_out, hi_out, enter_f32, enter_out, leave_cap_out
 
 
 def _row_metres(row, divisor, scratch):  # pragma: no cover
@@ -322,7 +326,7 @@ def _column_min_kernel(depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_ma
     are functions of their own, and the rows are counted up: LLVM vectorises a pass only so.
     """
     rows, cols = depth.shape
-    lo, hi, enter_f32 = _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max)
+    lo, hi, enter_f32, enter, leave_cap = _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max)
     z = np.full(cols, np.inf, np.float32)
     row = np.full(cols, -1, np.int32)
     n_valid = np.zeros(cols, np.int32)
@@ -336,8 +340,7 @@ def _column_min_kernel(depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_ma
         d = _row_metres(depth[v], divisor, scratch)
         _row_candidates(d, ground[v], lo[v], hi[v], v, z, row, n_valid, n_invalid_obstacle)
         if enter_f32[v] < np.inf:
-            enter, leave_cap = _band_entry((v - cy) / fy, z_cam, h_max)
-            _row_visibility(d, enter_f32[v], enter, leave_cap, blind, reach, open_stretch)
+            _row_visibility(d, enter_f32[v], enter[v], leave_cap[v], blind, reach, open_stretch)
     return z, blind, reach, n_valid, n_invalid_obstacle, row
 
 

@@ -48,14 +48,19 @@ def plot_gallery(path: Path, panels: list[GalleryPanel], methods: list[str], tit
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon
 
+    colours = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
+    handles = [plt.Line2D([], [], color=colours[m], label=m) for m in methods]
+    handles += [
+        plt.Line2D([], [], color="red", marker="x", ls="", label="collision"),
+        Polygon([[0, 0]], color="0.35", label="reaches below H_max"),
+        Polygon([[0, 0]], color="0.82", hatch="///", label="entirely above H_max"),
+    ]
     cols = min(4, len(panels))
     rows = math.ceil(len(panels) / cols)
-    n_legend = len(methods) + 3
-    legend_cols = max(1, min(n_legend, int(3.6 * cols / 1.7)))  # entries about 1.7 in wide: all fit in the width
-    legend_in = 0.2 * math.ceil(n_legend / legend_cols) + 0.15
+    legend_cols = max(1, min(len(handles), int(3.6 * cols / 1.7)))  # entries about 1.7 in wide: all fit the width
+    legend_in = 0.2 * math.ceil(len(handles) / legend_cols) + 0.15
     height = 3.2 * rows + 0.45 + legend_in
     fig, axes = plt.subplots(rows, cols, figsize=(3.6 * cols, height), squeeze=False)
-    colours = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
     for ax, panel in zip(axes.ravel(), panels, strict=False):
         e, scene = panel.profile.embodiment, panel.scene
         corners = e.footprint_corners()
@@ -91,12 +96,6 @@ def plot_gallery(path: Path, panels: list[GalleryPanel], methods: list[str], tit
         ax.tick_params(labelsize=6)
     for ax in axes.ravel()[len(panels) :]:
         ax.axis("off")
-    handles = [plt.Line2D([], [], color=colours[m], label=m) for m in methods]
-    handles += [
-        plt.Line2D([], [], color="red", marker="x", ls="", label="collision"),
-        Polygon([[0, 0]], color="0.35", label="reaches below H_max"),
-        Polygon([[0, 0]], color="0.82", hatch="///", label="entirely above H_max"),
-    ]
     fig.legend(handles=handles, loc="lower center", ncol=legend_cols, fontsize=7)
     fig.suptitle(title, fontsize=9, wrap=True)
     fig.tight_layout(rect=(0, legend_in / height, 1, 1 - 0.35 / height))
