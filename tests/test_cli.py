@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import csv
 import subprocess
 import sys
@@ -269,3 +270,70 @@ def test_verbose_goes_before_or_after_the_sub_command():
 )
 def test_every_command_with_a_progress_bar_takes_quiet(command):
     assert build_parser().parse_args([*command, "-q"]).quiet
+
+
+CONFIG_COMMANDS = (
+    ("agninav.planner.train", "PolicyTrainArgs", ["planner", "train", "--out", "R"], {"out": "R"}),
+    ("agninav.planner.env", "EnvConfig", ["planner", "evaluate"], {}),
+    ("agninav.perception.train", "TrainArgs", ["train", "--data", "D", "--out", "R"], {"data": "D", "out": "R"}),
+    ("agninav.sim.synth", "SynthConfig", ["synth", "--out", "D"], {"out": "D"}),
+    ("agninav.evaluate.benchmark", "BenchmarkConfig", ["benchmark"], {"out": "runs/benchmark"}),
+)
+"""The config dataclasses whose fields are generated into options, a command line of each with only what it
+requires, and the fields that gives."""
+
+
+@pytest.mark.parametrize(("module", "name", "argv", "given"), CONFIG_COMMANDS, ids=[c[1] for c in CONFIG_COMMANDS])
+def test_options_generated_from_a_config_dataclass_have_its_defaults(module, name, argv, given):
+    """The source read for --help (agninav.cliargs.config_fields) is the class Python builds, and a command line
+    that gives nothing but what is required makes the dataclass's own defaults."""
+    import dataclasses
+    import importlib
+
+    from agninav.cliargs import config_fields, config_from_args
+    from agninav.evaluate.cli import benchmark_config
+
+    cls = getattr(importlib.import_module(module), name)
+    read = config_fields(module, name)
+    assert list(read) == [f.name for f in dataclasses.fields(cls)]
+    for f in dataclasses.fields(cls):
+        if read[f.name].default is not dataclasses.MISSING:
+            assert read[f.name].default == f.default, f.name
+    args = build_parser().parse_args(argv)
+    config = benchmark_config(args) if name == "BenchmarkConfig" else config_from_args(cls, args)
+    if name == "EnvConfig":
+        assert config == cls()
+    else:
+        assert config == cls(**given)
+
+
+def test_generated_help_is_the_field_docstring_with_options_for_field_names():
+    helps = {a.option_strings[0]: a.help for a in _sub_parser("planner", "train")._actions if a.option_strings}
+    assert "--near-miss-reward" in helps["--near-miss"] and "near_miss_reward" not in helps["--near-miss"]
+    assert helps["--steps"] == "total environment steps, over all parallel environments (default 300000)"
+    assert not any("``" in h or ":class:" in h for h in helps.values())
+
+
+def test_choices_written_for_help_are_those_the_configs_accept():
+    """Choices spelled out in the parsers (their modules are not imported to build --help) equal the configs'."""
+    from agninav.perception.config import INPUT_CANVASES
+    from agninav.perception.train import CURRICULA, PRECISIONS
+    from agninav.planner.shield import SEEN_RULES
+
+    def choices(*words_then_option):
+        *words, option = words_then_option
+        return tuple(next(a for a in _sub_parser(*words)._actions if option in a.option_strings).choices)
+
+    assert choices("train", "--curriculum") == CURRICULA
+    assert choices("train", "--precision") == PRECISIONS
+    assert choices("train", "--input-canvas") == INPUT_CANVASES
+    assert choices("planner", "train", "--seen-only") == SEEN_RULES
+    assert choices("planner", "evaluate", "--seen-only") == SEEN_RULES
+
+
+def _sub_parser(*words: str) -> argparse.ArgumentParser:
+    """The parser of ``agninav WORD WORD ...``."""
+    parser = build_parser()
+    for word in words:
+        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
+    return parser

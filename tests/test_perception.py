@@ -488,7 +488,7 @@ def test_evaluate_perception_runs_on_frames_of_another_resolution_and_says_n_a(t
 
 
 def test_a_dataset_wider_than_the_network_trains_with_labels_grouped_by_azimuth(tmp_path):
-    """`agninav synth` writes 224 px wide frames by default; the built-in preset has 168 scan columns."""
+    """Frames wider than the network (`agninav synth --width 224`) train: the built-in preset has 168 scan columns."""
     config = preset("tiny-geo")
     writer = DatasetWriter(tmp_path, name="wide")
     camera = small_camera(0.6, width=224, height=168)

@@ -57,16 +57,21 @@ class BenchmarkConfig:
     """Options of ``agninav benchmark``."""
 
     out: str
+    """Output folder: ``results.jsonl`` (one line per trial), tables, galleries, the job record."""
     robots: tuple[str, ...] = BUILTIN_ROBOTS
-    """Built-in robot names or profile YAML paths."""
+    """Built-in robot names or profile YAML paths (default: all five)."""
     methods: tuple[str, ...] = DEFAULT_METHODS
+    """Methods (:data:`agninav.evaluate.methods.METHODS`, docs/benchmark.md)."""
     trials: int = 0
-    """Routes per robot; 0 = the paper's counts (40 for wheeled robots, 20 for legged ones)."""
+    """Routes per robot; 0: the paper's counts (40 for wheeled robots, 20 for legged ones)."""
     seed: int = 0
+    """Route and noise seed; the held-out scenes of seed S are the same for every method."""
     workers: int = 2
+    """Trials run at once (processes, or Ray tasks)."""
     backend: str = "process"
-    """``process`` (a local pool) or ``ray`` (a Ray cluster, or a local Ray instance)."""
+    """Where trials run: process (a local pool) or ray (a Ray cluster, or a local Ray instance)."""
     faults: bool = False
+    """Inject frame drops, motion blur, exposure changes and IMU faults."""
     quick: bool = False
     """One short trial (150 steps) per robot and method: checks the whole pipeline in a few minutes."""
     models: dict[str, str] = field(default_factory=dict)
@@ -74,8 +79,8 @@ class BenchmarkConfig:
     policy: str = ""
     """DRL-DCLP policy zip; default: the built-in one for the camera's field of view."""
     runtime: str = "onnxruntime"
-    """Perception runtime: ``onnxruntime`` (each model exported once into ``out/onnx/``; ~1.7x faster on one
-    core, the same outputs) or ``pytorch``."""
+    """Perception runtime: onnxruntime (each model exported once into ``out``/onnx/; ~1.7x faster on one core,
+    the same outputs) or pytorch."""
     resume: bool = False
     """Continue the run in ``out``: its job record must hold this configuration (:mod:`agninav.output`)."""
     overwrite: bool = False

@@ -5,11 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from agninav.cliargs import (
-    add_overwrite,
-    add_quiet,
-    key_values,
-)
+from agninav.cliargs import add_config_options, add_overwrite, add_quiet, config_from_args, key_values
 from agninav.errors import AgniNavError
 from agninav.output import check_output_path
 
@@ -24,37 +20,35 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "trials, per-stage latency, a trajectory gallery per robot. Trials run in worker processes (or on "
         "Ray); results are appended per trial, --resume continues an interrupted run.",
     )
-    p.add_argument(
-        "--robots",
-        default="dmr1,dmr2,dmr3,dmr4,dmr5",
-        help="comma-separated robots or profile YAMLs (default all five)",
+    add_config_options(
+        p,
+        "agninav.evaluate.benchmark",
+        "BenchmarkConfig",
+        {
+            "robots": {"metavar": "NAME,..."},
+            "methods": {
+                "metavar": "NAME,...",
+                "help": "comma-separated methods (default agninav,depth-colmin,depth-centerrow,gt-depth-colmin,"
+                "lidar-2d,agninav-dwa; with --quick agninav,gt-depth-colmin,lidar-2d,agninav-dwa); ablations "
+                "i2s-centerrow-labels, i2s-single-height, i2s-scan-only, i2s-static need --model; controls "
+                "mismatch-hmax, "
+                "mismatch-footprint; orbslam3-dwa (ORB-SLAM3 on a pre-built map + DWA) needs the GPL extra: "
+                "pip install -e '.[orbslam]'",
+            },
+            "trials": None,
+            "seed": None,
+            "workers": None,
+            "backend": {"choices": ("process", "ray")},
+            "faults": None,
+            "quick": None,
+            "policy": {"metavar": "ZIP"},
+            "runtime": {"choices": ("onnxruntime", "pytorch")},
+            "resume": None,
+            "out": {"default": "runs/benchmark", "metavar": "DIR"},
+        },
     )
-    p.add_argument(
-        "--methods",
-        help="comma-separated methods (default agninav,depth-colmin,depth-centerrow,gt-depth-colmin,lidar-2d,"
-        "agninav-dwa); ablations i2s-centerrow-labels, i2s-single-height, i2s-scan-only, i2s-static need "
-        "--model; controls mismatch-hmax, mismatch-footprint; orbslam3-dwa (ORB-SLAM3 on a pre-built map + DWA) needs "
-        "the GPL extra: pip install -e '.[orbslam]'",
-    )
-    p.add_argument("--trials", type=int, default=0, help="routes per robot (default 40 wheeled, 20 legged)")
-    p.add_argument("--seed", type=int, default=0, help="route and noise seed (default 0)")
-    p.add_argument("--workers", type=int, default=2, help="parallel trials (default 2)")
-    p.add_argument("--backend", default="process", choices=("process", "ray"), help="where trials run")
-    p.add_argument("--faults", action="store_true", help="inject frame drops, blur, exposure and IMU faults")
-    p.add_argument("--quick", action="store_true", help="one 15 s trial per robot and method (a pipeline check)")
     p.add_argument("--model", action="append", metavar="METHOD=MODEL", help="perception model of a method")
-    p.add_argument("--policy", metavar="ZIP", help="DRL-DCLP policy (default: built-in for the camera FOV)")
-    p.add_argument(
-        "--runtime",
-        default="onnxruntime",
-        choices=("onnxruntime", "pytorch"),
-        help="perception runtime (default onnxruntime: models exported once into OUT/onnx/)",
-    )
-    p.add_argument(
-        "--resume", action="store_true", help="continue the benchmark in --out (the same options it began with)"
-    )
     add_overwrite(p)
-    p.add_argument("--out", default="runs/benchmark", metavar="DIR", help="output folder (default runs/benchmark)")
     add_quiet(p)
     p.set_defaults(func=_cmd_benchmark)
     p = sub.add_parser(
@@ -100,23 +94,8 @@ def benchmark_config(args: argparse.Namespace):
     from agninav.evaluate.methods import DEFAULT_METHODS, QUICK_METHODS
 
     models = key_values(args.model, "--model", "i2s-single-height=runs/i2s-single")
-    methods = args.methods.split(",") if args.methods else QUICK_METHODS if args.quick else DEFAULT_METHODS
-    return BenchmarkConfig(
-        out=args.out,
-        robots=tuple(args.robots.split(",")),
-        methods=tuple(methods),
-        trials=args.trials,
-        seed=args.seed,
-        workers=args.workers,
-        backend=args.backend,
-        faults=args.faults,
-        quick=args.quick,
-        models=models,
-        policy=args.policy or "",
-        runtime=args.runtime,
-        resume=args.resume,
-        overwrite=args.overwrite,
-    )
+    methods = args.methods or (QUICK_METHODS if args.quick else DEFAULT_METHODS)
+    return config_from_args(BenchmarkConfig, args, methods=tuple(methods), models=models)
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:

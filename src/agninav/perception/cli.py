@@ -7,10 +7,12 @@ from pathlib import Path
 
 from agninav.cliargs import (
     CLI_ONLY,
+    add_config_options,
     add_device,
     add_overwrite,
     add_quiet,
     add_rule,
+    config_from_args,
     floats,
 )
 from agninav.output import check_output_path, claim_output_dir, job_options
@@ -25,80 +27,39 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "H_max from the column-min rule; progressive depth-to-scan curriculum; a checkpoint (safetensors + "
         "YAML) every epoch; --resume continues exactly (docs/perception.md).",
     )
-    p.add_argument("--data", required=True, metavar="DIR", help="dataset folder (docs/dataset.md)")
-    p.add_argument("--out", required=True, metavar="RUN", help="run folder")
-    p.add_argument(
-        "--preset",
-        default="",
-        help="network preset: tiny-geo (default: the CPU model; with --init-from, the initial model's "
-        "configuration), tiny-geo-motion (multi-frame: motion stereo over earlier frames, needs drives from "
-        "`synth --sequence-length`), tiny, small (the paper's DINOv2-S), tiny-depth and small-depth (the "
-        "monocular depth baselines)",
+    add_config_options(
+        p,
+        "agninav.perception.train",
+        "TrainArgs",
+        {
+            "data": {"required": True, "metavar": "DIR"},
+            "out": {"required": True, "metavar": "RUN"},
+            "preset": {"metavar": "NAME"},
+            "config_file": {"flags": ("--config",), "metavar": "YAML"},
+            "epochs": None,
+            "batch_size": None,
+            "seed": None,
+            "curriculum": {"choices": ("progressive", "static", "scan-only")},  # train.CURRICULA
+            "backbone_lr": {"metavar": "LR"},
+            "head_lr": {"metavar": "LR"},
+            "weight_decay": {"metavar": "W"},
+            "heights": {"choices": ("auto", "pair", "fixed")},
+            "fixed_h_max": {"metavar": "M"},
+            "height_weight": {"metavar": "W"},
+            "sweep_weight": {"metavar": "W"},
+            "input_canvas": {"choices": ("camera", "measured-rays")},  # config.INPUT_CANVASES
+            "limit_frames": None,
+            "workers": None,
+            "precision": {"choices": ("auto", "fp32", "bf16")},  # train.PRECISIONS
+            "max_shard_mb": {"metavar": "MB"},
+            "resume": None,
+            "init_from": {"metavar": "MODEL"},
+        },
     )
-    p.add_argument("--config", metavar="YAML", help="an I2S config file instead of a preset")
-    p.add_argument("--epochs", type=int, default=10, help="epochs (default 10)")
-    p.add_argument("--batch-size", type=int, default=32, help="batch size per process (default 32)")
-    p.add_argument("--seed", type=int, default=0, help="seed (default 0)")
-    p.add_argument(
-        "--curriculum", default="progressive", choices=("progressive", "static", "scan-only"), help="loss schedule"
-    )
-    p.add_argument(
-        "--heights",
-        default="auto",
-        choices=("auto", "pair", "fixed"),
-        help="H_max per sample: auto (bin edges or pairs, by head), pair, fixed (single-height ablation)",
-    )
-    p.add_argument("--fixed-h-max", type=float, default=0.60, help="H_max of --heights fixed, m (default 0.60)")
     add_rule(p, "--labels", "label rule (default colmin; centerrow: the label ablation; --labels: the old name)")
-    p.add_argument(
-        "--height-weight",
-        type=float,
-        default=1.0,
-        metavar="W",
-        help="weight of the columns whose label depends on H_max (overhangs) in the scan losses (default 1: "
-        "every column alike)",
-    )
-    p.add_argument(
-        "--input-canvas",
-        choices=("camera", "measured-rays"),
-        default="",
-        help="how pitched frames are levelled for the network: onto the camera's own intrinsics (camera: the "
-        "built-in model) or a canvas whose rows hold most measured rays (measured-rays); default: the preset's "
-        "or --init-from model's (docs/perception.md)",
-    )
-    p.add_argument("--limit-frames", type=int, default=0, help="use only the first N frames per split")
-    p.add_argument("--workers", type=int, default=0, help="data-loading processes (default 0)")
-    p.add_argument(
-        "--sweep-weight",
-        type=float,
-        default=0.2,
-        metavar="W",
-        help="multi-frame models: weight of the plane sweep's depth loss (default 0.2; 0 = none)",
-    )
-    p.add_argument(
-        "--precision",
-        default="auto",
-        choices=("auto", "fp32", "bf16"),
-        help="fp32, or bf16 autocast (weights stay fp32); auto (default): bf16 on a CUDA GPU that supports it",
-    )
-    p.add_argument(
-        "--max-shard-mb",
-        type=float,
-        default=0.0,
-        metavar="MB",
-        help="split model.safetensors into shards of at most MB megabytes (default 0: one file)",
-    )
     add_device(p, "train")
-    add_quiet(p)
-    p.add_argument("--resume", action="store_true", help="continue the run in --out (the same options it began with)")
     add_overwrite(p)
-    p.add_argument(
-        "--init-from",
-        metavar="MODEL",
-        help="start from a trained model's weights and configuration (run folder, model directory or 'default' "
-        "for the built-in model), with a fresh optimizer and schedule: e.g. to go on training on more data; with "
-        "--preset or --config, grow it into that configuration (more height bins above its top one, motion stereo)",
-    )
+    add_quiet(p)
     p.set_defaults(func=_cmd_train)
     p = sub.add_parser(
         "evaluate",
@@ -169,31 +130,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from agninav.perception.predict import default_model_path
     from agninav.perception.train import TrainArgs, train
 
+    init_from = str(default_model_path()) if args.init_from == "default" else args.init_from
     run = train(
-        TrainArgs(
-            data=args.data,
-            out=args.out,
-            preset=args.preset,
-            config_file=args.config or "",
-            epochs=args.epochs,
-            batch_size=args.batch_size,
-            seed=args.seed,
-            curriculum=args.curriculum,
-            heights=args.heights,
-            fixed_h_max=args.fixed_h_max,
-            labels=args.rule,
-            height_weight=args.height_weight,
-            input_canvas=args.input_canvas,
-            limit_frames=args.limit_frames,
-            workers=args.workers,
-            resume=args.resume,
-            overwrite=args.overwrite,
-            init_from=str(default_model_path()) if args.init_from == "default" else args.init_from or "",
-            device=args.device,
-            precision=args.precision,
-            max_shard_mb=args.max_shard_mb,
-            sweep_weight=args.sweep_weight,
-        ),
+        config_from_args(TrainArgs, args, labels=args.rule, init_from=init_from),
         progress=not args.quiet,
     )
     print(

@@ -59,50 +59,65 @@ class TrainArgs:
     """Options of ``agninav train``."""
 
     data: str
-    """Dataset folder (train and val splits are used)."""
+    """Dataset folder (docs/dataset.md); its train split is trained on, its val split validates."""
     out: str
     """Run folder."""
     preset: str = ""
-    """Network preset (:data:`agninav.perception.config.PRESETS`); empty: ``tiny-geo``, or with ``init_from`` the
-    initial model's configuration."""
+    """Network preset (:data:`agninav.perception.config.PRESETS`): tiny-geo (the CPU model), tiny-geo-motion
+    (multi-frame: motion stereo over earlier frames, needs drives from ``agninav synth --sequence-length``), tiny,
+    small (the paper's DINOv2-S), tiny-depth and small-depth (the monocular depth baselines); empty: tiny-geo, or
+    with ``init_from`` the initial model's configuration."""
     config_file: str = ""
-    """A YAML :class:`I2SConfig` to train instead of the preset (``config.yaml`` of a run has this form)."""
+    """A YAML :class:`I2SConfig` to train instead of a preset (a run's ``config.yaml`` has this form)."""
     epochs: int = 10
+    """Passes over the train split."""
     batch_size: int = 32
+    """Frames per batch and process."""
     seed: int = 0
+    """Seed of the initialisation, the H_max draws and the batch order."""
     curriculum: str = "progressive"
+    """Loss schedule: progressive (depth first, then the scan: the paper's), static (fixed weights: the
+    ablation) or scan-only (no depth stage: the ablation)."""
     backbone_lr: float = 1e-4
+    """AdamW learning rate of the backbone."""
     head_lr: float = 5e-4
+    """AdamW learning rate of the heads."""
     weight_decay: float = 0.05
+    """AdamW weight decay."""
     heights: str = "auto"
-    """H_max sampling: ``auto`` (bins for the height-bin head, pairs otherwise), ``pair``, ``fixed``."""
+    """H_max per sample: auto (the bins' edges for a height-bin head, pairs otherwise), pair, or fixed (the
+    single-height ablation, at ``fixed_h_max``)."""
     fixed_h_max: float = 0.60
-    """H_max of the single-height ablation (``heights: fixed``)."""
+    """H_max of ``heights`` fixed, metres."""
     labels: str = "colmin"
-    """Label rule: ``colmin`` (the paper) or ``centerrow`` (the label ablation)."""
+    """Label rule: colmin (the paper) or centerrow (the label ablation)."""
     height_weight: float = 1.0
-    """Weight of the H_max-dependent columns in the scan losses (1 = every column alike; see the module doc)."""
+    """Weight of the columns whose label depends on H_max (overhangs) in the scan losses; 1: every column alike
+    (the module doc)."""
     sweep_weight: float = 0.2
-    """Weight of a multi-frame model's sweep loss (the module docstring); 0 = none."""
+    """Multi-frame models: weight of the plane sweep's depth loss (the module doc); 0: none."""
     limit_frames: int = 0
-    """Use only the first N frames of each split (0 = all)."""
+    """Use only the first N frames of each split (0: all)."""
     workers: int = 0
-    """DataLoader worker processes."""
+    """Data-loading processes (0: in the training process)."""
     resume: bool = False
     """Continue the run in ``out``, whose job record must hold these options (:mod:`agninav.output`)."""
     overwrite: bool = False
     """Replace whatever ``out`` holds."""
     init_from: str = ""
-    """Start from the weights of a trained model (a run folder or model directory), with a fresh optimizer and
-    learning-rate schedule: to go on training on more data. With a ``preset`` or ``config_file`` of the same family
-    the model is grown into it (:func:`agninav.perception.checkpoint.load_grown_state`: more height bins, motion
+    """Start from the weights and configuration of a trained model (a run folder, a model directory, or
+    default: the built-in model), with a fresh optimizer and learning-rate schedule, e.g. to go on training on
+    more data. With a ``preset`` or ``config_file`` of the same family the model is grown into it
+    (:func:`agninav.perception.checkpoint.load_grown_state`: more height bins above its top one, motion
     stereo)."""
     input_canvas: str = ""
-    """The model's :attr:`I2SConfig.input_canvas` (empty: the preset's, config file's or initial model's): how
-    pitched frames are levelled for the network. It changes no weight, so a model may be fine-tuned onto another."""
+    """How pitched frames are levelled for the network (:attr:`I2SConfig.input_canvas`): onto the camera's own
+    intrinsics (camera: the built-in model) or a canvas whose rows hold most measured rays (measured-rays);
+    empty: the preset's, config file's or initial model's (docs/perception.md). It changes no weight, so a model
+    may be fine-tuned onto another."""
     precision: str = "auto"
-    """``fp32``, or ``bf16`` (autocast to bfloat16; the weights stay fp32); ``auto``: bf16 on a CUDA device that
-    supports it, else fp32."""
+    """fp32, or bf16 (autocast to bfloat16; the weights stay fp32); auto: bf16 on a CUDA device that supports
+    it, else fp32."""
     max_shard_mb: float = 0.0
     """Split ``model.safetensors`` into shards of at most this many MB (0: one file), for stores with a file size
     limit (:func:`agninav.perception.checkpoint.save_model`)."""

@@ -99,7 +99,7 @@ class EnvConfig:
     """Options of the training world."""
 
     fov_deg: float = 80.0
-    """Horizontal field of view of the scan, degrees (360 = all around)."""
+    """Horizontal field of view of the scan, degrees, 10-360 (the built-in policies: 80, 90 and 360)."""
     bins: int = PLANNER_BINS
     range_min: float = 0.1
     range_max: float = 5.0
@@ -129,8 +129,9 @@ class EnvConfig:
     through a point nearer ahead. With ``low_lying`` the training world uses each episode's blind range
     instead."""
     low_lying: bool = False
-    """Worlds also hold low-lying obstacles, unseen nearer ahead than the episode's blind range (a distance
-    along the robot's heading, as a forward camera's: :func:`agninav.planner.world.ray_cast`)."""
+    """Worlds also hold cables and low boxes that the scan loses nearer ahead than a blind range drawn per
+    episode (``blind_range_m``; a forward camera does not see the floor just ahead), a distance along the
+    robot's heading (:func:`agninav.planner.world.ray_cast`)."""
     doorway_share: float = 0.0
     """Share of the episodes whose world also gets a doorway across the start-goal line, an opening 15-40 cm
     wider than the robot (:func:`agninav.planner.world.doorway`): threading a gap barely wider than itself."""
@@ -144,13 +145,18 @@ class EnvConfig:
     """Range of the per-episode blind range with ``low_lying``, metres (the built-in cameras: 0.67 m for
     DMR1-DMR3, 0.95 m for DMR4, 1.43 m for DMR5)."""
     shield: bool = False
-    """Pass every command through the safety shield (:mod:`agninav.planner.shield`) over the scan and the
-    memory, as the deployed planner does; training with it teaches the policy to work with it."""
+    """Pass every command through the safety shield over the scan and the memory, as the deployed planner does:
+    one that could not stop short of them is replaced by the nearest one that can (:mod:`agninav.planner.shield`,
+    docs/planner.md). Deployed with ``shield_backup``, and behind a camera ``shield_seen_only``; training with it
+    teaches the policy to work with it."""
     shield_backup: bool = False
-    """With ``shield``: the shield backs a held robot up (:attr:`ShieldConfig.backup`)."""
+    """With ``shield``: a robot held where only a stop is safe backs up 15 cm, slowly, through what the scan
+    memory shows free (:attr:`agninav.planner.shield.ShieldConfig.backup`; deployed)."""
     shield_seen_only: str = "never"
-    """With ``shield``: when commands must keep the footprint over seen-free floor (:attr:`ShieldConfig.seen_only`:
-    ``never``, ``recovering`` or ``always``)."""
+    """With ``shield``: when commands must keep the footprint over floor the scans showed free in the last 5 m
+    driven, at most 60 s (what a forward camera never saw may hold an obstacle; :mod:`agninav.planner.seen`):
+    ``never``, ``recovering`` (during a back-up and 3 s after it; deployed behind a camera) or ``always``
+    (:attr:`agninav.planner.shield.ShieldConfig.seen_only`)."""
     dt: float = 0.1
     max_steps: int = 500
     success_radius: float = 0.3

@@ -191,14 +191,15 @@ def plot_trajectories(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Polygon
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Patch, Polygon
 
     if indices is None:
         indices = list(range(min(6, len(evaluation.results))))
     if not indices:
         raise ValueError("plot_trajectories: no episodes to draw")
     env = BatchedNavEnv(1, config)
-    fig, axes = plt.subplots(1, len(indices), figsize=(3.2 * len(indices), 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(indices), figsize=(3.2 * len(indices), 3.9), squeeze=False)
     for ax, index in zip(axes[0], indices, strict=True):
         result = evaluation.results[index]
         env.reset([episodes[index]])
@@ -216,17 +217,28 @@ def plot_trajectories(
             c, s = np.cos(pose[2]), np.sin(pose[2])
             box = np.array([[l1, hw], [-l2, hw], [-l2, -hw], [l1, -hw]]) @ np.array([[c, s], [-s, c]]) + pose[:2]
             ax.add_patch(Polygon(box, fill=False, ec="tab:blue", lw=0.6))
-        ax.plot(*p[0, :2], "go", ms=5, label="S")
-        ax.plot(*result.goal, "r*", ms=8, label="E")
+        ax.plot(*p[0, :2], "go", ms=5)
+        ax.plot(*result.goal, "r*", ms=8)
         if result.outcome == "collision":
             ax.plot(*p[-1, :2], "rx", ms=9, mew=2)
-        ax.set_title(f"#{index} {result.outcome}, group {result.group}, level {result.difficulty}", fontsize=8)
+        ax.set_title(f"#{index} {result.outcome}, group {result.group}, difficulty {result.difficulty}", fontsize=8)
         ax.set_aspect("equal")
         ax.autoscale_view()
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+        ax.tick_params(labelsize=6)
+        ax.set_xlabel("x (m)", fontsize=7)
+        ax.set_ylabel("y (m)", fontsize=7)
+    legend = [
+        Patch(color="0.4", label="obstacle"),
+        Line2D([], [], color="tab:blue", lw=1, label="path"),
+        Patch(fill=False, ec="tab:blue", lw=0.6, label="footprint"),
+        Line2D([], [], color="g", marker="o", ls="", ms=5, label="start"),
+        Line2D([], [], color="r", marker="*", ls="", ms=8, label="goal"),
+        Line2D([], [], color="r", marker="x", ls="", ms=8, mew=2, label="collision"),
+    ]
+    columns = len(legend) if len(indices) > 1 else 3  # one panel is too narrow for one row
+    fig.legend(handles=legend, loc="lower center", ncol=columns, fontsize=7, frameon=False)
+    fig.suptitle(f"{title}: top-down, world frame" if title else "top-down, world frame", fontsize=9)
+    fig.tight_layout(rect=(0, 0.09 * len(legend) / columns, 1, 1))
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)

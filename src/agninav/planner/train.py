@@ -39,54 +39,51 @@ log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class PolicyTrainArgs:
-    """Options of ``agninav planner train``."""
+    """Options of ``agninav planner train`` (its options are generated from these fields and their docstrings).
+
+    The fields named as in :class:`agninav.planner.env.EnvConfig` (``fov_deg``, ``low_lying``, ``doorway_share``,
+    ``table_share``, ``shield``, ``shield_backup``, ``shield_seen_only``, ``near_miss_m``, ``near_miss_reward``)
+    are the training world's and mean what they mean there.
+    """
 
     out: str
     """Run folder."""
     steps: int = 300_000
-    """Total environment steps (over all parallel environments)."""
+    """Total environment steps, over all parallel environments."""
     seed: int = 0
+    """Seed of the policy's initialisation, the worlds and the evaluation episodes."""
     n_envs: int = 8
+    """Parallel environments."""
     fov_deg: float = 80.0
-    """Scan field of view: 80 (the built-in cameras) or 360."""
     low_lying: bool = False
-    """Train in worlds with low-lying obstacles that the scan loses nearer than a blind range
-    (:class:`agninav.planner.env.EnvConfig`)."""
     doorway_share: float = 0.0
-    """Share of episodes with a doorway barely wider than the robot (:class:`agninav.planner.env.EnvConfig`)."""
     table_share: float = 0.0
-    """Share of episodes with a table's legs on the start-goal line (:class:`agninav.planner.env.EnvConfig`)."""
     standard_first: bool = False
     """With ``low_lying``, ``doorway_share`` or ``table_share``: train in the standard worlds through the
-    curriculum, then, once its last stage passes the threshold, in the world with those obstacles for the
-    remaining steps (one more stage: :attr:`agninav.planner.sampling.Curriculum.standard_first`). From
-    scratch the deployed world's first stage can hold a run for long (docs/planner.md)."""
+    curriculum first, then, once its last stage passes, in the world with those obstacles for the remaining
+    steps (one more stage: :attr:`agninav.planner.sampling.Curriculum.standard_first`). From scratch the deployed
+    world's first stage can hold a run for long (docs/planner.md)."""
     shield: bool = False
-    """Train with the safety shield between the policy and the world, as it is deployed."""
     shield_backup: bool = False
-    """With ``shield``: the shield backs a held robot up (:attr:`agninav.planner.shield.ShieldConfig.backup`)."""
     shield_seen_only: str = "never"
-    """With ``shield``: when commands must keep the footprint over seen-free floor
-    (:attr:`agninav.planner.shield.ShieldConfig.seen_only`)."""
     near_miss_m: float = 0.0
-    """Margin around the footprint whose intrusion costs ``near_miss_reward`` per step (0: the paper's reward;
-    :class:`agninav.planner.env.EnvConfig`)."""
     near_miss_reward: float = -0.2
-    """Reward of a near-miss step (:class:`agninav.planner.env.EnvConfig`)."""
     eval_every: int = 20_000
+    """Steps between evaluations; each one writes the checkpoint ``policy.zip``."""
     eval_per_cell: int = 4
-    """Fixed evaluation episodes per (size group, difficulty) cell of the current stage."""
+    """Fixed evaluation episodes per (size group, difficulty) cell of the current curriculum stage."""
     keep_every: int = 0
-    """Keep a copy of the checkpoint every this many steps, ``checkpoints/policy_<steps>.zip``, taken at the
-    first evaluation at or past each multiple (0: keep only the latest, ``policy.zip``)."""
+    """Also keep the checkpoint every this many steps as ``checkpoints/policy_<steps>.zip`` (taken at the first
+    evaluation at or past each multiple), to choose among on a validation set (``agninav planner evaluate
+    --policy RUN/checkpoints/*.zip --seed S``); 0 keeps only the latest."""
     resume: bool = False
-    """Continue the run in ``out``, whose job record must hold these options but ``steps``
+    """Continue the run in ``out``, whose job record must hold these options but ``steps``, which may be raised
     (:mod:`agninav.output`)."""
     overwrite: bool = False
     """Replace whatever ``out`` holds."""
     init_from: str = ""
-    """Start from another run's policy.zip (e.g. trained with another field of view: the scan bins' angles
-    are replaced by this run's), with a fresh replay buffer and curriculum."""
+    """Start from another run's policy.zip (e.g. one trained with another ``fov_deg``: the scan bins' angles are
+    replaced by this run's), with a fresh replay buffer and curriculum."""
 
 
 class _Progress(BaseCallback):

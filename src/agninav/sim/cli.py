@@ -7,12 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agninav.cliargs import (
-    add_overwrite,
-    add_quiet,
-    comma_names,
-    floats,
-)
+from agninav.cliargs import add_config_options, add_overwrite, add_quiet, config_from_args
 from agninav.errors import AgniNavError
 
 
@@ -26,58 +21,37 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         "by scene. Uses worker processes, shows progress, and resumes an interrupted run. "
         "`agninav synth stats DIR` prints the dataset table and writes a contact sheet.",
     )
-    p.add_argument("--out", metavar="DIR", help="dataset folder to create (or --resume)")
+    add_config_options(
+        p,
+        "agninav.sim.synth",
+        "SynthConfig",
+        {
+            "out": {"metavar": "DIR"},
+            "scenes": None,
+            "frames_per_scene": None,
+            "camera_heights": {"metavar": "M,M,..."},
+            "seed": None,
+            "width": None,
+            "height": None,
+            "hfov_deg": {"metavar": "DEG"},
+            "pitch_deg": {"metavar": "DEG"},
+            "pitch_std_deg": {"metavar": "DEG"},
+            "roll_std_deg": {"metavar": "DEG"},
+            "layouts": {"metavar": "NAME,..."},
+            "val_fraction": {"metavar": "F"},
+            "test_fraction": {"metavar": "F"},
+            "workers": None,
+            "motion_blur": None,
+            "shadow_size": None,
+            "sequence_length": {"metavar": "T"},
+            "sequence_dt_s": {"metavar": "S"},
+            "odometry_noise": {"metavar": "F"},
+        },
+    )
     p.add_argument(
         "--resume", action="store_true", help="finish an interrupted run in --out (the same options it began with)"
     )
     add_overwrite(p)
-    p.add_argument("--scenes", type=int, default=20, help="number of scenes (default 20)")
-    p.add_argument("--frames-per-scene", type=int, default=10, help="frames per scene (default 10)")
-    p.add_argument(
-        "--camera-heights",
-        type=floats,
-        default=(0.42, 0.60, 0.90),
-        metavar="M,M,...",
-        help="camera heights above the floor, m (default 0.42,0.60,0.90)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="seed of the whole dataset (default 0)")
-    p.add_argument("--width", type=int, default=224, help="image width, px (default 224)")
-    p.add_argument("--height", type=int, default=224, help="image height, px (default 224)")
-    p.add_argument("--hfov-deg", type=float, default=80.0, help="horizontal field of view, degrees (default 80)")
-    p.add_argument(
-        "--pitch-deg", type=float, default=0.0, help="camera mounting pitch, degrees, positive down (default 0)"
-    )
-    p.add_argument(
-        "--pitch-std-deg",
-        type=float,
-        default=0.0,
-        help="random camera pitch std about --pitch-deg, degrees (default 0)",
-    )
-    p.add_argument("--roll-std-deg", type=float, default=0.0, help="random camera roll std, degrees (default 0)")
-    p.add_argument("--layouts", type=comma_names, metavar="NAME,...", help="layouts to draw from (default: all)")
-    p.add_argument("--val-fraction", type=float, default=0.1, help="share of scenes in val (default 0.1)")
-    p.add_argument("--test-fraction", type=float, default=0.1, help="share of scenes in test (default 0.1)")
-    p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
-    p.add_argument("--motion-blur", action="store_true", help="allow random horizontal motion blur")
-    p.add_argument("--shadow-size", type=int, default=1024, help="shadow map size (default 1024)")
-    p.add_argument(
-        "--sequence-length",
-        type=int,
-        default=1,
-        metavar="T",
-        help="frames per drive: 1 = independent views (default); T > 1 = runs of T frames along a robot's path, "
-        "with poses and odometry, for the multi-frame model (--frames-per-scene must be a multiple of T)",
-    )
-    p.add_argument(
-        "--sequence-dt-s", type=float, default=0.2, metavar="S", help="seconds between a drive's frames (default 0.2)"
-    )
-    p.add_argument(
-        "--odometry-noise",
-        type=float,
-        default=0.03,
-        metavar="F",
-        help="relative std of the odometry's speed and yaw-rate readings (default 0.03)",
-    )
     add_quiet(p)
     synth_sub = p.add_subparsers(
         dest="synth_command", metavar="stats", help="`synth stats DIR`: dataset table and contact sheet"
@@ -103,34 +77,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
     if not args.out:
         raise AgniNavError("give --out DIR (or use `agninav synth stats DIR`)")
-    options = {
-        k: getattr(args, k)
-        for k in (
-            "scenes",
-            "frames_per_scene",
-            "camera_heights",
-            "seed",
-            "width",
-            "height",
-            "hfov_deg",
-            "pitch_deg",
-            "pitch_std_deg",
-            "roll_std_deg",
-            "val_fraction",
-            "test_fraction",
-            "motion_blur",
-            "shadow_size",
-            "sequence_length",
-            "sequence_dt_s",
-            "odometry_noise",
-        )
-    }
-    if args.layouts:
-        options["layouts"] = args.layouts
-    if args.workers:
-        options["workers"] = args.workers
     counts = synthesize(
-        SynthConfig(out=args.out, **options), resume=args.resume, overwrite=args.overwrite, progress=not args.quiet
+        config_from_args(SynthConfig, args), resume=args.resume, overwrite=args.overwrite, progress=not args.quiet
     )
     print(f"{args.out}: {counts['frames']} frames ({counts['written']} written now, {counts['skipped']} already there)")
     return 0

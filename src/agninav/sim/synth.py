@@ -59,28 +59,45 @@ class SynthConfig:
     """Options of ``agninav synth`` (all lengths in metres, angles in degrees)."""
 
     out: str
-    """Dataset folder to create or resume."""
+    """Dataset folder to create (or resume)."""
     scenes: int = 20
+    """Number of scenes; each is split whole into train, val or test."""
     frames_per_scene: int = 10
+    """Frames rendered per scene."""
     camera_heights: tuple[float, ...] = (0.42, 0.60, 0.90)
-    """Camera heights above the floor; frame j of scene i uses camera_heights[(i + j) % len], for balance."""
+    """Camera heights above the floor, metres; frame j of scene i uses camera_heights[(i + j) % len], for
+    balance."""
     seed: int = 0
-    width: int = 224
-    height: int = 224
+    """Seed of the whole dataset: scenes, views, textures, lights, noise."""
+    width: int = 168
+    """Image width, pixels (the built-in models' 168 x 126)."""
+    height: int = 126
+    """Image height, pixels."""
     hfov_deg: float = 80.0
+    """Horizontal field of view, degrees (10-150)."""
     pitch_deg: float = 0.0
-    """The camera's mounting pitch, positive down (REP-103): a camera pitched down sees the floor nearer ahead."""
+    """The camera's mounting pitch, degrees, positive down (REP-103): a camera pitched down sees the floor nearer
+    ahead."""
     pitch_std_deg: float = 0.0
-    """Standard deviation of a random camera pitch about ``pitch_deg`` (legged robots, the rectification path)."""
+    """Standard deviation of a random camera pitch about ``pitch_deg``, degrees (legged robots, the
+    rectification path)."""
     roll_std_deg: float = 0.0
+    """Standard deviation of a random camera roll, degrees."""
     layouts: tuple[str, ...] = tuple(sorted(LAYOUTS))
+    """Scene layouts to draw from (:data:`agninav.sim.generate.LAYOUTS`; default: all)."""
     val_fraction: float = 0.1
+    """Share of the scenes in the val split."""
     test_fraction: float = 0.1
+    """Share of the scenes in the test split."""
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    """Rendering processes (default: all cores)."""
     motion_blur: bool = False
+    """Allow a random horizontal motion blur."""
     shadow_size: int = 1024
+    """Shadow map size, pixels."""
     sequence_length: int = 1
-    """Frames per drive: 1 = independent views; T > 1 = runs of T frames along one robot's path."""
+    """Frames per drive: 1 = independent views; T > 1 = runs of T frames along one robot's path, with poses and
+    odometry, for the multi-frame model (``frames_per_scene`` must be a multiple of T)."""
     sequence_dt_s: float = 0.2
     """Time between the frames of a drive, seconds."""
     odometry_noise: float = 0.03
