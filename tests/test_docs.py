@@ -124,3 +124,20 @@ def test_the_readme_chain_runs_in_order_on_a_fresh_folder(tmp_path, monkeypatch)
         ran.append(words[0])
     assert ran[:3] == ["robots", "sample", "labels"] and "train" in ran and "export" in ran
     assert (tmp_path / "runs" / "i2s" / "model.onnx").is_file()
+
+
+def test_options_tables_are_what_the_parser_says():
+    """Each page's table after `<!-- options: agninav COMMAND -->` is the command's options as --help gives them;
+    `scripts/docs_options.py` rewrites them."""
+    from agninav.cli import build_parser
+    from agninav.cliargs import OPTIONS_MARKER, update_option_tables
+
+    parser = build_parser()
+    marked = []
+    for page in sorted(DOCS.glob("*.md")):
+        text = page.read_text(encoding="utf-8")
+        marked += [m.group(1) for m in OPTIONS_MARKER.finditer(text)]
+        assert update_option_tables(text, parser) == text, f"{page.name}: run scripts/docs_options.py"
+    assert sorted(marked) == sorted(
+        ["benchmark", "evaluate perception", "export", "planner evaluate", "planner train", "synth", "train"]
+    )

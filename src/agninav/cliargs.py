@@ -219,3 +219,64 @@ def config_from_args(cls: type, args: argparse.Namespace, **given):
     replacing or adding fields; an option left at ``None`` takes the dataclass's default."""
     values = {f.name: getattr(args, f.name) for f in fields(cls) if getattr(args, f.name, None) is not None}
     return cls(**{**values, **given})
+
+
+def options_table(parser: argparse.ArgumentParser) -> str:
+    """A command's options as the markdown table of its docs page: option, type, default, meaning (its --help).
+
+    The pages carry these tables after a ``<!-- options: agninav COMMAND -->`` line, up to the next blank line;
+    ``scripts/docs_options.py`` writes them and ``tests/test_docs.py`` checks them, so that a page says what the
+    parser does.
+    """
+    rows = [("option", "type", "default", "meaning"), ("---",) * 4]
+    for action in parser._actions:
+        if not action.option_strings or action.dest in ("help", "verbose"):
+            continue
+        names = [f"`{n}`" for n in action.option_strings]
+        if action.nargs != 0:
+            metavar = action.metavar or (
+                "{" + ",".join(action.choices) + "}" if action.choices else action.dest.upper()
+            )
+            names[0] = f"`{action.option_strings[0]} {metavar}`"
+        meaning = re.sub(r" \(default [^()]*\)$", "", (action.help or "").replace("%%", "%"))
+        rows.append((", ".join(names), _type_name(action), _default_text(action), meaning))
+    return "\n".join("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in rows)
+
+
+def _type_name(action: argparse.Action) -> str:
+    if action.nargs == 0:
+        return "flag"
+    if action.choices:
+        return "choice"
+    names = {int: "int", float: "float", floats: "numbers", comma_names: "names"}
+    kind = names.get(action.type, "text")
+    return f"{kind}, repeatable" if isinstance(action, argparse._AppendAction) else kind
+
+
+def _default_text(action: argparse.Action) -> str:
+    if action.required:
+        return "(required)"
+    if action.nargs == 0:
+        return "off"
+    if action.default in (None, "", ()):
+        return "-"
+    if isinstance(action.default, tuple):
+        return ",".join(map(_number, action.default))
+    return _number(action.default)
+
+
+OPTIONS_MARKER = re.compile(r"^<!-- options: agninav ([\w -]+?) -->\n((?:\|.*\n)*)", re.MULTILINE)
+"""A docs page's place for a command's options table: the marker line and the table after it."""
+
+
+def update_option_tables(markdown: str, parser: argparse.ArgumentParser) -> str:
+    """``markdown`` with the table after each ``<!-- options: agninav COMMAND -->`` line made by
+    :func:`options_table` from ``parser`` (the ``agninav`` parser)."""
+
+    def table(match: re.Match) -> str:
+        command = parser
+        for word in match.group(1).split():
+            command = next(a for a in command._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
+        return f"{match.group(0).splitlines()[0]}\n{options_table(command)}\n"
+
+    return OPTIONS_MARKER.sub(table, markdown)
