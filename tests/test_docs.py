@@ -139,5 +139,14 @@ def test_options_tables_are_what_the_parser_says():
         marked += [m.group(1) for m in OPTIONS_MARKER.finditer(text)]
         assert update_option_tables(text, parser) == text, f"{page.name}: run scripts/docs_options.py"
     assert sorted(marked) == sorted(
-        ["benchmark", "evaluate perception", "export", "planner evaluate", "planner train", "synth", "train"]
+        [
+            "benchmark",
+            "e2e train",
+            "evaluate perception",
+            "export",
+            "planner evaluate",
+            "planner train",
+            "synth",
+            "train",
+        ]
     )

@@ -15,6 +15,7 @@ from typing import NoReturn
 import yaml
 
 from agninav import __version__
+from agninav.baselines import cli as baselines_cli
 from agninav.cliargs import add_overwrite, key_values
 from agninav.data import cli as data_cli
 from agninav.errors import AgniNavError
@@ -141,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     pu.add_argument("--out", required=True, metavar="PROFILE.yaml", help="the profile to write")
     add_overwrite(pu, "replace an existing output file")
     pu.set_defaults(func=_cmd_robot_from_urdf)
-    for package in (data_cli, sim_cli, planner_cli, perception_cli, ros_cli, evaluate_cli):  # the data flow
+    for package in (data_cli, sim_cli, planner_cli, perception_cli, ros_cli, baselines_cli, evaluate_cli):
         package.add_parsers(sub)
 
     p = sub.add_parser(
@@ -212,6 +213,10 @@ def _progress_after_interrupt(args: argparse.Namespace, argv: list[str] | None) 
         state = out / "curriculum.json"
         done = json.loads(state.read_text())["num_timesteps"] if state.is_file() else 0
         total, unit = args.steps, "steps"
+    elif args.command == "e2e":
+        history = out / "history.yaml"
+        done = len(yaml.safe_load(history.read_text()) or []) if history.is_file() else 0
+        total, unit = args.rounds, "rounds"
     elif args.command == "benchmark":
         from agninav.config import load_robot
         from agninav.evaluate.benchmark import read_results

@@ -235,6 +235,13 @@ def mismatched(profile: RobotProfile, kind: str) -> Embodiment:
 def method_planner(method: str, profile: RobotProfile, config: BenchmarkConfig, trial: TrialConfig):
     """The planner ``method`` drives ``profile`` with (cached in this process, reset by each trial)."""
     spec = METHODS[method]
+    if spec.planner == "e2e":
+        from agninav.baselines.e2e import E2EPlanner, load_e2e
+
+        key = ("e2e", config.model_for(method))
+        if key not in _CACHE:
+            _CACHE[key] = E2EPlanner(load_e2e(config.model_for(method)))
+        return _CACHE[key]
     env = planner_config(profile, trial, lidar=spec.scan in ("lidar", "orbslam"))  # a map has no blind range
     return _planner(spec.planner, config.policy, env, spec.subgoal)
 
@@ -244,7 +251,7 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
     benchmark's trial options."""
     import torch
 
-    from agninav.evaluate.sensing import GroundTruthColumnMin, NetworkScan, PlanarLidar
+    from agninav.evaluate.sensing import CameraOnly, GroundTruthColumnMin, NetworkScan, PlanarLidar
     from agninav.planner.env import EnvConfig
 
     torch.set_num_threads(1)
@@ -259,6 +266,8 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
         source = GroundTruthColumnMin()
     elif spec.scan == "orbslam":
         return _run_orbslam(item, config, trial, profile)
+    elif spec.scan == "camera":
+        source = CameraOnly(EnvConfig(fov_deg=fov).bin_angles())
     else:
         source = PlanarLidar(EnvConfig(fov_deg=fov).bin_angles(), LIDAR_HEIGHT_M, seed=item.route.scene_index)
     given = mismatched(profile, spec.mismatch) if spec.mismatch else None
@@ -501,6 +510,14 @@ def run_benchmark(config: BenchmarkConfig, *, progress: bool = True) -> Path:
         location = Path(_model_location(config.model_for(method)))
         if METHODS[method].scan == "network" and not location.exists():
             raise ConfigError(f"method {method}: model {config.model_for(method)!r}: no such run folder or file")
+        if METHODS[method].scan == "camera":
+            from agninav.baselines.e2e import e2e_location
+
+            if not (e2e_location(config.model_for(method)) / "model.safetensors").is_file():
+                raise ConfigError(
+                    f"method {method}: policy {config.model_for(method)!r}: no such E2E policy (train one with "
+                    "`agninav e2e train`, docs/benchmark.md)"
+                )
     job = job_options(config)
     claim_output_dir(
         out, "benchmark", job, resume=config.resume, overwrite=config.overwrite, volatile=("workers", "backend")

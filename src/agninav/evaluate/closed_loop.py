@@ -270,6 +270,8 @@ def run_trial(
         if arrived:
             drawn = _draw_faults(faults, rng) if faults else None
             rgb = _apply_faults(frame.rgb, *drawn) if drawn else frame.rgb
+            if hasattr(planner, "see"):  # an image-to-velocity policy (agninav.baselines.e2e) reads the camera
+                planner.see(rgb)
             attitude = (
                 camera.mount.pitch + imu_bias[0] + rng.normal(0, imu_noise),
                 camera.mount.roll + imu_bias[1] + rng.normal(0, imu_noise),

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 from agninav.errors import ConfigError
 
-SCAN_SOURCES = ("network", "gt", "lidar", "orbslam")
-PLANNERS = ("dclp", "dclp-no-backup", "dclp-blind-backup", "dclp-unshielded", "dwa")
+SCAN_SOURCES = ("network", "gt", "lidar", "orbslam", "camera")
+PLANNERS = ("dclp", "dclp-no-backup", "dclp-blind-backup", "dclp-unshielded", "dwa", "e2e")
 
 
 @dataclass(frozen=True)
@@ -18,20 +18,17 @@ class MethodSpec:
     scan: str
     """``network`` (a perception network), ``gt`` (perfect depth + column-min), ``lidar`` (2D LiDAR) or
     ``orbslam`` (monocular ORB-SLAM3 on a pre-built map of the scene; the scan is that map's occupancy at
-    H_max seen from its pose, and the planner follows an A* path: :mod:`agninav.baselines.orbslam_nav`)."""
+    H_max seen from its pose, and the planner follows an A* path: :mod:`agninav.baselines.orbslam_nav`) or
+    ``camera`` (no scan: the planner reads the image itself, :class:`agninav.evaluate.sensing.CameraOnly`)."""
     planner: str = "dclp"
     """``dclp`` (DRL-DCLP behind the safety shield as deployed, :func:`agninav.planner.dclp.default_shield`),
     ``dclp-no-backup`` (the shield does not back a held robot up), ``dclp-blind-backup`` (it backs up without
-    keeping the footprint over seen floor), ``dclp-unshielded`` or ``dwa`` (the DWA baseline)."""
+    keeping the footprint over seen floor), ``dclp-unshielded``, ``dwa`` (the DWA baseline) or ``e2e`` (the
+    end-to-end image policy, :mod:`agninav.baselines.e2e`: with the ``camera`` scan source only)."""
     model: str = "default"
-    """Perception model: a built-in name, or "" when the user must give one (``models``)."""
+    """Perception model (for ``e2e``: the policy): a built-in name, or "" when the user must give one
+    (``models``)."""
     rule: str = "colmin"
-
-    def __post_init__(self) -> None:
-        for name, value, allowed in (("scan", self.scan, SCAN_SOURCES), ("planner", self.planner, PLANNERS)):
-            if value not in allowed:
-                raise ConfigError(f"MethodSpec.{name} = {value!r}: unknown; choose from {list(allowed)}")
-
     """For a depth network: ``colmin`` or ``centerrow``."""
     mismatch: str = ""
     """Configuration-mismatch control: ``h_max`` or ``footprint`` of another robot given to a correct robot."""
@@ -43,6 +40,13 @@ class MethodSpec:
     """The perception network is given the trial's odometry (a multi-frame I2S reads it); False for the ablation:
     its single-frame answer."""
     about: str = ""
+
+    def __post_init__(self) -> None:
+        for name, value, allowed in (("scan", self.scan, SCAN_SOURCES), ("planner", self.planner, PLANNERS)):
+            if value not in allowed:
+                raise ConfigError(f"MethodSpec.{name} = {value!r}: unknown; choose from {list(allowed)}")
+        if (self.scan == "camera") != (self.planner == "e2e"):
+            raise ConfigError(f"MethodSpec scan {self.scan!r}, planner {self.planner!r}: e2e and camera go together")
 
 
 METHODS = {
@@ -60,6 +64,14 @@ METHODS = {
         subgoal=False,
         about="monocular ORB-SLAM3 on a pre-built map + A* on the occupancy at H_max + DWA along the path "
         "(the paper's ORB-SLAM3 + TEB; GPL extra: pip install -e '.[orbslam]')",
+    ),
+    "e2e": MethodSpec(
+        "camera",
+        planner="e2e",
+        model="e2e-dmr1",
+        subgoal=False,
+        about="end-to-end: RGB image, goal and velocity to (v, w), imitating DRL-DCLP with DAgger on DMR1 only "
+        "(the paper's E2E DRL; agninav.baselines.e2e)",
     ),
     "agninav-unshielded": MethodSpec(
         "network", planner="dclp-unshielded", about="ablation: I2S + DRL-DCLP without the safety shield"

@@ -82,6 +82,27 @@ class GroundTruthColumnMin:
         return planner_scan(labels_to_laser_scan(labels, view.camera.levelled(), range_max=self.range_max)), None
 
 
+class CameraOnly:
+    """No scan: the image alone (``e2e``, whose policy reads it through ``see``). Its planner scan, over the
+    bins ``bin_angles`` (base frame, radians), has every bin unobserved at ``range_max``; it tells the closed
+    loop's watchdog only that a frame arrived."""
+
+    def __init__(self, bin_angles: np.ndarray, range_max: float = 5.0) -> None:
+        self.angles, self.range_max = np.asarray(bin_angles, dtype=np.float64), range_max
+
+    def scan(self, view: View, h_max: float) -> tuple[PlannerScan, None]:
+        n = len(self.angles)
+        empty = PlannerScan(
+            ranges=np.full(n, self.range_max, np.float32),
+            observed=np.zeros(n, bool),
+            angle_min=float(self.angles[0]),
+            angle_increment=float(self.angles[1] - self.angles[0]),
+            range_min=0.1,
+            range_max=self.range_max,
+        )
+        return empty, None
+
+
 class PlanarLidar:
     """A 2D LiDAR at ``height_m`` above the floor at the base origin (``lidar-2d``), 64 bins over the field of
     view ``bin_angles`` (base frame, radians), with Gaussian range noise."""

@@ -1,0 +1,171 @@
+"""The end-to-end baseline: its deployed policy's safety rules, its files, and that its training path learns."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from agninav.baselines.e2e import E2EConfig, E2ENet, E2EPlanner, load_e2e, save_e2e, state_vector
+from agninav.errors import ConfigError, InputError
+
+LIMITS = (0.5, 1.0, 0.5, 1.0)  # v_max, w_max, a_max, alpha_max
+SCAN = np.full(64, 3.0, np.float32)
+
+
+def _net(seed: int = 0) -> E2ENet:
+    torch.manual_seed(seed)
+    return E2ENet(E2EConfig(image_width=32, image_height=24, channels=(8, 8), hidden=16))
+
+
+def _image(value: int = 128) -> np.ndarray:
+    return np.full((24, 32, 3), value, np.uint8)
+
+
+def test_the_policy_stops_without_an_image_or_a_fresh_frame_and_keeps_inside_the_limits():
+    planner = E2EPlanner(_net())
+    assert planner.act(SCAN, (3.0, 0.0), (0.0, 0.0), (0.2, 0.2, 0.2), LIMITS) == (0.0, 0.0)  # no image yet
+    with pytest.raises(InputError, match=r"\(24, 32, 3\) uint8"):
+        planner.see(np.zeros((24, 32), np.uint8))
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        planner.see(rng.integers(0, 256, (24, 32, 3), dtype=np.uint8))
+        v, w = planner.act(SCAN, rng.normal(0, 3, 2), (0.1, 0.2), (0.2, 0.2, 0.2), LIMITS)
+        assert abs(v) <= LIMITS[0] and abs(w) <= LIMITS[1]
+    assert planner.act(np.full(64, np.nan), (3.0, 0.0), (0.1, 0.0), (0.2, 0.2, 0.2), LIMITS) == (0.0, 0.0)
+    with pytest.raises(InputError, match="finite"):
+        planner.act(SCAN, (math.nan, 0.0), (0.0, 0.0), (0.2, 0.2, 0.2), LIMITS)
+    planner.reset()
+    assert planner.act(SCAN, (3.0, 0.0), (0.0, 0.0), (0.2, 0.2, 0.2), LIMITS) == (0.0, 0.0)  # forgot the image
+
+
+def test_state_vector_scales_the_goal_and_the_velocity():
+    s = state_vector(np.array([0.0, 20.0]), (0.25, -0.5), LIMITS)
+    assert s == pytest.approx([2.0, 1.0, 0.0, 0.5, -0.5], abs=1e-6)
+
+
+def test_a_saved_policy_loads_with_the_same_outputs_and_bad_files_are_named(tmp_path):
+    net = _net()
+    save_e2e(net, tmp_path / "p")
+    again = load_e2e(tmp_path / "p")
+    images, state = torch.rand(3, 3, 24, 32), torch.rand(3, 5)
+    with torch.inference_mode():
+        assert torch.equal(net.eval()(images, state), again(images, state))
+    assert yaml.safe_load((tmp_path / "p" / "config.yaml").read_text())["channels"] == [8, 8]
+    with pytest.raises(ConfigError, match="not an E2E policy"):
+        load_e2e(tmp_path / "missing")
+    save_e2e(_net(), tmp_path / "q")
+    (tmp_path / "q" / "config.yaml").write_text(yaml.safe_dump({"image_width": 32, "image_height": 24, "hidden": 9}))
+    with pytest.raises(ConfigError, match="does not fit"):
+        load_e2e(tmp_path / "q")
+
+
+def test_fit_learns_a_command_that_depends_on_where_the_obstacle_is():
+    """Bright left half -> turn right, bright right half -> turn left: the loss falls well below the labels'
+    variance (what a constant answer scores)."""
+    from agninav.baselines.e2e_train import fit, mse
+
+    rng = np.random.default_rng(0)
+    left = rng.random(256) < 0.5
+    images = np.zeros((256, 24, 32, 3), np.uint8)
+    images[left, :, :16] = 255
+    images[~left, :, 16:] = 255
+    state = rng.normal(0, 1, (256, 5)).astype(np.float32)
+    label = np.stack([np.full(256, 0.5), np.where(left, -0.8, 0.8)], axis=1).astype(np.float32)
+    net = _net()
+    before = mse(net, (images, state, label))
+    losses = fit(net, (images, state, label), epochs=15, batch_size=32, lr=3e-3, seed=0)
+    assert losses[-1] < 0.2 * losses[0]
+    assert mse(net, (images, state, label)) < 0.05 < before
+
+
+@pytest.mark.slow
+def test_imitation_in_the_closed_loop_beats_a_random_policy_on_the_route_it_learned(tmp_path):
+    """The expert drives one training route, the cloned policy drives it with the expert labelling (a DAgger
+    round), and the policy trained on both ends at least 0.5 m nearer the goal than random commands (seeded)."""
+    from agninav.baselines.e2e_train import E2ETrainArgs, collect_drive, fit, training_route
+    from agninav.config import load_robot
+    from agninav.evaluate.closed_loop import TrialConfig, run_trial
+    from agninav.evaluate.sensing import CameraOnly
+    from agninav.planner.env import EnvConfig
+    from agninav.sim.render import SceneRenderer
+
+    args = E2ETrainArgs(out="", max_steps=120, record_every=1, seed=3)
+    drives = [collect_drive(args, 0, 1.0, None)]
+    assert drives[0]["outcome"] == "success" and len(drives[0]["label"]) > 30
+    torch.manual_seed(0)
+    net = E2ENet(E2EConfig())
+
+    def data():
+        return tuple(np.concatenate([d[k] for d in drives]) for k in ("images", "state", "label"))
+
+    losses = fit(net, data(), epochs=20, batch_size=32, lr=1e-3, seed=0)
+    assert losses[-1] < 0.5 * losses[0]
+    save_e2e(net, tmp_path / "learner")
+    drives.append(collect_drive(args, 0, 0.5, str(tmp_path / "learner")))
+    fit(net, data(), epochs=20, batch_size=32, lr=1e-3, seed=1)
+
+    class RandomPolicy:
+        def __init__(self) -> None:
+            self.rng = np.random.default_rng(0)
+
+        def reset(self) -> None: ...
+
+        def act(self, scan, goal, velocity, footprint, limits):
+            return float(self.rng.uniform(-1, 1) * limits[0]), float(self.rng.uniform(-1, 1) * limits[1])
+
+    profile = load_robot("dmr1")
+    trial = TrialConfig(max_steps=120)
+    route, scene = training_route(profile, trial, args.seed, 0)
+    remaining = {}
+    with SceneRenderer(*trial.image_size, shadow_size=1024) as renderer:
+        for name, planner in (("learned", E2EPlanner(net)), ("random", RandomPolicy())):
+            result = run_trial(
+                profile, route, scene, renderer, CameraOnly(EnvConfig().bin_angles()), planner, method=name,
+                config=trial,
+            )  # fmt: skip
+            remaining[name] = math.dist(result.path[-1][:2], route.goal)
+    assert remaining["learned"] < remaining["random"] - 0.5, remaining
+
+
+def test_e2e_train_writes_its_rounds_and_resumes_without_redoing_them(tmp_path, capsys):
+    from agninav.cli import main
+
+    argv = ["e2e", "train", "--out", str(tmp_path / "run"), "--rounds", "2", "--routes-per-round", "1"]
+    argv += ["--max-steps", "20", "--epochs", "1", "--workers", "1", "-q"]
+    assert main(argv) == 0
+    run = tmp_path / "run"
+    history = yaml.safe_load((run / "history.yaml").read_text())
+    assert [h["round"] for h in history] == [0, 1] and history[1]["driven_by_expert"] == 0.5
+    assert history[1]["samples"] > history[0]["samples"] > 0
+    assert (run / "rounds" / "round_1" / "model.safetensors").is_file()
+    assert "agninav e2e train --out RUN --robot dmr1 --rounds 2" in (run / "MODEL_CARD.md").read_text()
+    load_e2e(run)
+    stamp = (run / "data" / "round_1" / "trial_000.npz").stat().st_mtime_ns
+    assert main([*argv, "--resume"]) == 0
+    assert (run / "data" / "round_1" / "trial_000.npz").stat().st_mtime_ns == stamp
+    assert len(yaml.safe_load((run / "history.yaml").read_text())) == 2
+    assert main([*argv[:-1], "--rounds", "3", "--resume"]) == 2  # other options: refused, naming the field
+    assert "rounds" in capsys.readouterr().err
+
+
+def test_the_benchmark_drives_the_e2e_policy_on_any_robot(tmp_path):
+    from agninav.evaluate.benchmark import BenchmarkConfig, read_results, run_benchmark
+
+    save_e2e(E2ENet(E2EConfig()), tmp_path / "policy")
+    config = BenchmarkConfig(
+        out=str(tmp_path / "bench"),
+        robots=("dmr1", "dmr4"),
+        methods=("e2e",),
+        models={"e2e": str(tmp_path / "policy")},
+        quick=True,
+        workers=1,
+    )
+    run_benchmark(config, progress=False)
+    results = read_results(tmp_path / "bench" / "results.jsonl")
+    assert sorted(r["robot"] for r in results) == ["dmr1", "dmr4"] and all(r["method"] == "e2e" for r in results)
+    with pytest.raises(ConfigError, match="no such E2E policy"):
+        run_benchmark(BenchmarkConfig(out=str(tmp_path / "b2"), methods=("e2e",), models={"e2e": "nope"}))
