@@ -77,3 +77,36 @@ def test_one_trial_has_no_interval(tmp_path):
     config = BenchmarkConfig(out=str(tmp_path), robots=("dmr1",), methods=("agninav",), trials=1)
     text = write_reports([_trial("agninav", 0, "success")], config).read_text()
     assert "| dmr1 | agninav | 1/1 [n/a] | 0/1 [n/a] | 0/1 [n/a] |" in text
+
+
+def _run_folder(folder, seed: int, trials: list[dict]) -> str:
+    from dataclasses import asdict
+
+    folder.mkdir()
+    methods = tuple(sorted({t["method"] for t in trials}))
+    config = asdict(BenchmarkConfig(out=str(folder), methods=methods, seed=seed))
+    (folder / "config.json").write_text(json.dumps(config))
+    (folder / "results.jsonl").write_text("".join(json.dumps(t) + "\n" for t in trials))
+    return str(folder)
+
+
+def test_the_paper_table_puts_each_method_of_several_runs_beside_the_papers_row(tmp_path):
+    from agninav.errors import AgniNavError
+    from agninav.evaluate.paper import paper_table
+
+    e2e = [_trial("e2e", i, o) for i, o in enumerate(["success", "collision", "timeout", "success"])]
+    upper = [{**_trial("gt-depth-colmin", i, "success"), "robot": "dmr4"} for i in range(3)]
+    a, b = _run_folder(tmp_path / "a", 0, e2e), _run_folder(tmp_path / "b", 0, upper)
+    table = paper_table([a, b])
+    lo, hi = bootstrap_interval([True, False, False, True], seed=0)
+    row = f"| E2E DRL | `e2e`, seed 0 | 2 / 1 / 1 [{100 * lo:.0f}-{100 * hi:.0f} %] | not run | not run |"
+    assert row in table
+    assert "| | paper | 18 / 13 / 9 | 12 / 17 / 11 | 12 / 19 / 9 | 4 / 12 / 4 | 4 / 10 / 6 | 50 / 71 / 39 |" in table
+    assert "| not run | 3 / 0 / 0 [100-100 %] | not run | 3 / 0 / 0 [100-100 %] |" in table  # DMR4, all
+    assert "| AgniNav | `agninav`, seed 0 | not run |" in table
+    with pytest.raises(AgniNavError, match="in both"):
+        paper_table([a, _run_folder(tmp_path / "c", 0, e2e)])
+    with pytest.raises(AgniNavError, match=r"seeds \[0, 1\]"):
+        paper_table([a, _run_folder(tmp_path / "d", 1, upper)])
+    with pytest.raises(AgniNavError, match="no results.jsonl"):
+        paper_table([str(tmp_path)])

@@ -1,4 +1,4 @@
-"""The closed-loop commands: ``agninav benchmark``, ``agninav compare`` and ``agninav diagnose``."""
+"""The closed-loop commands: ``agninav benchmark``, ``agninav compare``, ``agninav table`` and ``agninav diagnose``."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from agninav.output import check_output_path
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    """Register ``benchmark``, ``compare``, ``diagnose`` on the ``agninav`` command's sub-parsers."""
+    """Register ``benchmark``, ``compare``, ``table``, ``diagnose`` on the ``agninav`` command's sub-parsers."""
     p = sub.add_parser(
         "benchmark",
         help="closed-loop trials of perception + planner for DMR1-DMR5 in held-out MuJoCo scenes",
@@ -71,6 +71,18 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     add_overwrite(p, "replace an existing output file")
     p.set_defaults(func=_cmd_compare)
     p = sub.add_parser(
+        "table",
+        help="the paper's Table V from benchmark runs: each method's S / C / O per robot beside the paper's",
+        description="Collect the trials of one or more `agninav benchmark` output folders of one seed (each method "
+        "from one of them) and print the paper's Table V layout: E2E, ORB-SLAM3 + planner, depth + centre row, "
+        "depth + column-min, AgniNav and the upper bound, S / C / O per robot with the success rate's 95 % "
+        "bootstrap interval, the paper's counts under each row (agninav.evaluate.paper).",
+    )
+    p.add_argument("runs", nargs="+", metavar="RUN", help="benchmark output folders of one seed")
+    p.add_argument("--out", metavar="FILE", help="also write the markdown table to FILE")
+    add_overwrite(p, "replace an existing output file")
+    p.set_defaults(func=_cmd_table)
+    p = sub.add_parser(
         "diagnose",
         help="why each failed trial of a benchmark run failed (one cause per trial, a table of causes)",
         description="Replay every failed trial of an `agninav benchmark` output folder with the planner's "
@@ -126,6 +138,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if args.out:
         atomic_write_bytes(Path(args.out), report.encode())
         print(f"report: {args.out}")
+    return 0
+
+
+def _cmd_table(args: argparse.Namespace) -> int:
+    from agninav.atomic import atomic_write_bytes
+    from agninav.evaluate.paper import paper_table
+
+    if args.out:
+        check_output_path(args.out, overwrite=args.overwrite, inputs=args.runs)
+    table = paper_table(args.runs)
+    print(table)
+    if args.out:
+        atomic_write_bytes(Path(args.out), table.encode())
+        print(f"table: {args.out}")
     return 0
 
 
