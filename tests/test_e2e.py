@@ -148,8 +148,11 @@ def test_e2e_train_writes_its_rounds_and_resumes_without_redoing_them(tmp_path, 
     assert main([*argv, "--resume"]) == 0
     assert (run / "data" / "round_1" / "trial_000.npz").stat().st_mtime_ns == stamp
     assert len(yaml.safe_load((run / "history.yaml").read_text())) == 2
-    assert main([*argv[:-1], "--rounds", "3", "--resume"]) == 2  # other options: refused, naming the field
-    assert "rounds" in capsys.readouterr().err
+    assert main([*argv[:-1], "--epochs", "2", "--resume"]) == 2  # other options: refused, naming the field
+    assert "epochs" in capsys.readouterr().err
+    assert main([*argv, "--rounds", "3", "--resume"]) == 0  # a run taken further: one more round
+    assert [h["round"] for h in yaml.safe_load((run / "history.yaml").read_text())] == [0, 1, 2]
+    assert (run / "data" / "round_1" / "trial_000.npz").stat().st_mtime_ns == stamp
 
 
 def test_the_benchmark_drives_the_e2e_policy_on_any_robot(tmp_path):

@@ -75,7 +75,8 @@ class E2ETrainArgs:
     workers: int = 2
     """Drives collected at once (processes)."""
     resume: bool = False
-    """Continue the run in ``out`` (the same options; ``workers`` may differ)."""
+    """Continue the run in ``out`` (the same options, but ``workers`` may differ and ``rounds`` grow: a run can be
+    taken further)."""
     overwrite: bool = False
     """Replace whatever ``out`` holds."""
 
@@ -287,13 +288,15 @@ def train_e2e(args: E2ETrainArgs, progress: bool = True) -> Path:
     """Run the DAgger rounds of ``args`` into ``args.out`` (module doc); returns the run folder."""
     run = Path(args.out)
     claim_output_dir(run, "e2e train", job_options(args), resume=args.resume, overwrite=args.overwrite,
-                     volatile=("workers",))  # fmt: skip
+                     volatile=("workers", "rounds"))  # fmt: skip
     profile = load_robot(args.robot)
     config = E2EConfig(trained_on=profile.name)
     history_file = run / "history.yaml"
     history = yaml.safe_load(history_file.read_text()) if history_file.is_file() else []
     torch.manual_seed(args.seed)
     model = E2ENet(config)
+    if len(history) > args.rounds:
+        raise ConfigError(f"rounds = {args.rounds}: {run} has {len(history)} rounds already; give at least that many")
     for r in range(args.rounds):
         checkpoint = run / "rounds" / f"round_{r}"
         if (checkpoint / "model.safetensors").is_file():
