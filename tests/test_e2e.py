@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -55,6 +56,9 @@ def test_a_saved_policy_loads_with_the_same_outputs_and_bad_files_are_named(tmp_
     with torch.inference_mode():
         assert torch.equal(net.eval()(images, state), again(images, state))
     assert yaml.safe_load((tmp_path / "p" / "config.yaml").read_text())["channels"] == [8, 8]
+    mask = os.umask(0o022)
+    os.umask(mask)
+    assert (tmp_path / "p" / "model.safetensors").stat().st_mode & 0o777 == 0o666 & ~mask  # as open() makes files
     with pytest.raises(ConfigError, match="not an E2E policy"):
         load_e2e(tmp_path / "missing")
     save_e2e(_net(), tmp_path / "q")

@@ -32,7 +32,7 @@ import torch
 import yaml
 from torch import nn
 
-from agninav.atomic import atomic_output, atomic_write_bytes
+from agninav.atomic import atomic_write_bytes
 from agninav.config import from_dict
 from agninav.errors import ConfigError, InputError
 
@@ -117,14 +117,12 @@ def image_tensor(rgb: np.ndarray) -> torch.Tensor:
 
 def save_e2e(model: E2ENet, folder: str | os.PathLike) -> Path:
     """Write ``model.safetensors`` and ``config.yaml`` into ``folder`` (each atomically); returns the weights."""
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     weights = folder / "model.safetensors"
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    with atomic_output(weights) as tmp:
-        save_file(state, str(tmp), metadata={"format": "agninav-e2e"})
+    atomic_write_bytes(weights, save(state, metadata={"format": "agninav-e2e"}))
     atomic_write_bytes(folder / "config.yaml", yaml.safe_dump(asdict(model.config), sort_keys=False).encode())
     return weights
 
