@@ -32,6 +32,8 @@ COMMANDS = (
     "evaluate",
     "export",
     "benchmark",
+    "table",
+    "e2e",
     "robot",
     "ros",
     "demo",
@@ -266,6 +268,7 @@ def test_verbose_goes_before_or_after_the_sub_command():
         ["planner", "evaluate"],
         ["benchmark"],
         ["ros", "bag", "x", "--out", "y", "--image-topic", "/image"],
+        ["e2e", "train", "--out", "x"],
     ],
 )
 def test_every_command_with_a_progress_bar_takes_quiet(command):
@@ -278,6 +281,7 @@ CONFIG_COMMANDS = (
     ("agninav.perception.train", "TrainArgs", ["train", "--data", "D", "--out", "R"], {"data": "D", "out": "R"}),
     ("agninav.sim.synth", "SynthConfig", ["synth", "--out", "D"], {"out": "D"}),
     ("agninav.evaluate.benchmark", "BenchmarkConfig", ["benchmark"], {"out": "runs/benchmark"}),
+    ("agninav.baselines.e2e_train", "E2ETrainArgs", ["e2e", "train", "--out", "R"], {"out": "R"}),
 )
 """The config dataclasses whose fields are generated into options, a command line of each with only what it
 requires, and the fields that gives."""
