@@ -23,6 +23,7 @@ import math
 import os
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -35,6 +36,13 @@ from agninav.baselines.e2e import E2EConfig, E2ENet, E2EPlanner, image_tensor, l
 from agninav.config import load_robot
 from agninav.errors import ConfigError
 from agninav.output import claim_output_dir, job_options
+
+if TYPE_CHECKING:
+    from agninav.config import RobotProfile
+    from agninav.evaluate.closed_loop import TrialConfig
+    from agninav.evaluate.routes import Route
+    from agninav.planner.local import LocalPlanner
+    from agninav.sim.scene import Scene
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +104,9 @@ class DaggerDriver:
     (through ``velocity``), so its memory follows the robot whoever drives.
     """
 
-    def __init__(self, expert, learner: E2EPlanner | None, beta: float, rng: np.random.Generator, every: int) -> None:
+    def __init__(
+        self, expert: LocalPlanner, learner: E2EPlanner | None, beta: float, rng: np.random.Generator, every: int
+    ) -> None:
         self.expert, self.learner, self.beta, self.rng, self.every = expert, learner, beta, rng, every
         self.images: list[np.ndarray] = []
         self.states: list[np.ndarray] = []
@@ -127,7 +137,7 @@ class DaggerDriver:
         return self.learner.act(scan, goal, velocity, footprint, limits)
 
 
-def training_route(profile, trial_config, seed: int, index: int):
+def training_route(profile: RobotProfile, trial_config: TrialConfig, seed: int, index: int) -> tuple[Route, Scene]:
     """(route, scene) number ``index`` of the training routes of ``seed``: the first of a few training scenes
     from ``TRAIN_SCENE_SEED_BASE + (seed * 100_003 + index) * 8`` up that has a route for the robot."""
     from agninav.evaluate.closed_loop import trial_camera
