@@ -228,6 +228,7 @@ def plot_sweep(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     dataset = Dataset(data)
     ids = _frame_ids(dataset, split)
@@ -264,7 +265,12 @@ def plot_sweep(
         top.set_xlim(-4, 4)
         top.set_ylim(0, 5)
     axes[0, 0].legend(fontsize=6, loc="lower left", title="H_max", title_fontsize=6)
-    fig.suptitle("Predicted boundary per H_max (top); predicted . vs labelled x (bottom)", fontsize=9)
+    marks = [
+        Line2D([], [], color="0.3", marker=".", ls="", label="predicted"),
+        Line2D([], [], color="0.3", marker="x", ls="", alpha=0.5, label="labelled (column-min)"),
+    ]
+    axes[1, 0].legend(handles=marks, fontsize=6, loc="upper left", title="colour: H_max as above", title_fontsize=6)
+    fig.suptitle("Predicted boundary per H_max (top); top-down, level optical frame (bottom)", fontsize=9)
     fig.tight_layout()
     with atomic_output(path) as tmp:
         fig.savefig(tmp, dpi=100, format="png")
