@@ -337,7 +337,6 @@ def test_choices_written_for_help_are_those_the_configs_accept():
 
 def _sub_parser(*words: str) -> argparse.ArgumentParser:
     """The parser of ``agninav WORD WORD ...``."""
-    parser = build_parser()
-    for word in words:
-        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
-    return parser
+    from agninav.cliargs import sub_parser
+
+    return sub_parser(build_parser(), *words)

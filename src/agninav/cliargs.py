@@ -274,9 +274,13 @@ def update_option_tables(markdown: str, parser: argparse.ArgumentParser) -> str:
     :func:`options_table` from ``parser`` (the ``agninav`` parser)."""
 
     def table(match: re.Match) -> str:
-        command = parser
-        for word in match.group(1).split():
-            command = next(a for a in command._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
-        return f"{match.group(0).splitlines()[0]}\n{options_table(command)}\n"
+        return f"{match.group(0).splitlines()[0]}\n{options_table(sub_parser(parser, *match.group(1).split()))}\n"
 
     return OPTIONS_MARKER.sub(table, markdown)
+
+
+def sub_parser(parser: argparse.ArgumentParser, *words: str) -> argparse.ArgumentParser:
+    """The parser of the sub-command ``words`` of ``parser`` (``"planner", "train"``: ``agninav planner train``)."""
+    for word in words:
+        parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[word]
+    return parser

@@ -158,30 +158,24 @@ def training_route(profile: RobotProfile, trial_config: TrialConfig, seed: int, 
     raise ConfigError(f"robot {profile.name}: no route in {_SCENE_TRIES} training scenes for route {index}")
 
 
-_RENDERERS: dict = {}
-
-
 def collect_drive(args: E2ETrainArgs, index: int, beta: float, learner: str | None) -> dict:
     """Drive training route ``index`` (:func:`training_route`), each step with the expert's command with
     probability ``beta`` and else with the policy in folder ``learner`` (None: the expert alone), and return what
     was recorded: images (N, H, W, 3) uint8, state (N, 5), label (N, 2) float32, the outcome and the steps."""
-    from agninav.evaluate.benchmark import BenchmarkConfig, method_planner
+    from agninav.evaluate.benchmark import BenchmarkConfig, method_planner, trial_renderer
     from agninav.evaluate.closed_loop import TrialConfig, run_trial
     from agninav.evaluate.sensing import GroundTruthColumnMin
-    from agninav.sim.render import SceneRenderer
 
     torch.set_num_threads(1)
     profile = load_robot(args.robot)
     trial = TrialConfig(max_steps=args.max_steps)
     route, scene = training_route(profile, trial, args.seed, index)
-    if trial.image_size not in _RENDERERS:
-        _RENDERERS[trial.image_size] = SceneRenderer(*trial.image_size, shadow_size=1024)
     expert_config = BenchmarkConfig(out="", robots=(args.robot,), methods=("gt-depth-colmin",))
     expert = method_planner("gt-depth-colmin", profile, expert_config, trial)
     rng = np.random.default_rng([args.seed, index, 7])
     driver = DaggerDriver(expert, E2EPlanner(load_e2e(learner)) if learner else None, beta, rng, args.record_every)
     result = run_trial(
-        profile, route, scene, _RENDERERS[trial.image_size], GroundTruthColumnMin(), driver, method="e2e-dagger",
+        profile, route, scene, trial_renderer(trial.image_size), GroundTruthColumnMin(), driver, method="e2e-dagger",
         config=trial, seed=args.seed + index,
     )  # fmt: skip
     return {

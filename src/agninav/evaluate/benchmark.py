@@ -165,7 +165,8 @@ def _planner(kind: str, policy: str, config: EnvConfig, subgoal: bool):
     return _CACHE[key]
 
 
-def _renderer(size: tuple[int, int]):
+def trial_renderer(size: tuple[int, int]):
+    """The renderer of this process's trials at ``size`` (width, height), made once and kept."""
     from agninav.sim.render import SceneRenderer
 
     if _CACHE.get("renderer_size") != size:
@@ -275,7 +276,7 @@ def run_item(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig | None 
         profile,
         item.route,
         _scene(item.route.scene_index, config.seed),
-        _renderer(trial.image_size),
+        trial_renderer(trial.image_size),
         source,
         method_planner(item.method, profile, config, trial),
         method=item.method,
@@ -365,7 +366,7 @@ def _orbslam_trial(item: WorkItem, config: BenchmarkConfig, trial: TrialConfig, 
             profile,
             item.route,
             scene,
-            _renderer(trial.image_size),
+            trial_renderer(trial.image_size),
             MapScan(EnvConfig(fov_deg=camera_fov_deg(profile)).bin_angles()),
             method_planner(item.method, profile, config, trial),
             method=item.method,

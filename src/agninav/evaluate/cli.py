@@ -31,9 +31,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                 "help": "comma-separated methods (default agninav,depth-colmin,depth-centerrow,gt-depth-colmin,"
                 "lidar-2d,agninav-dwa; with --quick agninav,gt-depth-colmin,lidar-2d,agninav-dwa); ablations "
                 "i2s-centerrow-labels, i2s-single-height, i2s-scan-only, i2s-static need --model; controls "
-                "mismatch-hmax, "
-                "mismatch-footprint; orbslam3-dwa (ORB-SLAM3 on a pre-built map + DWA) needs the GPL extra: "
-                "pip install -e '.[orbslam]'",
+                "mismatch-hmax, mismatch-footprint; orbslam3-dwa (ORB-SLAM3 on a pre-built map + DWA) needs the "
+                "GPL extra: pip install -e '.[orbslam]'",
             },
             "trials": None,
             "seed": None,

@@ -9,6 +9,7 @@ bound) has no row in the paper.
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -88,5 +89,5 @@ def paper_table(runs: list[str | os.PathLike]) -> str:
 def _cell(trials: list[dict], seed: int) -> str:
     r = rates(trials, seed)
     lo, hi = r["success_ci"]
-    interval = "" if lo != lo else f" [{100 * lo:.0f}-{100 * hi:.0f} %]"  # NaN for no trials
+    interval = "" if math.isnan(lo) else f" [{100 * lo:.0f}-{100 * hi:.0f} %]"
     return f"{r['success']} / {r['collision']} / {r['other']}{interval}"

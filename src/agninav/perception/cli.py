@@ -16,6 +16,7 @@ from agninav.cliargs import (
     floats,
 )
 from agninav.output import check_output_path, claim_output_dir, job_options
+from agninav.perception.config import INPUT_CANVASES
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -47,7 +48,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
             "fixed_h_max": {"metavar": "M"},
             "height_weight": {"metavar": "W"},
             "sweep_weight": {"metavar": "W"},
-            "input_canvas": {"choices": ("camera", "measured-rays")},  # config.INPUT_CANVASES
+            "input_canvas": {"choices": INPUT_CANVASES},
             "limit_frames": None,
             "workers": None,
             "precision": {"choices": ("auto", "fp32", "bf16")},  # train.PRECISIONS
