@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from agninav.data.sample import Box
@@ -69,6 +69,7 @@ def test_fov_limits_come_from_the_camera_model():
     cells=st.one_of(st.none(), st.integers(8, 800)),
     columns=st.one_of(st.none(), st.integers(8, 700)),
 )
+@example(width=16, hfov=125.0, cells=93, columns=8)  # wide free columns: a wedge centred on the mid ray left a gap
 def test_no_cell_is_empty_for_any_column_spacing(width, hfov, cells, columns):
     cam = small_camera(0.5, width=width, height=max(8, width * 3 // 4), hfov_deg=hfov)
     n = columns or width
@@ -176,14 +177,18 @@ def wedge_rule_scan(x, z, blind, cam, n_cells, range_min, range_max):
         np.abs(np.arctan2(-lateral[:-1] * depth, depth + x_cam) - np.arctan2(-lateral[1:] * depth, depth + x_cam)) / 2
     )
     centre = np.arctan2(by, bx)
+    # a column without an obstacle: the wedge between its edges seen from far away
+    lo = np.where(obstacle, centre - half, np.arctan(-lateral[1:]))
+    hi = np.where(obstacle, centre + half, np.arctan(-lateral[:-1]))
     r = np.hypot(bx, by)
     key = np.where(obstacle, np.where(r > range_max, np.inf, np.where(r < range_min, -np.inf, r)), z)
     key = np.where(np.isnan(key), 1e30, key)
     b_range = np.where(np.isfinite(blind), np.hypot(blind + x_cam, mid * blind), -np.inf)
     fov_min, fov_max = camera_fov(cam)
     inc = (fov_max - fov_min) / n_cells
-    first = np.clip(np.floor((centre - half - fov_min) / inc), 0, n_cells - 1).astype(int)
-    last = np.maximum(np.clip(np.ceil((centre + half - fov_min) / inc) - 1, 0, n_cells - 1).astype(int), first)
+    inner_edges = fov_min + inc * np.arange(1, n_cells)  # cell c spans [edge c, edge c + 1), radians
+    first = np.searchsorted(inner_edges, lo, side="right")
+    last = np.maximum(np.searchsorted(inner_edges, hi, side="left"), first)
     ranges, blind_ranges = np.full(n_cells, np.nan), np.full(n_cells, np.nan)
     for c in range(n_cells):
         inside = (first <= c) & (c <= last)

@@ -609,18 +609,20 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
     no, nb = 0, 0
     for u in range(cols):
         n_cand = 0
+        last_h, last_d = np.inf, np.inf  # the staircase's last step (none yet)
         lowest_end = np.inf  # of the rays so far: the blind-depth steps are where it drops
         longest = -np.inf  # of the rays so far below the horizon, L; e: the threshold E so far
         e, reaches = 0.0, False
         flat_reach = -np.inf  # farthest a ray at or below the horizon ends (bands reaching up to z_cam)
         up_slope = np.inf  # shallowest upward ray ending beyond r_max
+        valid, invalid_obstacle = 0, 0  # counted in registers: the arrays are written once per column
         for v in range(rows - 1, -1, -1):
             slope = slopes[v]
             d = np.float64(np.float32(depth[v, u] * to_metres))
             if not (d > 0.0 and d < np.inf):
-                n_invalid_obstacle[u] += not ground[v, u]
+                invalid_obstacle += not ground[v, u]
                 continue
-            n_valid[u] += 1
+            valid += 1
             if slope > 0.0:
                 # The ray enters the band [0, H] before it ends iff H >= the height where it ends; of the
                 # rays present at H the steepest (the first bottom-up) sets the blind depth.
@@ -640,14 +642,15 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
                 flat_reach = max(flat_reach, d)
             elif d >= r_max:
                 up_slope = min(up_slope, -slope)
-            if ground[v, u] or d < r_min or d > r_max:
-                continue
             h = z_cam - slope * d
             # Most candidates (a face seen up the column) are at or above the last step's height and no nearer:
-            # the staircase drops them, and this check does so without its search.
-            dropped = n_cand > 0 and h >= cand_h[n_cand - 1] and d >= cand_d[n_cand - 1]
-            if 0.0 <= h <= h_limit and not dropped:
+            # the staircase drops them, and this check does so without its search. One branch on tests combined
+            # with & (not short-circuit `and`): the per-test branches mispredicted at every face edge.
+            candidate = (not ground[v, u]) & (d >= r_min) & (d <= r_max) & (h >= 0.0) & (h <= h_limit)
+            if candidate & ((h < last_h) | (d < last_d)):
                 n_cand = _staircase_insert(cand_h, cand_d, n_cand, h, d)
+                last_h, last_d = cand_h[n_cand - 1], cand_d[n_cand - 1]
+        n_valid[u], n_invalid_obstacle[u] = valid, invalid_obstacle
         if reaches:
             observed_from[u] = z_cam - e
         elif flat_reach >= r_max:

@@ -19,6 +19,7 @@ columns leave some bins never filled).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -161,39 +162,72 @@ def _cell_span(lo, hi, start, inc, n):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
+def _edges_below(edges, t, guess, strict):  # pragma: no cover
+    """How many of the cells' inner edges (tangents, ascending) are <= t (< t if ``strict``): the cell that t
+    falls in. Walks from ``guess``, the previous column's cell (a step or two: the columns are in angle order)."""
+    c = guess
+    while c > 0 and (edges[c - 1] >= t if strict else edges[c - 1] > t):
+        c -= 1
+    while c < len(edges) and (edges[c] < t if strict else edges[c] <= t):
+        c += 1
+    return c
+
+
+@numba.njit(cache=True, nogil=True)
+def _wedge_tangents(bx, by, left_y, right_y):  # pragma: no cover
+    """tan of the ends of the wedge centred on the point (bx, by) (base frame, metres) as wide as the angle
+    between the column's edge points (bx, left_y) and (bx, right_y); the angles themselves (clamped to +-90 deg)
+    where a tangent formula does not hold (the point beside or behind the base origin)."""
+    if bx > 0.0:  # divisions bound this: four, sharing denominators
+        inv_bx = 1.0 / bx
+        t_centre, t_left, t_right = by * inv_bx, left_y * inv_bx, right_y * inv_bx
+        if 1.0 + t_left * t_right > 0.0:
+            t_wedge = (t_left - t_right) / (1.0 + t_left * t_right)  # tan of the angle between the edges
+            t_half = t_wedge / (1.0 + math.sqrt(1.0 + t_wedge * t_wedge))
+            p = t_centre * t_half
+            if abs(p) < 1.0:  # tan(centre -+ half) = (t_centre -+ t_half) / (1 +- p), over 1 - p^2 at once
+                inv = 1.0 / (1.0 - p * p)
+                return (t_centre - t_half) * (1.0 - p) * inv, (t_centre + t_half) * (1.0 + p) * inv
+    centre = math.atan2(by, bx)
+    half = abs(math.atan2(left_y, bx) - math.atan2(right_y, bx)) / 2.0
+    lo = min(max(centre - half, -math.pi / 2), math.pi / 2)
+    hi = min(max(centre + half, -math.pi / 2), math.pi / 2)
+    return math.tan(lo), math.tan(hi)
+
+
+@numba.njit(cache=True, nogil=True)
 def _laser_scan_cells(
-    x, z, blind_depth, width, cx, fx, x_cam, range_min, range_max, start, inc, n_cells, free_as_range_max
+    x, z, blind_depth, lateral, x_cam, range_min, range_max, edges, free_as_range_max
 ):  # pragma: no cover
     """(ranges, blind_ranges) of the LaserScan cells, float32, by the rules of :func:`columns_to_laser_scan`.
 
-    Column i spans the pixel edges i W / n_columns - 0.5 and the next (as ``column_edges``). An obstacle's
+    Column i spans the pixel edges whose x / z in the optical frame are lateral[i] and lateral[i + 1]
+    (:func:`_column_laterals`). An obstacle's
     wedge is the angle those edges subtend at its point's depth, centred on the point; a column without one
-    takes the wedge seen from far away."""
-    n_columns = len(z)
-    step = width / n_columns  # the edges as np.linspace makes them, value for value
+    takes the wedge between its edges seen from far away. The wedge's ends are compared with the cells' inner
+    edges as tangents (``edges``: :func:`_cell_edge_tangents`; tan is monotone on (-90, 90) deg): a square root
+    and four divisions per column instead of three arctangents. A wedge reaching beyond +-90 deg (a point beside
+    or behind the base origin) is placed by its angles."""
+    n_columns, n_cells = len(z), len(edges) + 1
+    first, last = n_cells - 1, n_cells - 1  # the columns run from the leftmost angle down
     cell_keys = np.full(n_cells, np.inf)
     blind = np.full(n_cells, -np.inf)
     counts = np.zeros(n_cells, np.int64)
-    lateral_right = (-0.5 - cx) / fx  # x / z of the column's edges
     for i in range(n_columns):
-        lateral_left = lateral_right
-        edge = (i + 1) * step - 0.5 if i + 1 < n_columns else width - 0.5
-        lateral_right = (edge - cx) / fx
+        lateral_left, lateral_right = lateral[i], lateral[i + 1]
         mid = (lateral_left + lateral_right) / 2
-        obstacle = np.isfinite(z[i])
-        depth = z[i] if obstacle else 1e9
-        bx, by = depth + x_cam, -(x[i] if obstacle else mid * depth)
-        centre = math.atan2(by, bx)
-        left = math.atan2(-lateral_left * depth, depth + x_cam)
-        half = abs(left - math.atan2(-lateral_right * depth, depth + x_cam)) / 2.0
-        if obstacle:
-            r = math.hypot(bx, by)
+        if np.isfinite(z[i]):  # an obstacle at (bx, by) in the base frame
+            bx, by = z[i] + x_cam, -x[i]
+            r = math.sqrt(bx * bx + by * by)
             key = np.inf if r > range_max else (-np.inf if r < range_min else r)
-        else:
+            t_lo, t_hi = _wedge_tangents(bx, by, -lateral_left * z[i], -lateral_right * z[i])
+        else:  # free or unknown: the wedge between the column's edges seen from far away
             key = _UNKNOWN_KEY if np.isnan(z[i]) else z[i]
+            t_lo, t_hi = -lateral_right, -lateral_left
         b = blind_depth[i]
-        b_range = math.hypot(b + x_cam, mid * b) if np.isfinite(b) else -np.inf
-        first, last = _cell_span(centre - half, centre + half, start, inc, n_cells)
+        b_range = math.sqrt((b + x_cam) ** 2 + (mid * b) ** 2) if np.isfinite(b) else -np.inf
+        first = _edges_below(edges, t_lo, first, False)
+        last = max(_edges_below(edges, t_hi, last, True), first)
         for c in range(first, last + 1):
             cell_keys[c] = min(cell_keys[c], key)
             blind[c] = max(blind[c], b_range)
@@ -210,18 +244,57 @@ def _laser_scan_cells(
     return ranges, blind_ranges
 
 
+@functools.lru_cache(maxsize=64)
+def _column_laterals(width: int, cx: float, fx: float, n_columns: int) -> np.ndarray:
+    """(n_columns + 1,) x / z in the optical frame of the scan columns' pixel edges (:func:`column_edges` of a
+    camera ``width`` pixels wide, principal point ``cx`` and focal length ``fx``, pixels)."""
+    lateral = (np.linspace(-0.5, width - 0.5, n_columns + 1) - cx) / fx
+    lateral.flags.writeable = False
+    return lateral
+
+
+@functools.lru_cache(maxsize=64)
+def _cell_edge_tangents(start: float, inc: float, n_cells: int) -> np.ndarray:
+    """(n_cells - 1,) tan of the LaserScan cells' inner edges start + c inc, radians (kept: one camera, many
+    scans)."""
+    edges = np.tan(start + inc * np.arange(1, n_cells))
+    edges.flags.writeable = False
+    return edges
+
+
 @numba.njit(cache=True, nogil=True)
-def _planner_bins(cell_ranges, cell_min, cell_inc, range_min, range_max, start, inc, k):  # pragma: no cover
-    """(ranges float32, observed) of the planner's k bins, by the rules of :func:`planner_scan`."""
+def _bin_spans(n_cells, cell_min, cell_inc, start, inc, k):  # pragma: no cover
+    """(first, last) of the k uniform bins from ``start`` (width ``inc``) that each of the n_cells LaserScan cells
+    (centres cell_min + j cell_inc, radians) overlaps."""
+    first, last = np.empty(n_cells, np.int64), np.empty(n_cells, np.int64)
+    half = cell_inc / 2
+    for j in range(n_cells):
+        a = cell_min + cell_inc * j
+        first[j], last[j] = _cell_span(a - half, a + half, start, inc, k)
+    return first, last
+
+
+@functools.lru_cache(maxsize=64)
+def _planner_bin_spans(
+    n_cells: int, cell_min: float, cell_inc: float, start: float, inc: float, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_bin_spans`, kept: the cells and bins of one camera are the same for every scan."""
+    spans = _bin_spans(n_cells, cell_min, cell_inc, start, inc, k)
+    for span in spans:
+        span.flags.writeable = False
+    return spans
+
+
+@numba.njit(cache=True, nogil=True)
+def _planner_bins(cell_ranges, first, last, range_min, range_max, k):  # pragma: no cover
+    """(ranges float32, observed) of the planner's k bins, by the rules of :func:`planner_scan`; cell j goes
+    into bins first[j] .. last[j]."""
     keys = np.full(k, np.inf)
     counts = np.zeros(k, np.int64)
-    half = cell_inc / 2
     for j in range(len(cell_ranges)):
-        a = cell_min + cell_inc * j
         r = np.float64(cell_ranges[j])
         key = _UNKNOWN_KEY if np.isnan(r) else r
-        first, last = _cell_span(a - half, a + half, start, inc, k)
-        for b in range(first, last + 1):
+        for b in range(first[j], last[j] + 1):
             keys[b] = min(keys[b], key)
             counts[b] += 1
     ranges = np.empty(k, np.float32)
@@ -236,6 +309,13 @@ def _planner_bins(cell_ranges, cell_min, cell_inc, range_min, range_max, start, 
         else:
             ranges[b] = min(max(key, range_min), range_max)
     return ranges, observed
+
+
+def _float_array(values) -> np.ndarray:
+    """``values`` as a float32 or float64 array (as given: the kernels read either; a copy costs more than the
+    conversion of a 640-column scan)."""
+    array = np.asarray(values)
+    return array if array.dtype in (np.float32, np.float64) else array.astype(np.float64)
 
 
 def columns_to_laser_scan(
@@ -269,8 +349,7 @@ def columns_to_laser_scan(
         InputError: mismatched lengths (x, z, blind_depth), an unknown ``no_return`` or bad range limits.
     """
     check_range_limits(range_min, range_max)
-    x = np.asarray(x, dtype=np.float64)
-    z = np.asarray(z, dtype=np.float64)
+    x, z = _float_array(x), _float_array(z)
     if x.shape != z.shape or x.ndim != 1 or len(x) == 0:
         raise InputError(f"x and z must be equal non-empty 1-D arrays, got {x.shape} and {z.shape}")
     if no_return not in ("inf", "range_max"):
@@ -280,7 +359,7 @@ def columns_to_laser_scan(
     if n_cells < 1:
         raise InputError(f"n_cells = {n_cells}: must be >= 1")
     k = camera.intrinsics
-    blind_depth = np.full(n_columns, np.nan) if blind_depth is None else np.asarray(blind_depth, dtype=np.float64)
+    blind_depth = np.full(n_columns, np.nan) if blind_depth is None else _float_array(blind_depth)
     if blind_depth.shape != z.shape:
         raise InputError(f"blind_depth must have the shape of z, {z.shape}, got {blind_depth.shape}")
     fov_min, fov_max = camera_fov(camera)
@@ -289,15 +368,11 @@ def columns_to_laser_scan(
         x,
         z,
         blind_depth,
-        float(k.width),
-        k.cx,
-        k.fx,
+        _column_laterals(k.width, k.cx, k.fx, n_columns),
         camera.mount.x_cam,
         range_min,
         range_max,
-        fov_min,
-        inc,
-        n_cells,
+        _cell_edge_tangents(fov_min, inc, n_cells),
         no_return == "range_max",
     )
     return LaserScan(
@@ -315,7 +390,8 @@ def columns_to_laser_scan(
 
 def labels_to_laser_scan(labels: ScanLabels, camera: CalibratedCamera, **kwargs) -> LaserScan:
     """:func:`columns_to_laser_scan` of labels (z carries their REP-117 values; blind depth included)."""
-    z = np.where(labels.range == -np.inf, -np.inf, labels.z)
+    z = labels.z.copy()
+    np.copyto(z, -np.inf, where=labels.range == -np.inf)
     return columns_to_laser_scan(labels.x, z, camera, blind_depth=labels.blind_depth, **kwargs)
 
 
@@ -330,9 +406,8 @@ def planner_scan(scan: LaserScan, k: int = PLANNER_BINS) -> PlannerScan:
     half = scan.angle_increment / 2
     fov_min, fov_max = scan.angle_min - half, scan.angle_max + half
     inc = (fov_max - fov_min) / k
-    ranges, observed = _planner_bins(
-        scan.ranges, scan.angle_min, scan.angle_increment, scan.range_min, scan.range_max, fov_min, inc, k
-    )
+    first, last = _planner_bin_spans(len(scan.ranges), scan.angle_min, scan.angle_increment, fov_min, inc, k)
+    ranges, observed = _planner_bins(scan.ranges, first, last, scan.range_min, scan.range_max, k)
     return PlannerScan(
         ranges=ranges,
         observed=observed,
