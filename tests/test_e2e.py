@@ -146,7 +146,7 @@ def test_e2e_train_writes_its_rounds_and_resumes_without_redoing_them(tmp_path, 
     assert [h["round"] for h in history] == [0, 1] and history[1]["driven_by_expert"] == 0.5
     assert history[1]["samples"] > history[0]["samples"] > 0
     assert (run / "rounds" / "round_1" / "model.safetensors").is_file()
-    assert "agninav e2e train --out RUN --robot dmr1 --rounds 2" in (run / "MODEL_CARD.md").read_text()
+    assert "agninav e2e train --out RUN --robot dmr1 --encoder cnn --rounds 2" in (run / "MODEL_CARD.md").read_text()
     load_e2e(run)
     stamp = (run / "data" / "round_1" / "trial_000.npz").stat().st_mtime_ns
     assert main([*argv, "--resume"]) == 0
@@ -157,6 +157,76 @@ def test_e2e_train_writes_its_rounds_and_resumes_without_redoing_them(tmp_path, 
     assert main([*argv, "--rounds", "3", "--resume"]) == 0  # a run taken further: one more round
     assert [h["round"] for h in yaml.safe_load((run / "history.yaml").read_text())] == [0, 1, 2]
     assert (run / "data" / "round_1" / "trial_000.npz").stat().st_mtime_ns == stamp
+
+
+def _tiny_i2s(folder, width: int = 56, height: int = 42):
+    """A small random I2S model saved in ``folder`` (its backbone and neck are what the I2S encoder takes)."""
+    from agninav.perception.checkpoint import save_model
+    from agninav.perception.model import build_model
+    from test_perception import tiny_config
+
+    torch.manual_seed(1)
+    model = build_model(tiny_config(image_width=width, image_height=height, sdt_dim=16))
+    save_model(model, folder)
+    return model.eval()
+
+
+def test_the_i2s_encoder_is_the_perception_models_frozen_and_travels_with_the_policy(tmp_path):
+    from agninav.baselines.e2e import i2s_encoder_net
+    from agninav.baselines.e2e_train import fit, mse
+
+    i2s = _tiny_i2s(tmp_path / "i2s")
+    config = E2EConfig(image_width=56, image_height=42, encoder="i2s", pool=(1, 2), hidden=16)
+    net = i2s_encoder_net(config, tmp_path / "i2s")
+    images = torch.rand(4, 3, 42, 56)
+    with torch.inference_mode():
+        expected = i2s.sdt(i2s.backbone((images - i2s.mean) / i2s.std))
+        assert torch.equal(net.features(images), expected)
+    net.train()
+    assert not net.encoder.training and not any(p.requires_grad for p in net.encoder.parameters())
+    save_e2e(net, tmp_path / "p")
+    again = load_e2e(tmp_path / "p")
+    state = torch.rand(4, 5)
+    with torch.inference_mode():
+        assert torch.equal(net.eval()(images, state), again(images, state))
+    (tmp_path / "p" / "encoder.yaml").unlink()
+    with pytest.raises(ConfigError, match="encoder.yaml"):
+        load_e2e(tmp_path / "p")
+    with pytest.raises(ConfigError, match="input 56 x 42"):
+        i2s_encoder_net(E2EConfig(encoder="i2s"), tmp_path / "i2s")
+    # the head learns from cached features: a bright left half turns right, a bright right half left
+    rng = np.random.default_rng(0)
+    left = rng.random(128) < 0.5
+    pixels = np.zeros((128, 42, 56, 3), np.uint8)
+    pixels[left, :, :28] = 255
+    pixels[~left, :, 28:] = 255
+    with torch.inference_mode():
+        features = net.features(torch.from_numpy(pixels).permute(0, 3, 1, 2).float() / 255).numpy()
+    data = (
+        features.astype(np.float16),
+        np.zeros((128, 5), np.float32),
+        np.stack([np.full(128, 0.5), np.where(left, -0.8, 0.8)], 1).astype(np.float32),
+    )
+    before = mse(net, data)
+    fit(net, data, epochs=30, batch_size=32, lr=3e-3, seed=0)
+    assert mse(net, data) < 0.2 * before
+
+
+def test_e2e_train_with_an_i2s_encoder_caches_features_once(tmp_path):
+    from agninav.cli import main
+
+    _tiny_i2s(tmp_path / "i2s", 168, 126)
+    argv = ["e2e", "train", "--out", str(tmp_path / "run"), "--encoder", str(tmp_path / "i2s"), "--rounds", "2"]
+    argv += ["--routes-per-round", "1", "--max-steps", "15", "--epochs", "1", "--workers", "1", "-q"]
+    assert main(argv) == 0
+    run = tmp_path / "run"
+    cached = sorted(run.glob("data/round_*/trial_*.features.npy"))
+    assert len(cached) == 2
+    images = np.load(run / "data" / "round_0" / "trial_000.npz")["images"]
+    assert np.load(cached[0]).shape == (len(images), 16, 9, 12) and np.load(cached[0]).dtype == np.float16
+    policy = load_e2e(run)
+    assert policy.config.encoder == "i2s" and (run / "encoder.yaml").is_file()
+    assert "frozen" in (run / "MODEL_CARD.md").read_text()
 
 
 def test_the_benchmark_drives_the_e2e_policy_on_any_robot(tmp_path):

@@ -32,6 +32,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         {
             "out": {"required": True, "metavar": "RUN"},
             "robot": {"metavar": "NAME|FILE"},
+            "encoder": {"metavar": "cnn|MODEL"},
             "rounds": None,
             "routes_per_round": None,
             "beta": {"metavar": "P"},

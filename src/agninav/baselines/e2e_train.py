@@ -32,7 +32,16 @@ from torch.nn import functional as F
 from tqdm import tqdm
 
 from agninav.atomic import atomic_output, atomic_write_bytes
-from agninav.baselines.e2e import E2EConfig, E2ENet, E2EPlanner, image_tensor, load_e2e, save_e2e, state_vector
+from agninav.baselines.e2e import (
+    E2EConfig,
+    E2ENet,
+    E2EPlanner,
+    i2s_encoder_net,
+    image_tensor,
+    load_e2e,
+    save_e2e,
+    state_vector,
+)
 from agninav.config import load_robot
 from agninav.errors import ConfigError
 from agninav.output import claim_output_dir, job_options
@@ -62,6 +71,9 @@ class E2ETrainArgs:
     """Run folder."""
     robot: str = "dmr1"
     """The one robot profile (body, camera, limits) the policy is trained with."""
+    encoder: str = "cnn"
+    """The image encoder: "cnn" (trained with the policy), or an I2S model (a built-in name, "default" for the
+    default model, or a model folder) whose backbone and SDT neck encode the image, frozen."""
     rounds: int = 4
     """Rounds of data collection and training: round 0 behaviour cloning, then DAgger."""
     routes_per_round: int = 40
@@ -235,10 +247,45 @@ def _collect_round(args: E2ETrainArgs, run: Path, round_index: int, learner: str
     return summaries
 
 
-def load_drives(files: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(images, state, label) of the recorded drives in ``files``, concatenated."""
+def new_policy(args: E2ETrainArgs, robot: str) -> E2ENet:
+    """The untrained policy of ``args``: the CNN encoder, or the frozen backbone and neck of the I2S model
+    ``args.encoder``, whose 9 x 12 patch features (168 x 126 images) are averaged to 3 x 4 cells."""
+    if args.encoder == "cnn":
+        return E2ENet(E2EConfig(trained_on=robot))
+    from agninav.perception.predict import DEFAULT_MODEL, default_model_path
+
+    name = DEFAULT_MODEL if args.encoder == "default" else args.encoder
+    path = default_model_path(name) if not Path(name).exists() else Path(name)
+    return i2s_encoder_net(E2EConfig(trained_on=robot, encoder="i2s", pool=(3, 4), i2s_model=name), path)
+
+
+def features_file(drive: Path) -> Path:
+    """Where the frozen encoder's features of a recorded drive are kept: ``trial_I.features.npy`` beside it."""
+    return drive.with_suffix(".features.npy")
+
+
+def cache_features(model: E2ENet, files: list[Path], progress: bool = False, batch_size: int = 64) -> None:
+    """Write the frozen encoder's features (float16) of every recorded drive in ``files`` that has none yet
+    (each atomically): a frozen encoder sees each image once, not once per epoch."""
+    todo = [f for f in files if not features_file(f).is_file()]
+    for drive in tqdm(todo, desc="encoding drives", disable=not progress or not todo, leave=False):
+        images = np.load(drive)["images"]
+        parts = []
+        with torch.inference_mode():
+            for start in range(0, len(images), batch_size):
+                parts.append(model.features(image_tensor(images[start : start + batch_size])).numpy())
+        c = model.encoder_config
+        empty = np.zeros((0, c.sdt_dim, 1, 1), np.float32)
+        with atomic_output(features_file(drive)) as tmp, open(tmp, "wb") as f:
+            np.save(f, (np.concatenate(parts) if parts else empty).astype(np.float16))
+
+
+def load_drives(files: list[Path], features: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(images, state, label) of the recorded drives in ``files``, concatenated; with ``features`` the frozen
+    encoder's cached features (:func:`cache_features`) in place of the images."""
     parts = [np.load(f) for f in files]
-    return tuple(np.concatenate([p[key] for p in parts]) for key in ("images", "state", "label"))
+    inputs = [np.load(features_file(f)) for f in files] if features else [p["images"] for p in parts]
+    return np.concatenate(inputs), *(np.concatenate([p[key] for p in parts]) for key in ("state", "label"))
 
 
 def fit(
@@ -252,7 +299,7 @@ def fit(
     progress: bool = False,
 ) -> list[float]:
     """Train ``model`` in place on (images, state, label) with MSE on the normalised command; the mean training
-    loss of each epoch."""
+    loss of each epoch. A policy with a frozen encoder takes its features (:func:`load_drives`) for the images."""
     images, state, label = data
     generator = torch.Generator().manual_seed(seed)
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
@@ -264,7 +311,7 @@ def fit(
         total = 0.0
         for start in range(0, len(order), batch_size):
             batch = order[start : start + batch_size]
-            loss = F.mse_loss(model(image_tensor(images[batch.numpy()]), state_t[batch]), label_t[batch])
+            loss = F.mse_loss(_command(model, images[batch.numpy()], state_t[batch]), label_t[batch])
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -272,6 +319,13 @@ def fit(
         losses.append(total / max(1, len(order)))
     model.eval()
     return losses
+
+
+def _command(model: E2ENet, inputs: np.ndarray, state: torch.Tensor) -> torch.Tensor:
+    """The normalised command for a batch of images, or of cached features if the encoder is frozen."""
+    if model.frozen_encoder:
+        return model.policy(torch.from_numpy(inputs), state)
+    return model(image_tensor(inputs), state)
 
 
 def mse(model: E2ENet, data: tuple[np.ndarray, np.ndarray, np.ndarray], batch_size: int = 256) -> float:
@@ -283,7 +337,7 @@ def mse(model: E2ENet, data: tuple[np.ndarray, np.ndarray, np.ndarray], batch_si
     with torch.inference_mode():
         for start in range(0, len(label), batch_size):
             s = slice(start, start + batch_size)
-            out = model(image_tensor(images[s]), torch.from_numpy(state[s]))
+            out = _command(model, images[s], torch.from_numpy(state[s]))
             total += float(F.mse_loss(out, torch.from_numpy(label[s]), reduction="sum")) / 2
     return total / len(label)
 
@@ -294,11 +348,10 @@ def train_e2e(args: E2ETrainArgs, progress: bool = True) -> Path:
     claim_output_dir(run, "e2e train", job_options(args), resume=args.resume, overwrite=args.overwrite,
                      volatile=("workers", "rounds"))  # fmt: skip
     profile = load_robot(args.robot)
-    config = E2EConfig(trained_on=profile.name)
     history_file = run / "history.yaml"
     history = yaml.safe_load(history_file.read_text()) if history_file.is_file() else []
     torch.manual_seed(args.seed)
-    model = E2ENet(config)
+    model = new_policy(args, profile.name)
     if len(history) > args.rounds:
         raise ConfigError(f"rounds = {args.rounds}: {run} has {len(history)} rounds already; give at least that many")
     for r in range(args.rounds):
@@ -309,9 +362,12 @@ def train_e2e(args: E2ETrainArgs, progress: bool = True) -> Path:
         learner = str(run / "rounds" / f"round_{r - 1}") if r else None
         _collect_round(args, run, r, learner, progress)
         files = sorted((run / "data").glob("round_*/trial_*.npz"))
+        if model.frozen_encoder:
+            cache_features(model, files, progress)
         val_files = [f for f in files if int(f.stem.split("_")[1]) % VAL_EVERY == VAL_EVERY - 1]
         train_files = [f for f in files if f not in val_files]
-        train_data, val_data = load_drives(train_files), load_drives(val_files) if val_files else None
+        train_data = load_drives(train_files, model.frozen_encoder)
+        val_data = load_drives(val_files, model.frozen_encoder) if val_files else None
         round_files = [f for f in files if f.parent.name == f"round_{r}"]
         outcomes = [str(np.load(f)["outcome"]) for f in round_files]
         losses = fit(model, train_data, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
@@ -348,13 +404,18 @@ def model_card(args: E2ETrainArgs, history: list[dict]) -> str:
         f"{h['train_loss'][0]:.4f} -> {h['train_loss'][-1]:.4f} | {'-' if h['val_loss'] is None else h['val_loss']} |"
         for h in history
     )
+    encoder_text = (
+        "a CNN trained with the policy"
+        if args.encoder == "cnn"
+        else f"the backbone and SDT neck of the I2S model `{args.encoder}`, frozen"
+    )
     return f"""# E2E policy trained on {args.robot}
 
 The end-to-end baseline of `agninav benchmark --methods e2e` (`agninav.baselines.e2e`): RGB image, goal and
-velocity to (v, w), trained by imitation of DRL-DCLP on the rendered depth's column-min scan (the benchmark's
-`gt-depth-colmin`) with DAgger rounds in the MuJoCo closed loop, on {args.robot} only, in training scenes
-(seeds below 2**31). No c_e input: deployed on another robot it only scales its normalised command by that
-robot's limits.
+velocity to (v, w), the image encoded by {encoder_text}; trained by imitation of DRL-DCLP on the
+rendered depth's column-min scan (the benchmark's `gt-depth-colmin`) with DAgger rounds in the MuJoCo closed
+loop, on {args.robot} only, in training scenes (seeds below 2**31). No c_e input: deployed on another robot it
+only scales its normalised command by that robot's limits.
 
 Made with: `agninav e2e train --out RUN {options}`.
 

@@ -33,7 +33,7 @@ from agninav.perception.heads import (
 )
 
 
-def _add_encoder(module: nn.Module, config: I2SConfig) -> None:
+def add_encoder(module: nn.Module, config: I2SConfig) -> None:
     """Give ``module`` the parts I2S and the depth baselines share: backbone, SDT neck, input normalisation."""
     b = config.backbone
     module.backbone = Backbone(b, (config.image_height, config.image_width))
@@ -48,7 +48,7 @@ class I2S(nn.Module):
     def __init__(self, config: I2SConfig) -> None:
         super().__init__()
         self.config = config
-        _add_encoder(self, config)
+        add_encoder(self, config)
         self.decoder = ScanFormer(config) if config.head == "scanformer" else ColumnDecoder(config)
         self.depth_head = DepthHead(config.sdt_dim)
         self.register_buffer("edges", torch.tensor(config.height_bins, dtype=torch.float32), persistent=False)
@@ -117,7 +117,7 @@ class DepthNet(nn.Module):
     def __init__(self, config: I2SConfig) -> None:
         super().__init__()
         self.config = config
-        _add_encoder(self, config)
+        add_encoder(self, config)
         self.decoder = DenseDepthDecoder(config)
 
     def forward(self, images: torch.Tensor, h_max: torch.Tensor, camera: torch.Tensor) -> dict[str, torch.Tensor]:
