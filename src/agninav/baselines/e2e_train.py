@@ -387,12 +387,12 @@ def train_e2e(args: E2ETrainArgs, progress: bool = True) -> Path:
         atomic_write_bytes(history_file, yaml.safe_dump(history, sort_keys=False).encode())
         log.info("round %d: %s", r, history[-1] | {"train_loss": losses[-1]})
     save_e2e(model, run)
-    atomic_write_bytes(run / "MODEL_CARD.md", model_card(args, history).encode())
+    atomic_write_bytes(run / "MODEL_CARD.md", model_card(args, history, model.config).encode())
     return run
 
 
-def model_card(args: E2ETrainArgs, history: list[dict]) -> str:
-    """The card of a trained E2E policy: how it was made and its training figures."""
+def model_card(args: E2ETrainArgs, history: list[dict], config: E2EConfig) -> str:
+    """The card of a trained E2E policy (its network ``config``): how it was made and its training figures."""
     options = " ".join(
         f"--{k.replace('_', '-')} {v}"
         for k, v in asdict(replace(args, out="RUN")).items()
@@ -406,16 +406,18 @@ def model_card(args: E2ETrainArgs, history: list[dict]) -> str:
     )
     encoder_text = (
         "a CNN trained with the policy"
-        if args.encoder == "cnn"
-        else f"the backbone and SDT neck of the I2S model `{args.encoder}`, frozen"
+        if config.encoder == "cnn"
+        else f"the backbone and SDT neck of the I2S model `{config.i2s_model}`, frozen"
     )
     return f"""# E2E policy trained on {args.robot}
 
 The end-to-end baseline of `agninav benchmark --methods e2e` (`agninav.baselines.e2e`): RGB image, goal and
-velocity to (v, w), the image encoded by {encoder_text}; trained by imitation of DRL-DCLP on the
-rendered depth's column-min scan (the benchmark's `gt-depth-colmin`) with DAgger rounds in the MuJoCo closed
-loop, on {args.robot} only, in training scenes (seeds below 2**31). No c_e input: deployed on another robot it
-only scales its normalised command by that robot's limits.
+velocity to (v, w), trained by imitation of DRL-DCLP on the rendered depth's column-min scan (the benchmark's
+`gt-depth-colmin`) with DAgger rounds in the MuJoCo closed loop, on {args.robot} only, in training scenes
+(seeds below 2**31). No c_e input: deployed on another robot it only scales its normalised command by that
+robot's limits.
+
+Image encoder: {encoder_text}.
 
 Made with: `agninav e2e train --out RUN {options}`.
 
