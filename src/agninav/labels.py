@@ -69,7 +69,8 @@ class ScanLabels:
     """
 
     z: np.ndarray
-    """(W,) float32 forward depth of the nearest collision-relevant obstacle; +inf free, NaN unknown."""
+    """(W,) float32 forward depth of the nearest collision-relevant obstacle; +inf free, NaN unknown, -inf too close
+    (center-row strategy only, as ``range``)."""
     x: np.ndarray
     """(W,) float32 lateral coordinate (optical x, right positive) of that obstacle; NaN elsewhere."""
     range: np.ndarray

@@ -275,33 +275,33 @@ def _bin_spans(n_cells, cell_min, cell_inc, start, inc, k):  # pragma: no cover
 
 
 @functools.lru_cache(maxsize=64)
-def _planner_bin_spans(
+def _planner_bin_cells(
     n_cells: int, cell_min: float, cell_inc: float, start: float, inc: float, k: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_bin_spans`, kept: the cells and bins of one camera are the same for every scan."""
-    spans = _bin_spans(n_cells, cell_min, cell_inc, start, inc, k)
-    for span in spans:
-        span.flags.writeable = False
-    return spans
+    """(lo, hi): bin b of the planner scan takes the LaserScan cells lo[b] .. hi[b] - 1, those whose span
+    (:func:`_bin_spans`) holds b (contiguous: the spans only move on with j). Kept: the cells and bins of one
+    camera are the same for every scan."""
+    first, last = _bin_spans(n_cells, cell_min, cell_inc, start, inc, k)
+    bins = np.arange(k)
+    cells = np.searchsorted(last, bins, side="left"), np.searchsorted(first, bins, side="right")
+    for array in cells:
+        array.flags.writeable = False
+    return cells
 
 
 @numba.njit(cache=True, nogil=True)
-def _planner_bins(cell_ranges, first, last, range_min, range_max, k):  # pragma: no cover
-    """(ranges float32, observed) of the planner's k bins, by the rules of :func:`planner_scan`; cell j goes
-    into bins first[j] .. last[j]."""
-    keys = np.full(k, np.inf)
-    counts = np.zeros(k, np.int64)
-    for j in range(len(cell_ranges)):
-        r = np.float64(cell_ranges[j])
-        key = _UNKNOWN_KEY if np.isnan(r) else r
-        for b in range(first[j], last[j] + 1):
-            keys[b] = min(keys[b], key)
-            counts[b] += 1
+def _planner_bins(cell_ranges, lo, hi, range_min, range_max):  # pragma: no cover
+    """(ranges float32, observed) of the planner's bins, by the rules of :func:`planner_scan`; bin b takes the
+    cells lo[b] .. hi[b] - 1."""
+    k = len(lo)
     ranges = np.empty(k, np.float32)
     observed = np.empty(k, np.bool_)
     for b in range(k):
-        key = keys[b]
-        observed[b] = key != _UNKNOWN_KEY and counts[b] > 0
+        key = np.inf
+        for j in range(lo[b], hi[b]):
+            r = np.float64(cell_ranges[j])
+            key = min(key, _UNKNOWN_KEY if np.isnan(r) else r)
+        observed[b] = key != _UNKNOWN_KEY and hi[b] > lo[b]
         if not observed[b] or key == np.inf:
             ranges[b] = range_max
         elif key == -np.inf:
@@ -389,10 +389,8 @@ def columns_to_laser_scan(
 
 
 def labels_to_laser_scan(labels: ScanLabels, camera: CalibratedCamera, **kwargs) -> LaserScan:
-    """:func:`columns_to_laser_scan` of labels (z carries their REP-117 values; blind depth included)."""
-    z = labels.z.copy()
-    np.copyto(z, -np.inf, where=labels.range == -np.inf)
-    return columns_to_laser_scan(labels.x, z, camera, blind_depth=labels.blind_depth, **kwargs)
+    """:func:`columns_to_laser_scan` of labels (their z carries the REP-117 values; blind depth included)."""
+    return columns_to_laser_scan(labels.x, labels.z, camera, blind_depth=labels.blind_depth, **kwargs)
 
 
 def planner_scan(scan: LaserScan, k: int = PLANNER_BINS) -> PlannerScan:
@@ -406,8 +404,8 @@ def planner_scan(scan: LaserScan, k: int = PLANNER_BINS) -> PlannerScan:
     half = scan.angle_increment / 2
     fov_min, fov_max = scan.angle_min - half, scan.angle_max + half
     inc = (fov_max - fov_min) / k
-    first, last = _planner_bin_spans(len(scan.ranges), scan.angle_min, scan.angle_increment, fov_min, inc, k)
-    ranges, observed = _planner_bins(scan.ranges, first, last, scan.range_min, scan.range_max, k)
+    lo, hi = _planner_bin_cells(len(scan.ranges), scan.angle_min, scan.angle_increment, fov_min, inc, k)
+    ranges, observed = _planner_bins(scan.ranges, lo, hi, scan.range_min, scan.range_max)
     return PlannerScan(
         ranges=ranges,
         observed=observed,
