@@ -229,6 +229,21 @@ def test_e2e_train_with_an_i2s_encoder_caches_features_once(tmp_path):
     assert "frozen" in (run / "MODEL_CARD.md").read_text()
 
 
+def test_a_drive_without_frames_caches_features_that_stack_with_the_others(tmp_path):
+    from agninav.baselines.e2e import i2s_encoder_net
+    from agninav.baselines.e2e_train import cache_features, load_drives
+
+    _tiny_i2s(tmp_path / "i2s")
+    net = i2s_encoder_net(E2EConfig(image_width=56, image_height=42, encoder="i2s", pool=(1, 2)), tmp_path / "i2s")
+    for name, n in (("trial_000.npz", 3), ("trial_001.npz", 0)):
+        images = np.zeros((n, 42, 56, 3), np.uint8)
+        np.savez(tmp_path / name, images=images, state=np.zeros((n, 5), np.float32), label=np.zeros((n, 2), np.float32))
+    files = sorted(tmp_path.glob("trial_*.npz"))
+    cache_features(net, files)
+    features, state, label = load_drives(files, features=True)
+    assert features.shape == (3, 16, 3, 4) and len(state) == len(label) == 3
+
+
 def test_the_benchmark_drives_the_e2e_policy_on_any_robot(tmp_path):
     from agninav.evaluate.benchmark import BenchmarkConfig, read_results, run_benchmark
 

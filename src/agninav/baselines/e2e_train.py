@@ -270,14 +270,16 @@ def cache_features(model: E2ENet, files: list[Path], progress: bool = False, bat
     todo = [f for f in files if not features_file(f).is_file()]
     for drive in tqdm(todo, desc="encoding drives", disable=not progress or not todo, leave=False):
         images = np.load(drive)["images"]
-        parts = []
         with torch.inference_mode():
-            for start in range(0, len(images), batch_size):
-                parts.append(model.features(image_tensor(images[start : start + batch_size])).numpy())
-        c = model.encoder_config
-        empty = np.zeros((0, c.sdt_dim, 1, 1), np.float32)
+            if len(images):
+                parts = [
+                    model.features(image_tensor(images[s : s + batch_size])) for s in range(0, len(images), batch_size)
+                ]
+                features = torch.cat(parts).numpy()
+            else:  # a drive that ended before its first frame: no rows, but the feature map's shape
+                features = model.features(image_tensor(np.zeros((1, *images.shape[1:]), np.uint8))).numpy()[:0]
         with atomic_output(features_file(drive)) as tmp, open(tmp, "wb") as f:
-            np.save(f, (np.concatenate(parts) if parts else empty).astype(np.float16))
+            np.save(f, features.astype(np.float16))
 
 
 def load_drives(files: list[Path], features: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
