@@ -87,7 +87,7 @@ def main() -> None:
     def kernel_only(i):
         f, h = pick(i)
         m = f.camera.mount
-        return _column_min_kernel(f.depth, np.float32(1.0), f.ground_mask, k.fy, k.cy, m.z_cam, h, 0.1, 5.0)
+        return _column_min_kernel(f.depth, np.float32(1.0), f.ground_mask, k.fy, k.cy, m.z_cam, h, 0.1, 5.0, False)
 
     def bound(i):
         f, h = pick(i)

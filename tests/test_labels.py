@@ -71,6 +71,50 @@ def test_kernel_matches_the_per_column_reference(scene, z_cam, h_max, params):
     np.testing.assert_allclose(depth[rows[cols], cols], labels.z[cols], rtol=1e-6)
 
 
+@given(seed=st.integers(0, 2**32 - 1), z_cam=z_cams, h_max=st.floats(0.05, 1.5), params=label_params)
+def test_kernel_matches_the_reference_on_depths_at_the_rules_boundaries(seed, z_cam, h_max, params):
+    """Random frames whose depths sit where the kernel's float32 bounds must be exact: the floor hit and the band
+    entry of their own row (to within a float32 ulp), the band entry of the row above (a stretch that just
+    touches the next row's interval), no measurement (0, NaN, inf, negative), in float32 metres and uint16
+    millimetres; free and closed visibility stretches both occur."""
+    rng = np.random.default_rng(seed)
+    cam = small_camera(z_cam, width=24, height=40)
+    k = cam.intrinsics
+    slope = ((np.arange(k.height) - k.cy) / k.fy)[:, None] * np.ones((1, k.width))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        floor_hit = np.where(slope > 0, z_cam / slope, np.nan)
+        band_entry = np.where(slope > 0, (z_cam - h_max) / slope, np.nan)
+    depth = rng.uniform(0.05, 8.0, slope.shape)
+    pick = rng.random(slope.shape)
+    depth = np.where((pick < 0.4) & np.isfinite(floor_hit), floor_hit, depth)
+    near_entry = band_entry * (1 + rng.choice([-1e-7, 0.0, 1e-7], slope.shape))
+    depth = np.where((pick > 0.8) & (band_entry > 0), near_entry, depth)
+    entry_above = np.roll(band_entry, 1, axis=0).astype(np.float32)  # the least float32 >= it, where it is finite
+    entry_above = np.where(entry_above < np.roll(band_entry, 1, axis=0), np.nextafter(entry_above, np.inf), entry_above)
+    depth = np.where((pick > 0.6) & (pick <= 0.8) & (entry_above > 0), entry_above, depth)
+    depth[rng.random(slope.shape) < 0.06] = rng.choice([0.0, np.nan, np.inf, -1.0])
+    ground = rng.random(slope.shape) < 0.3
+    for frame in (depth.astype(np.float32), depth_to_millimetres(np.where(depth > 0, depth, 0.0).astype(np.float32))):
+        labels = column_min(frame, ground, cam, h_max, **asdict(params))
+        assert_same_labels(labels, column_min_reference(frame, ground, cam, h_max, params))
+
+
+def test_of_equal_depths_the_lowest_row_is_the_attributed_one():
+    cam = small_camera(0.6)
+    k = cam.intrinsics
+    depth = np.full((k.height, k.width), 3.0, np.float32)
+    ground = np.ones_like(depth, dtype=bool)
+    ground[5:50, 10] = False  # a face square to the optical axis: one z-depth over many rows
+    depth[5:50, 10] = 2.0
+    v = np.arange(k.height)
+    height = 0.6 - (v - k.cy) / k.fy * 2.0
+    in_band = (~ground[:, 10]) & (height >= 0.0) & (height <= 1.5)
+    assert in_band.sum() > 10
+    rows = column_min_rows(depth, ground, cam, 1.5)
+    assert rows[10] == v[in_band].max()
+    assert (np.delete(rows, 10) == -1).all()
+
+
 def test_a_missing_pixel_is_never_the_attributed_row_even_with_r_min_zero():
     cam = small_camera(0.6)
     depth, ground = render(cam, far_room(3.0))

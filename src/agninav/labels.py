@@ -19,8 +19,8 @@ above the band (a close wall, a table top) hides the band behind it.
 Pitched or rolled frames are first rectified to the level frame (:func:`agninav.geometry.rectify_depth`),
 because the network is trained and deployed in that frame.
 
-Two implementations of the same rule live in this package: this module's compiled kernel (one pass over
-the image, row-major) and :mod:`agninav.reference` (a per-column Python loop, the oracle of the tests).
+Two implementations of the same rule live in this package: this module's compiled kernel (row-major passes
+over the image) and :mod:`agninav.reference` (a per-column Python loop, the oracle of the tests).
 """
 
 from __future__ import annotations
@@ -232,17 +232,47 @@ def _band_entry(slope, z_cam, h_max):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
+def _float32_at_least(x):  # pragma: no cover
+    """The least float32 >= ``x`` (float64; +inf above the float32 range): d >= x iff d >= it, for float32 d."""
+    f = np.float32(x)
+    return np.nextafter(f, np.float32(np.inf)) if f < x else f
+
+
+@numba.njit(cache=True, nogil=True)
+def _float32_at_most(x):  # pragma: no cover
+    """The greatest float32 <= ``x`` (float64; +inf for +inf): d <= x iff d <= it, for finite float32 d."""
+    f = np.float32(x)
+    return np.nextafter(f, np.float32(-np.inf)) if f > x else f
+
+
+@numba.njit(cache=True, nogil=True)
+def _as_float32(pattern, bits, view):  # pragma: no cover
+    """The float32 of a non-negative bit pattern (+inf at and above _F32_INF_BITS)."""
+    bits[0] = min(pattern, _F32_INF_BITS)
+    return view[0]
+
+
+@numba.njit(cache=True, nogil=True)
 def _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
-    """Per row v, the rule's float64 tests of a pixel as float32 depth bounds, exactly: a valid non-ground pixel
-    is an obstacle candidate (Eq. 8) iff lo[v] <= d <= hi[v]; its ray is inside the band before it ends iff
-    d >= enter_f32[v] (+inf: never). Each test is monotone in d, so the float32 depths that pass it are an interval.
-    Also the row's float64 band entry and leave cap (:func:`_band_entry`) for the visibility pass."""
+    """Per row v, the rule's float64 tests of a pixel as float32 bounds on its depth d, exactly. Each test is
+    monotone in d, so the float32 depths that pass it are an interval, found by :func:`_least_float32`:
+
+    - candidate (Eq. 8) iff the pixel is non-ground and lo[v] <= d <= hi[v];
+    - in the band before its ray ends iff d >= enter_f32[v] (+inf: never; the rows where it is finite, the
+      *running* rows, are the bottom ``n_run`` rows, and bottom-up their band entries only grow);
+    - the ray leaves the band at d itself (it meets a surface) iff d <= leave_f32[v], else at the row's leave cap
+      (:func:`_band_entry`), which enters the stretch as ``leave_key[v]`` = 2 k + f: k the highest bottom-up index
+      of a running row whose band entry the leave cap reaches, f whether it reaches r_max. Both are monotone in
+      the leave cap, so the greater key is the farther reach.
+
+    Also blind_f32[v], the row's band entry as the float32 blind depth, and r_max_f32, the least float32 >= r_max.
+    """
     bits = np.zeros(1, np.int32)
     value = bits.view(np.float32)
     lo_out = np.empty(rows, np.float32)
     hi_out = np.empty(rows, np.float32)
     enter_f32 = np.full(rows, np.inf, np.float32)
-    enter_out = np.empty(rows)
+    enter_out = np.full(rows, np.inf)
     leave_cap_out = np.empty(rows)
     # In range [r_min, r_max], and > 0 (0 is no measurement): the least positive float32 has bit pattern 1.
     lo_range = max(_least_float32(0, r_min, 0.0, 0.0, 0.0, r_min, bits, value), 1)
@@ -258,16 +288,33 @@ def _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
             hi = min(hi, _least_float32(5, (z_cam - h_max) / slope, slope, z_cam, h_max, 0.0, bits, value) - 1)
         elif not (0.0 <= z_cam <= h_max):  # a level ray stays at z_cam
             lo = _F32_INF_BITS + 1
-        bits[0] = min(lo, _F32_INF_BITS)
-        lo_out[v] = value[0]
-        bits[0] = max(hi, 0)
-        hi_out[v] = value[0] if hi >= lo else np.float32(-1.0)
+        lo_out[v] = _as_float32(lo, bits, value)
+        hi_out[v] = _as_float32(max(hi, 0), bits, value) if hi >= lo else np.float32(-1.0)
         enter, leave_cap = _band_entry(slope, z_cam, h_max)
-        enter_out[v], leave_cap_out[v] = enter, leave_cap
+        leave_cap_out[v] = leave_cap
         if enter <= leave_cap and enter < np.inf:
-            bits[0] = _least_float32(0, enter, 0.0, 0.0, 0.0, enter, bits, value)
-            enter_f32[v] = value[0]
-    return lo_out, hi_out, enter_f32, enter_out, leave_cap_out
+            enter_out[v] = enter
+            enter_f32[v] = _float32_at_least(enter)
+    n_run = 0
+    while n_run < rows and enter_f32[rows - 1 - n_run] < np.inf:
+        n_run += 1
+    leave_f32 = np.full(rows, np.inf, np.float32)
+    leave_key = np.full(rows, -1, np.int32)
+    for i in range(n_run):
+        v = rows - 1 - i
+        cap = leave_cap_out[v]
+        leave_f32[v] = _float32_at_most(cap)
+        lo_i, hi_i = -1, n_run  # bisect the running rows' band entries, non-decreasing bottom-up
+        while hi_i - lo_i > 1:
+            mid = (lo_i + hi_i) // 2
+            if enter_out[rows - 1 - mid] <= cap:
+                lo_i = mid
+            else:
+                hi_i = mid
+        leave_key[v] = 2 * lo_i + (cap >= r_max)
+    blind_f32 = enter_out.astype(np.float32)
+    r_max_f32 = _float32_at_least(r_max)
+    return lo_out, hi_out, enter_f32, n_run, leave_f32, leave_key, blind_f32, r_max_f32
 
 
 def _row_metres(row, divisor, scratch):  # pragma: no cover
@@ -291,102 +338,192 @@ def _row_metres_compiled(row, divisor, scratch):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def _row_candidates(d, ground, lo, hi, v, z, row, n_valid, n_invalid_obstacle):  # pragma: no cover
-    """One row's pass of counts and obstacle candidates. Strictly nearer: of equal depths the lowest row (met
-    first) sets z and is the attributed row."""
+def _is_candidate(d, ground, lo, hi):  # pragma: no cover
+    """Eq. 8 for one pixel of a row with candidate bounds [lo, hi] (float32 metres)."""
+    return (not ground) & (d >= lo) & (d <= hi)
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_candidates(d, ground, lo, hi, z):  # pragma: no cover
+    """One row's pass of the nearest obstacle candidate z (float32 metres, +inf none)."""
     for u in range(d.shape[0]):
-        valid = (d[u] > 0.0) & (d[u] < np.inf)
-        n_valid[u] += valid
-        n_invalid_obstacle[u] += (not valid) & (not ground[u])
-        nearer = (not ground[u]) & (d[u] >= lo) & (d[u] <= hi) & (d[u] < z[u])
+        nearer = _is_candidate(d[u], ground[u], lo, hi) & (d[u] < z[u])
         z[u] = d[u] if nearer else z[u]
-        row[u] = v if nearer else row[u]
 
 
 @numba.njit(cache=True, nogil=True)
-def _row_visibility(d, enter_f32, enter, leave_cap, blind, reach, open_stretch):  # pragma: no cover
-    """One row's pass of the visibility stretch: its rays are in the band from ``enter`` to min(d, leave_cap);
-    the first interval that does not touch the running stretch ends it (bottom-up, band entries only grow)."""
+def _row_attribution(d, ground, lo, hi, v, z, row):  # pragma: no cover
+    """One row's pass of the attributed row: bottom-up, the first row whose candidate is the column's z."""
     for u in range(d.shape[0]):
-        present = (d[u] > 0.0) & (d[u] < np.inf) & (d[u] >= enter_f32) & open_stretch[u]
-        first = present & (blind[u] == np.inf)
-        joins = present & (enter <= reach[u])
-        leave = min(np.float64(d[u]), leave_cap)
-        blind[u] = enter if first else blind[u]
-        reach[u] = leave if first else (max(reach[u], leave) if joins else reach[u])
-        open_stretch[u] = open_stretch[u] & ((not present) | first | joins)
+        hit = (row[u] < 0) & _is_candidate(d[u], ground[u], lo, hi) & (d[u] == z[u])
+        row[u] = v if hit else row[u]
 
 
 @numba.njit(cache=True, nogil=True)
-def _column_min_kernel(depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
-    """Per column of a level frame, bottom row first: the nearest candidate (float32 metres, +inf none) and its
-    row, the blind depth and the reach of the visibility stretch (metres), the valid and invalid non-ground counts.
+def _row_blind(d, enter_f32, blind_f32, blind):  # pragma: no cover
+    """One row's pass of the blind depth: the band entry of the first row whose ray is in the band before it ends.
+    Returns how many columns are still without one."""
+    missing = 0
+    for u in range(d.shape[0]):
+        first = (d[u] >= enter_f32) & (d[u] < np.inf) & (d[u] > 0.0) & (blind[u] == np.inf)
+        blind[u] = blind_f32 if first else blind[u]
+        missing += blind[u] == np.inf
+    return missing
 
-    Bottom-up, the rays of a level camera come in order of increasing band-entry depth, so the first interval
-    that does not touch the running stretch ends the contiguous stretch from the blind depth. Each row's passes
-    are functions of their own, and the rows are counted up: LLVM vectorises a pass only so.
+
+@numba.njit(cache=True, nogil=True)
+def _free_tests(
+    depth, divisor, ground, start, stop, n_run, enter_f32, leave_f32, leave_key, r_max_f32, n_valid, n_invalid, reaches
+):  # pragma: no cover
+    """The free rule's tests in columns [start, stop) without a candidate (the outputs are (stop - start,)): the
+    valid and invalid non-ground counts over every row, and whether the visibility stretch from the blind depth
+    reaches r_max, bottom-up over the running rows until every column's answer is settled.
+
+    The stretch: a running row's rays are in the band from their entry to min(d, leave cap); the first interval
+    that does not touch the running stretch ends it. Its reach is the greater of ``reach_d`` (the farthest ray that
+    met a surface, float32 metres, -inf none) and the leave cap behind ``reach_key`` (see :func:`_row_bounds`; -1
+    none): an entry joins iff either reaches it. The loops over a row's columns stay free of calls and of index
+    arithmetic, so that LLVM vectorises them.
+    """
+    rows, n = depth.shape[0], stop - start
+    scratch = np.empty(n, np.float32)
+    for i in range(rows):
+        d = _row_metres(depth[rows - 1 - i, start:stop], divisor, scratch)
+        g = ground[rows - 1 - i, start:stop]
+        for u in range(n):
+            valid = (d[u] > 0.0) & (d[u] < np.inf)
+            n_valid[u] += valid
+            n_invalid[u] += (not valid) & (not g[u])
+    reach_d = np.full(n, -np.inf, np.float32)
+    reach_key = np.full(n, -1, np.int32)
+    open_stretch = np.ones(n, np.bool_)
+    for i in range(n_run):
+        v = rows - 1 - i
+        d = _row_metres(depth[v, start:stop], divisor, scratch)
+        entry, leave, key = enter_f32[v], leave_f32[v], leave_key[v]
+        unsettled = 0
+        for u in range(n):
+            present = (d[u] > 0.0) & (d[u] < np.inf) & (d[u] >= entry) & open_stretch[u]
+            started = (reach_d[u] > -np.inf) | (reach_key[u] >= 0)
+            grows = present & ((not started) | (reach_d[u] >= entry) | (i <= reach_key[u] >> 1))
+            at_d = d[u] <= leave
+            reach_d[u] = max(reach_d[u], d[u]) if grows & at_d else reach_d[u]
+            reach_key[u] = max(reach_key[u], key) if grows & (not at_d) else reach_key[u]
+            open_stretch[u] = open_stretch[u] & ((not present) | grows)
+            reaches[u] = ((reach_key[u] >= 0) & ((reach_key[u] & 1) == 1)) | (reach_d[u] >= r_max_f32)
+            unsettled += open_stretch[u] & (not reaches[u])
+        if unsettled == 0:
+            break
+
+
+@numba.njit(cache=True, nogil=True)
+def _column_runs(no_candidate):  # pragma: no cover
+    """(starts, stops) of the runs of consecutive True columns."""
+    cols = no_candidate.shape[0]
+    starts = np.empty(cols, np.int64)
+    stops = np.empty(cols, np.int64)
+    n = 0
+    u = 0
+    while u < cols:
+        if no_candidate[u]:
+            starts[n] = u
+            while u < cols and no_candidate[u]:
+                u += 1
+            stops[n] = u
+            n += 1
+        else:
+            u += 1
+    return starts[:n], stops[:n]
+
+
+@numba.njit(cache=True, nogil=True)
+def _column_min_kernel(depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_max, attribute):  # pragma: no cover
+    """Per column of a level frame: the nearest candidate (float32 metres, +inf none), the blind depth (float32
+    metres, +inf none), and, in the columns without a candidate (the others are obstacles whatever these are),
+    whether the visibility stretch from the blind depth reaches r_max and the valid and invalid non-ground counts
+    (False and 0 elsewhere); with ``attribute`` the row that sets z (-1 none; else all -1).
+
+    Passes over the rows, bottom row first: the candidates over the whole frame; the blind depth until every
+    column has one; the free rule's tests in each run of columns without a candidate (:func:`_free_tests`); the
+    attributed row on request. Each pass over a row is a function of its own and the rows are counted up: LLVM
+    vectorises a pass only so.
     """
     rows, cols = depth.shape
-    lo, hi, enter_f32, enter, leave_cap = _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max)
-    z = np.full(cols, np.inf, np.float32)
-    row = np.full(cols, -1, np.int32)
-    n_valid = np.zeros(cols, np.int32)
-    n_invalid_obstacle = np.zeros(cols, np.int32)
-    blind = np.full(cols, np.inf)
-    reach = np.full(cols, -np.inf)
-    open_stretch = np.ones(cols, np.bool_)
+    lo, hi, enter_f32, n_run, leave_f32, leave_key, blind_f32, r_max_f32 = _row_bounds(
+        rows, fy, cy, z_cam, h_max, r_min, r_max
+    )
     scratch = np.empty(cols, np.float32)
+    z = np.full(cols, np.inf, np.float32)
     for i in range(rows):
         v = rows - 1 - i
-        d = _row_metres(depth[v], divisor, scratch)
-        _row_candidates(d, ground[v], lo[v], hi[v], v, z, row, n_valid, n_invalid_obstacle)
-        if enter_f32[v] < np.inf:
-            _row_visibility(d, enter_f32[v], enter[v], leave_cap[v], blind, reach, open_stretch)
-    return z, blind, reach, n_valid, n_invalid_obstacle, row
+        _row_candidates(_row_metres(depth[v], divisor, scratch), ground[v], lo[v], hi[v], z)
+    blind = np.full(cols, np.inf, np.float32)
+    for i in range(n_run):
+        v = rows - 1 - i
+        if _row_blind(_row_metres(depth[v], divisor, scratch), enter_f32[v], blind_f32[v], blind) == 0:
+            break
+    n_valid = np.zeros(cols, np.int32)
+    n_invalid = np.zeros(cols, np.int32)
+    reaches = np.zeros(cols, np.bool_)
+    starts, stops = _column_runs(z == np.inf)
+    for j in range(starts.shape[0]):
+        s, e = starts[j], stops[j]
+        _free_tests(
+            depth, divisor, ground, s, e, n_run, enter_f32, leave_f32, leave_key, r_max_f32,
+            n_valid[s:e], n_invalid[s:e], reaches[s:e],
+        )  # fmt: skip
+    row = np.full(cols, -1, np.int32)
+    for i in range(rows if attribute else 0):
+        v = rows - 1 - i
+        _row_attribution(_row_metres(depth[v], divisor, scratch), ground[v], lo[v], hi[v], v, z, row)
+    return z, blind, reaches, n_valid, n_invalid, row
 
 
 @numba.njit(cache=True, nogil=True)
-def _labels_kernel(z, blind, reach, n_valid, n_invalid_obstacle, rows, r_max, eta_d, eta_o, cx, fx):  # pragma: no cover
-    """ScanLabels arrays (z, x, range, state, blind depth) from the column kernel's accumulators; ``rows`` (W,)
-    the measured rows of each column, the base of the coverage fractions."""
+def _labels_kernel(
+    depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_max, rows, eta_d, eta_o, cx, fx
+):  # pragma: no cover
+    """ScanLabels arrays (z, x, range, state, blind depth) of a level frame at one H_max, and whether any pixel has
+    valid depth; ``rows`` (W,) the measured rows of each column, the base of the coverage fractions."""
+    z, blind, reaches, n_valid, n_invalid, _ = _column_min_kernel(
+        depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_max, False
+    )
     cols = z.shape[0]
     z_out = np.empty(cols, np.float32)
     x_out = np.full(cols, np.nan, np.float32)
     r_out = np.empty(cols, np.float32)
     state = np.empty(cols, np.int8)
     blind_out = np.empty(cols, np.float32)
+    any_valid = False
     for u in range(cols):
         blind_out[u] = blind[u] if blind[u] < np.inf else np.nan
+        any_valid |= (z[u] < np.inf) | (n_valid[u] > 0)
         if z[u] < np.inf:
             zu = np.float64(z[u])
             xu = (u - cx) * zu / fx
             z_out[u], x_out[u], r_out[u], state[u] = zu, xu, np.hypot(xu, zu), OBSTACLE
-        elif (
-            blind[u] < np.inf
-            and reach[u] >= r_max
-            and n_valid[u] >= eta_d * rows[u]
-            and n_invalid_obstacle[u] <= eta_o * rows[u]
-        ):
+        elif blind[u] < np.inf and reaches[u] and n_valid[u] >= eta_d * rows[u] and n_invalid[u] <= eta_o * rows[u]:
             z_out[u], r_out[u], state[u] = np.inf, np.inf, FREE
         else:
             z_out[u], r_out[u], state[u] = np.nan, np.nan, UNKNOWN
-    return z_out, x_out, r_out, state, blind_out
+    return z_out, x_out, r_out, state, blind_out, any_valid
 
 
-def _kernel_at(depth, ground_mask, camera: CalibratedCamera, h_max: float, r_min: float, r_max: float):
-    """:func:`_column_min_kernel` over a level frame at one H_max."""
+def _kernel_args(depth, camera: CalibratedCamera, h_max: float, r_min: float, r_max: float) -> tuple:
+    """The leading arguments of the compiled kernels for a level frame at one H_max, after the ground mask."""
     k = camera.intrinsics
-    divisor = np.float32(depth_metres_divisor(depth))
-    return _column_min_kernel(depth, divisor, ground_mask, k.fy, k.cy, camera.mount.z_cam, h_max, r_min, r_max)
+    return np.float32(depth_metres_divisor(depth)), k.fy, k.cy, camera.mount.z_cam, h_max, r_min, r_max
 
 
 def _level_frame_labels(depth, ground_mask, camera: CalibratedCamera, h_max: float, params: LabelParams, rows):
     """(ScanLabels, whether any pixel has valid depth) of a level frame whose columns have ``rows`` (W,) measured
     rows."""
-    z, blind, reach, n_valid, n_inv, _ = _kernel_at(depth, ground_mask, camera, h_max, params.r_min, params.r_max)
+    divisor, *geometry = _kernel_args(depth, camera, h_max, params.r_min, params.r_max)
     k = camera.intrinsics
-    arrays = _labels_kernel(z, blind, reach, n_valid, n_inv, rows, params.r_max, params.eta_d, params.eta_o, k.cx, k.fx)
-    return ScanLabels(*arrays, h_max=h_max), bool(n_valid.any())
+    *arrays, any_valid = _labels_kernel(
+        depth, divisor, ground_mask, *geometry, rows, params.eta_d, params.eta_o, k.cx, k.fx
+    )
+    return ScanLabels(*arrays, h_max=h_max), any_valid
 
 
 def _level_frame(depth, ground_mask, camera: CalibratedCamera):
@@ -463,7 +600,8 @@ def column_min_rows(
     _check_frame(depth, ground_mask, camera)
     if not camera.mount.is_level:
         raise InputError("column_min_rows needs a level frame: rectify it first (geometry.rectify_depth)")
-    *_, rows = _kernel_at(depth, ground_mask, camera, h_max, r_min, r_max)
+    divisor, *geometry = _kernel_args(depth, camera, h_max, r_min, r_max)
+    *_, rows = _column_min_kernel(depth, divisor, ground_mask, *geometry, True)
     return rows.astype(np.int64)
 
 
