@@ -20,6 +20,7 @@ from agninav.labels import (
     EmptyDepthError,
     LabelParams,
     LabelStore,
+    _millimetre_interval,
     center_row,
     column_min,
     column_min_rows,
@@ -97,6 +98,22 @@ def test_kernel_matches_the_reference_on_depths_at_the_rules_boundaries(seed, z_
     for frame in (depth.astype(np.float32), depth_to_millimetres(np.where(depth > 0, depth, 0.0).astype(np.float32))):
         labels = column_min(frame, ground, cam, h_max, **asdict(params))
         assert_same_labels(labels, column_min_reference(frame, ground, cam, h_max, params))
+
+
+def test_millimetre_bounds_select_exactly_the_raw_values_whose_metres_pass():
+    """The uint16 pass compares raw millimetres against bounds derived from the float32 metre bounds: checked
+    against all 65,536 conversions at bounds on, next to and between them."""
+    metres = np.arange(65536).astype(np.float32) / np.float32(1000.0)
+    rng = np.random.default_rng(0)
+    on = metres[rng.integers(0, 65536, 3000)]
+    bounds = np.concatenate(
+        [on, np.nextafter(on, np.float32(np.inf)), np.nextafter(on, np.float32(0)), rng.uniform(0, 70, 3000)]
+    ).astype(np.float32)
+    for x in [*bounds, np.float32(0), np.float32(np.inf), np.float32(65.536)]:
+        least, _ = _millimetre_interval(x, np.float32(-1.0), np.float32(1000.0))
+        _, greatest = _millimetre_interval(np.float32(np.inf), x, np.float32(1000.0))
+        assert least == (np.searchsorted(metres, x, side="left") if x < np.inf else 65536)
+        assert greatest == np.searchsorted(metres, x, side="right") - 1
 
 
 def test_of_equal_depths_the_lowest_row_is_the_attributed_one():

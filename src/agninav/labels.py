@@ -352,6 +352,72 @@ def _row_candidates(d, ground, lo, hi, z):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
+def _metres_candidates(depth, divisor, ground, lo, hi, scratch):  # pragma: no cover
+    """(W,) nearest candidate per column, float32 metres (+inf none), over rows converted to float32 metres."""
+    rows, cols = depth.shape
+    z = np.full(cols, np.inf, np.float32)
+    for i in range(rows):
+        v = rows - 1 - i
+        _row_candidates(_row_metres(depth[v], divisor, scratch), ground[v], lo[v], hi[v], z)
+    return z
+
+
+@numba.njit(cache=True, nogil=True)
+def _millimetre_interval(lo, hi, divisor):  # pragma: no cover
+    """(least, greatest) uint16 r, as int64, with lo <= float32(r) / divisor <= hi (float32 metres); least > greatest
+    when none. r = ceil(divisor lo) is exact in float64 (24 + 10 bits) and at most one too large, since the float32
+    rounding of r / divisor moves by far less than 1 / divisor below 65.536 m; likewise floor(divisor hi)."""
+    least = 65536
+    if lo < np.inf:
+        least = min(max(math.ceil(np.float64(lo) * divisor), 0), 65536)
+        if least > 0 and np.float32(least - 1) / divisor >= lo:
+            least -= 1
+    greatest = -1 if hi < np.inf else 65535
+    if 0.0 <= hi < np.inf:
+        greatest = min(max(math.floor(np.float64(hi) * divisor), -1), 65535)
+        if greatest < 65535 and np.float32(greatest + 1) / divisor <= hi:
+            greatest += 1
+    return least, greatest
+
+
+@numba.njit(cache=True, nogil=True)
+def _millimetre_candidates(depth, divisor, ground, lo, hi, scratch):  # pragma: no cover
+    """:func:`_metres_candidates` of a uint16 millimetre frame, compared in millimetres: per row the float32 bounds
+    become the uint16 interval of the raw values whose metres pass them (exactly, by the same conversion), so the
+    pass reads two bytes a pixel and converts nothing. 65,535 mm is the accumulator's "none"; a frame whose bounds
+    reach it (r_max >= 65.535 m) is compared in metres instead."""
+    rows, cols = depth.shape
+    lo_mm = np.empty(rows, np.uint16)
+    hi_mm = np.empty(rows, np.uint16)
+    for v in range(rows):
+        least, greatest = _millimetre_interval(lo[v], hi[v], divisor)
+        if greatest >= 65535:
+            return _metres_candidates(depth, divisor, ground, lo, hi, scratch)
+        lo_mm[v], hi_mm[v] = (least, greatest) if least <= greatest else (1, 0)
+    nearest = np.full(cols, 65535, np.uint16)
+    for i in range(rows):
+        v = rows - 1 - i
+        _row_candidates(depth[v], ground[v], lo_mm[v], hi_mm[v], nearest)
+    z = np.full(cols, np.inf, np.float32)
+    for u in range(cols):
+        z[u] = np.float32(nearest[u]) / divisor if nearest[u] < 65535 else np.inf
+    return z
+
+
+def _frame_candidates(depth, divisor, ground, lo, hi, scratch):  # pragma: no cover
+    """(W,) nearest candidate per column, float32 metres (+inf none), of a frame in its own units (compiled per
+    dtype below)."""
+    raise NotImplementedError
+
+
+@overload(_frame_candidates, jit_options={"nogil": True})
+def _frame_candidates_compiled(depth, divisor, ground, lo, hi, scratch):  # pragma: no cover
+    """uint16 millimetres are compared as they are; float metres as float32."""
+    kernel = _millimetre_candidates if depth.dtype == numba.uint16 else _metres_candidates
+    return lambda depth, divisor, ground, lo, hi, scratch: kernel(depth, divisor, ground, lo, hi, scratch)
+
+
+@numba.njit(cache=True, nogil=True)
 def _row_attribution(d, ground, lo, hi, v, z, row):  # pragma: no cover
     """One row's pass of the attributed row: bottom-up, the first row whose candidate is the column's z."""
     for u in range(d.shape[0]):
@@ -453,10 +519,7 @@ def _column_min_kernel(depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_ma
         rows, fy, cy, z_cam, h_max, r_min, r_max
     )
     scratch = np.empty(cols, np.float32)
-    z = np.full(cols, np.inf, np.float32)
-    for i in range(rows):
-        v = rows - 1 - i
-        _row_candidates(_row_metres(depth[v], divisor, scratch), ground[v], lo[v], hi[v], z)
+    z = _frame_candidates(depth, divisor, ground, lo, hi, scratch)
     blind = np.full(cols, np.inf, np.float32)
     for i in range(n_run):
         v = rows - 1 - i
