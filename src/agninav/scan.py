@@ -174,25 +174,49 @@ def _edges_below(edges, t, guess, strict):  # pragma: no cover
 
 
 @numba.njit(cache=True, nogil=True)
-def _wedge_tangents(bx, by, left_y, right_y):  # pragma: no cover
-    """tan of the ends of the wedge centred on the point (bx, by) (base frame, metres) as wide as the angle
-    between the column's edge points (bx, left_y) and (bx, right_y); the angles themselves (clamped to +-90 deg)
-    where a tangent formula does not hold (the point beside or behind the base origin)."""
-    if bx > 0.0:  # divisions bound this: four, sharing denominators
-        inv_bx = 1.0 / bx
-        t_centre, t_left, t_right = by * inv_bx, left_y * inv_bx, right_y * inv_bx
-        if 1.0 + t_left * t_right > 0.0:
-            t_wedge = (t_left - t_right) / (1.0 + t_left * t_right)  # tan of the angle between the edges
-            t_half = t_wedge / (1.0 + math.sqrt(1.0 + t_wedge * t_wedge))
-            p = t_centre * t_half
-            if abs(p) < 1.0:  # tan(centre -+ half) = (t_centre -+ t_half) / (1 +- p), over 1 - p^2 at once
-                inv = 1.0 / (1.0 - p * p)
-                return (t_centre - t_half) * (1.0 - p) * inv, (t_centre + t_half) * (1.0 + p) * inv
+def _angle_wedge_tangents(bx, by, left_y, right_y):  # pragma: no cover
+    """tan of the ends of the wedge of :func:`_column_wedges` from its angles (clamped to +-90 deg), for a point
+    beside or behind the base origin, where the tangent formula does not hold."""
     centre = math.atan2(by, bx)
     half = abs(math.atan2(left_y, bx) - math.atan2(right_y, bx)) / 2.0
     lo = min(max(centre - half, -math.pi / 2), math.pi / 2)
     hi = min(max(centre + half, -math.pi / 2), math.pi / 2)
     return math.tan(lo), math.tan(hi)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _column_wedges(x, z, blind_depth, lateral, x_cam, range_min, range_max):  # pragma: no cover
+    """Per column: the key its cells take (range, +-inf, or the unknown key), the tangents of its wedge's ends, the
+    range of its blind depth (-inf none), and whether the tangents hold (else :func:`_angle_wedge_tangents`).
+
+    An obstacle's wedge, centred on its point (bx, by) in the base frame, is as wide as the angle between the
+    column's edge points (bx, left_y) and (bx, right_y): tan(centre -+ half) = (t_centre -+ t_half) / (1 +- p)
+    with p = t_centre t_half, over 1 - p^2 at once. A column without one takes the wedge between its edges seen
+    from far away. Free of branches and calls, and numpy's error model (a division by zero gives inf, which the
+    selections drop, instead of raising), so that LLVM vectorises it."""
+    n = len(z)
+    key, t_lo, t_hi = np.empty(n), np.empty(n), np.empty(n)
+    b_range, exact = np.empty(n), np.empty(n, np.bool_)
+    for i in range(n):
+        bx, by = z[i] + x_cam, -x[i]
+        r = np.sqrt(bx * bx + by * by)
+        inv_bx = 1.0 / bx
+        t_centre, t_left, t_right = by * inv_bx, -lateral[i] * z[i] * inv_bx, -lateral[i + 1] * z[i] * inv_bx
+        den = 1.0 + t_left * t_right
+        t_wedge = (t_left - t_right) / den  # tan of the angle between the edges
+        t_half = t_wedge / (1.0 + np.sqrt(1.0 + t_wedge * t_wedge))
+        p = t_centre * t_half
+        inv = 1.0 / (1.0 - p * p)
+        finite = np.isfinite(z[i])
+        far_key = _UNKNOWN_KEY if np.isnan(z[i]) else z[i]
+        key[i] = (np.inf if r > range_max else (-np.inf if r < range_min else r)) if finite else far_key
+        t_lo[i] = (t_centre - t_half) * (1.0 - p) * inv if finite else -lateral[i + 1]
+        t_hi[i] = (t_centre + t_half) * (1.0 + p) * inv if finite else -lateral[i]
+        exact[i] = (not finite) | ((bx > 0.0) & (den > 0.0) & (np.abs(p) < 1.0))
+        b = np.float64(blind_depth[i])
+        forward, side = b + x_cam, (lateral[i] + lateral[i + 1]) / 2 * b
+        b_range[i] = np.sqrt(forward * forward + side * side) if np.isfinite(b) else -np.inf
+    return key, t_lo, t_hi, b_range, exact
 
 
 @numba.njit(cache=True, nogil=True)
@@ -202,44 +226,35 @@ def _laser_scan_cells(
     """(ranges, blind_ranges) of the LaserScan cells, float32, by the rules of :func:`columns_to_laser_scan`.
 
     Column i spans the pixel edges whose x / z in the optical frame are lateral[i] and lateral[i + 1]
-    (:func:`_column_laterals`). An obstacle's
-    wedge is the angle those edges subtend at its point's depth, centred on the point; a column without one
-    takes the wedge between its edges seen from far away. The wedge's ends are compared with the cells' inner
-    edges as tangents (``edges``: :func:`_cell_edge_tangents`; tan is monotone on (-90, 90) deg): a square root
-    and four divisions per column instead of three arctangents. A wedge reaching beyond +-90 deg (a point beside
-    or behind the base origin) is placed by its angles."""
+    (:func:`_column_laterals`); its wedge (:func:`_column_wedges`) is placed by comparing its ends with the cells'
+    inner edges as tangents (``edges``: :func:`_cell_edge_tangents`; tan is monotone on (-90, 90) deg), a square
+    root and four divisions per column instead of three arctangents. A wedge reaching beyond +-90 deg (a point
+    beside or behind the base origin) is placed by its angles."""
     n_columns, n_cells = len(z), len(edges) + 1
+    key, t_lo, t_hi, b_range, exact = _column_wedges(x, z, blind_depth, lateral, x_cam, range_min, range_max)
     first, last = n_cells - 1, n_cells - 1  # the columns run from the leftmost angle down
     cell_keys = np.full(n_cells, np.inf)
     blind = np.full(n_cells, -np.inf)
     counts = np.zeros(n_cells, np.int64)
     for i in range(n_columns):
-        lateral_left, lateral_right = lateral[i], lateral[i + 1]
-        mid = (lateral_left + lateral_right) / 2
-        if np.isfinite(z[i]):  # an obstacle at (bx, by) in the base frame
-            bx, by = z[i] + x_cam, -x[i]
-            r = math.sqrt(bx * bx + by * by)
-            key = np.inf if r > range_max else (-np.inf if r < range_min else r)
-            t_lo, t_hi = _wedge_tangents(bx, by, -lateral_left * z[i], -lateral_right * z[i])
-        else:  # free or unknown: the wedge between the column's edges seen from far away
-            key = _UNKNOWN_KEY if np.isnan(z[i]) else z[i]
-            t_lo, t_hi = -lateral_right, -lateral_left
-        b = blind_depth[i]
-        b_range = math.sqrt((b + x_cam) ** 2 + (mid * b) ** 2) if np.isfinite(b) else -np.inf
-        first = _edges_below(edges, t_lo, first, False)
-        last = max(_edges_below(edges, t_hi, last, True), first)
+        lo, hi = t_lo[i], t_hi[i]
+        if not exact[i]:
+            bx = z[i] + x_cam
+            lo, hi = _angle_wedge_tangents(bx, -x[i], -lateral[i] * z[i], -lateral[i + 1] * z[i])
+        first = _edges_below(edges, lo, first, False)
+        last = max(_edges_below(edges, hi, last, True), first)
         for c in range(first, last + 1):
-            cell_keys[c] = min(cell_keys[c], key)
-            blind[c] = max(blind[c], b_range)
+            cell_keys[c] = min(cell_keys[c], key[i])
+            blind[c] = max(blind[c], b_range[i])
             counts[c] += 1
     ranges = np.empty(n_cells, np.float32)
     blind_ranges = np.empty(n_cells, np.float32)
     for c in range(n_cells):
-        key = cell_keys[c]
-        if key == _UNKNOWN_KEY or counts[c] == 0:
+        cell_key = cell_keys[c]
+        if cell_key == _UNKNOWN_KEY or counts[c] == 0:
             ranges[c] = np.nan
         else:
-            ranges[c] = range_max if free_as_range_max and key == np.inf else key
+            ranges[c] = range_max if free_as_range_max and cell_key == np.inf else cell_key
         blind_ranges[c] = blind[c] if np.isfinite(blind[c]) else np.nan
     return ranges, blind_ranges
 
