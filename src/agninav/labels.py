@@ -778,12 +778,117 @@ def _staircase_insert(keys, values, n, key, value):  # pragma: no cover
     return n
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _metres64(raw, to_metres):  # pragma: no cover
+    """One pixel's depth in metres as the rule reads it (float32, then float64)."""
+    return np.float64(np.float32(raw * to_metres))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _staircase_event(d, ground, h, r_min, r_max, h_limit, last_h, last_d):  # pragma: no cover
+    """Whether a pixel may change its column's staircase: a candidate below the last step or nearer than it.
+    Most candidates (a face seen up the column) are neither; a stale last step (see :func:`_breakpoints_kernel`)
+    only lets more through, since a point that a step dominates stays dominated."""
+    candidate = (not ground) & (d >= r_min) & (d <= r_max) & (h >= 0.0) & (h <= h_limit)
+    return candidate & ((h < last_h) | (d < last_d))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pixel_below(d, ground, s, z_cam, cap, r_min, r_max, h_limit, state):  # pragma: no cover
+    """One pixel of a row below the horizon (ray slope s > 0, leave cap z_cam / s): the column's ``state`` (counts,
+    lowest ray end, the visibility chain, flat reach, staircase's last step) updated, and its event (1 a blind
+    step, 2 a staircase candidate)."""
+    valid, invalid, lowest_end, longest, e, reaches, flat_reach, last_h, last_d = state
+    ok = (d > 0.0) & (d < np.inf)
+    invalid += (not ok) & (not ground)
+    valid += ok
+    # The ray enters the band [0, H] before it ends iff H >= the height where it ends; of the rays present at H
+    # the steepest (the first bottom-up) sets the blind depth.
+    end_h = max(0.0, z_cam - s * d)
+    blind_step = ok & (end_h < lowest_end)
+    lowest_end = end_h if blind_step else lowest_end
+    ell = min(d, cap)
+    grows = ok & (ell > longest) & (not reaches)
+    e = ((ell * s) if longest == -np.inf else min(e, longest * s)) if grows else e
+    longest = ell if grows else longest
+    reaches = (ell >= r_max) if grows else reaches
+    flat_reach = max(flat_reach, ell) if ok else flat_reach
+    step = ok & _staircase_event(d, ground, z_cam - s * d, r_min, r_max, h_limit, last_h, last_d)
+    state = (valid, invalid, lowest_end, longest, e, reaches, flat_reach, last_h, last_d)
+    return state, np.uint8(blind_step) | (np.uint8(step) << np.uint8(1))
+
+
+@numba.njit(cache=True, nogil=True)
+def _rows_below(
+    d0, d1, g0, g1, to_metres, s0, s1, z_cam, pair, r_min, r_max, h_limit, st, events0, events1
+):  # pragma: no cover
+    """Rows v (``d0``, slope s0) and, with ``pair``, v - 1 (``d1``, s1) below the horizon in one pass over the
+    columns: their state is read and written once for both. ``st`` the nine state arrays of :func:`_pixel_below`;
+    returns each row's number of events."""
+    valid, invalid, lowest_end, longest, e, reaches, flat_reach, last_h, last_d = st
+    cap0 = z_cam / s0
+    cap1 = z_cam / s1 if pair else cap0
+    n0, n1 = 0, 0
+    for u in range(d0.shape[0]):
+        state = (valid[u], invalid[u], lowest_end[u], longest[u], e[u], reaches[u], flat_reach[u], last_h[u], last_d[u])
+        state, a = _pixel_below(_metres64(d0[u], to_metres), g0[u], s0, z_cam, cap0, r_min, r_max, h_limit, state)
+        b = np.uint8(0)
+        if pair:
+            state, b = _pixel_below(_metres64(d1[u], to_metres), g1[u], s1, z_cam, cap1, r_min, r_max, h_limit, state)
+        valid[u], invalid[u], lowest_end[u], longest[u], e[u], reaches[u], flat_reach[u], _, _ = state
+        events0[u], events1[u] = a, b
+        n0 += a != 0
+        n1 += b != 0
+    return n0, n1
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_above(d_row, g_row, to_metres, s, z_cam, r_min, r_max, h_limit, st, events):  # pragma: no cover
+    """A row at or above the horizon (s <= 0): its rays stay in a band that reaches up to z_cam, so they matter
+    for the free threshold only through their reach; returns its number of events (staircase candidates)."""
+    valid, invalid, flat_reach, up_slope, last_h, last_d = st
+    n = 0
+    for u in range(d_row.shape[0]):
+        d = _metres64(d_row[u], to_metres)
+        ok = (d > 0.0) & (d < np.inf)
+        invalid[u] += (not ok) & (not g_row[u])
+        valid[u] += ok
+        flat_reach[u] = max(flat_reach[u], d) if ok & (s == 0.0) else flat_reach[u]
+        up_slope[u] = min(up_slope[u], -s) if ok & (s < 0.0) & (d >= r_max) else up_slope[u]
+        step = ok & _staircase_event(d, g_row[u], z_cam - s * d, r_min, r_max, h_limit, last_h[u], last_d[u])
+        events[u] = np.uint8(step) << np.uint8(1)
+        n += step
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_events(depth, v, s, z_cam, to_metres, events, n, stairs, blinds):  # pragma: no cover
+    """A row's events in its columns' lists: a blind step (entry height, slope) appended, a staircase candidate
+    inserted (:func:`_staircase_insert`) and the last step noted. ``stairs`` (keys, values, lengths, last_h,
+    last_d) and ``blinds`` (entry heights, slopes, lengths) hold step k of column u at [k, u]."""
+    stair_h, stair_d, n_stair, last_h, last_d = stairs
+    blind_h, blind_s, n_blind = blinds
+    u = 0
+    while n > 0:
+        if events[u] != 0:
+            n -= 1
+            d = _metres64(depth[v, u], to_metres)
+            if events[u] & 1:
+                blind_h[n_blind[u], u] = max(0.0, z_cam - s * d)
+                blind_s[n_blind[u], u] = s
+                n_blind[u] += 1
+            if events[u] & 2:
+                k = _staircase_insert(stair_h[:, u], stair_d[:, u], n_stair[u], z_cam - s * d, d)
+                n_stair[u], last_h[u], last_d[u] = k, stair_h[k - 1, u], stair_d[k - 1, u]
+        u += 1
+
+
 @numba.njit(cache=True, nogil=True)
 def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h_limit):  # pragma: no cover
-    """Per column, in one bottom-up walk: obstacle breakpoints (h ascending, z strictly descending),
-    blind-depth breakpoints (entry height ascending, ray slope strictly ascending), as flat arrays with
-    column offsets; its counts of valid and of invalid non-ground pixels; and
-    the smallest H at which its band is observed out to r_max (+inf: never up to h_limit).
+    """Per column, bottom-up: obstacle breakpoints (h ascending, z strictly descending), blind-depth breakpoints
+    (entry height ascending, ray slope strictly ascending), as flat arrays with column offsets; its counts of
+    valid and of invalid non-ground pixels; and the smallest H at which its band is observed out to r_max (+inf:
+    never up to h_limit).
 
     Observed out to r_max. A ray of slope s > 0 that ends at L = min(d, z_cam / s) covers the forward depths
     [E / s, L] of the band, E = z_cam - H > 0. Bottom-up (s descending) the kernel of :func:`column_min`
@@ -795,90 +900,64 @@ def _breakpoints_kernel(depth, to_metres, ground, fy, cy, z_cam, r_min, r_max, h
     chain reaches r_max; that happens only further from z_cam, where this threshold is the cautious end.)
     For H >= z_cam every ray enters at depth 0: the band is observed when a ray at or below the horizon ends
     at r_max or beyond, or else from H = z_cam + r_max |s| for the shallowest upward ray with d >= r_max.
+
+    The walk goes over the rows, all columns at once, in vectorised passes (two rows below the horizon at a time,
+    their state read and written once); the few pixels that change a column's lists (a blind step, a candidate
+    the staircase may keep) are events, handled per row afterwards. The second row of a pair is tested against
+    the staircase before the first row's insertions: the test only passes more candidates so.
     """
     rows, cols = depth.shape
-    obst_off = np.zeros(cols + 1, np.int64)
-    blind_off = np.zeros(cols + 1, np.int64)
-    obst_h = np.empty(cols * rows)
-    obst_z = np.empty(cols * rows)
-    blind_h = np.empty(cols * rows)
-    blind_s = np.empty(cols * rows)
-    n_valid = np.zeros(cols, np.int64)
-    n_invalid_obstacle = np.zeros(cols, np.int64)
+    last_h, last_d = np.full(cols, np.inf), np.full(cols, np.inf)  # the staircase's last step (none yet)
+    stairs = (np.empty((rows + 1, cols)), np.empty((rows + 1, cols)), np.zeros(cols, np.int64), last_h, last_d)
+    blinds = (np.empty((rows, cols)), np.empty((rows, cols)), np.zeros(cols, np.int64))
+    valid, invalid = np.zeros(cols, np.int32), np.zeros(cols, np.int32)
+    lowest_end = np.full(cols, np.inf)  # of the rays so far: the blind-depth steps are where it drops
+    longest, e = np.full(cols, -np.inf), np.zeros(cols)  # of the rays so far below the horizon, L; the threshold E
+    reaches = np.zeros(cols, np.bool_)
+    flat_reach = np.full(cols, -np.inf)  # farthest a ray at or below the horizon ends (bands reaching up to z_cam)
+    up_slope = np.full(cols, np.inf)  # shallowest upward ray ending beyond r_max
+    below = (valid, invalid, lowest_end, longest, e, reaches, flat_reach, last_h, last_d)
+    above = (valid, invalid, flat_reach, up_slope, last_h, last_d)
+    events0, events1 = np.empty(cols, np.uint8), np.empty(cols, np.uint8)
+    i = 0
+    while i < rows:
+        v = rows - 1 - i
+        s0, s1 = (v - cy) / fy, (v - 1 - cy) / fy
+        if s0 > 0.0:
+            pair = i + 1 < rows and s1 > 0.0
+            v1 = v - 1 if pair else v
+            n0, n1 = _rows_below(
+                depth[v], depth[v1], ground[v], ground[v1], to_metres, s0, s1, z_cam, pair, r_min, r_max, h_limit,
+                below, events0, events1,
+            )  # fmt: skip
+            _row_events(depth, v, s0, z_cam, to_metres, events0, n0, stairs, blinds)
+            _row_events(depth, v1, s1, z_cam, to_metres, events1, n1, stairs, blinds)
+            i += 2 if pair else 1
+        else:
+            n0 = _row_above(depth[v], ground[v], to_metres, s0, z_cam, r_min, r_max, h_limit, above, events0)
+            _row_events(depth, v, s0, z_cam, to_metres, events0, n0, stairs, blinds)
+            i += 1
+    stair_h, stair_d, n_stair, _, _ = stairs
+    blind_h, blind_s, n_blind = blinds
+    obst_off, blind_off = np.zeros(cols + 1, np.int64), np.zeros(cols + 1, np.int64)
+    obst_off[1:], blind_off[1:] = np.cumsum(n_stair), np.cumsum(n_blind)
+    obst_h, obst_z = np.empty(obst_off[cols]), np.empty(obst_off[cols])
+    flat_h, flat_s = np.empty(blind_off[cols]), np.empty(blind_off[cols])
     observed_from = np.full(cols, np.inf)
-    cand_h, cand_d = np.empty(rows + 1), np.empty(rows + 1)
-    slopes = (np.arange(rows) - cy) / fy
-    no, nb = 0, 0
     for u in range(cols):
-        n_cand = 0
-        last_h, last_d = np.inf, np.inf  # the staircase's last step (none yet)
-        lowest_end = np.inf  # of the rays so far: the blind-depth steps are where it drops
-        longest = -np.inf  # of the rays so far below the horizon, L; e: the threshold E so far
-        e, reaches = 0.0, False
-        flat_reach = -np.inf  # farthest a ray at or below the horizon ends (bands reaching up to z_cam)
-        up_slope = np.inf  # shallowest upward ray ending beyond r_max
-        valid, invalid_obstacle = 0, 0  # counted in registers: the arrays are written once per column
-        for v in range(rows - 1, -1, -1):
-            slope = slopes[v]
-            d = np.float64(np.float32(depth[v, u] * to_metres))
-            if not (d > 0.0 and d < np.inf):
-                invalid_obstacle += not ground[v, u]
-                continue
-            valid += 1
-            if slope > 0.0:
-                # The ray enters the band [0, H] before it ends iff H >= the height where it ends; of the
-                # rays present at H the steepest (the first bottom-up) sets the blind depth.
-                end_h = max(0.0, z_cam - slope * d)
-                if end_h < lowest_end:
-                    lowest_end = end_h
-                    blind_h[nb] = end_h
-                    blind_s[nb] = slope
-                    nb += 1
-                ell = min(d, z_cam / slope)
-                if ell > longest and not reaches:
-                    e = ell * slope if longest == -np.inf else min(e, longest * slope)
-                    longest = ell
-                    reaches = ell >= r_max
-                flat_reach = max(flat_reach, ell)
-            elif slope == 0.0:
-                flat_reach = max(flat_reach, d)
-            elif d >= r_max:
-                up_slope = min(up_slope, -slope)
-            h = z_cam - slope * d
-            # Most candidates (a face seen up the column) are at or above the last step's height and no nearer:
-            # the staircase drops them, and this check does so without its search. One branch on tests combined
-            # with & (not short-circuit `and`): the per-test branches mispredicted at every face edge.
-            candidate = (not ground[v, u]) & (d >= r_min) & (d <= r_max) & (h >= 0.0) & (h <= h_limit)
-            if candidate & ((h < last_h) | (d < last_d)):
-                n_cand = _staircase_insert(cand_h, cand_d, n_cand, h, d)
-                last_h, last_d = cand_h[n_cand - 1], cand_d[n_cand - 1]
-        n_valid[u], n_invalid_obstacle[u] = valid, invalid_obstacle
-        if reaches:
-            observed_from[u] = z_cam - e
-        elif flat_reach >= r_max:
-            observed_from[u] = z_cam
-        elif up_slope < np.inf:
-            observed_from[u] = z_cam + r_max * up_slope
-        obst_h[no : no + n_cand] = cand_h[:n_cand]
-        obst_z[no : no + n_cand] = cand_d[:n_cand]
-        no += n_cand
-        obst_off[u + 1] = no
+        obst_h[obst_off[u] : obst_off[u + 1]] = stair_h[: n_stair[u], u]
+        obst_z[obst_off[u] : obst_off[u + 1]] = stair_d[: n_stair[u], u]
         # Found steepest first (entry height descending): stored ascending.
-        start = blind_off[u]
-        blind_h[start:nb] = blind_h[start:nb][::-1].copy()
-        blind_s[start:nb] = blind_s[start:nb][::-1].copy()
-        blind_off[u + 1] = nb
-    return (
-        obst_h[:no].copy(),
-        obst_z[:no].copy(),
-        obst_off,
-        blind_h[:nb].copy(),
-        blind_s[:nb].copy(),
-        blind_off,
-        n_valid,
-        n_invalid_obstacle,
-        observed_from,
-    )
+        flat_h[blind_off[u] : blind_off[u + 1]] = blind_h[: n_blind[u], u][::-1]
+        flat_s[blind_off[u] : blind_off[u + 1]] = blind_s[: n_blind[u], u][::-1]
+        if reaches[u]:
+            observed_from[u] = z_cam - e[u]
+        elif flat_reach[u] >= r_max:
+            observed_from[u] = z_cam
+        elif up_slope[u] < np.inf:
+            observed_from[u] = z_cam + r_max * up_slope[u]
+    counts = valid.astype(np.int64), invalid.astype(np.int64)
+    return obst_h, obst_z, obst_off, flat_h, flat_s, blind_off, *counts, observed_from
 
 
 @numba.njit(cache=True, nogil=True)
