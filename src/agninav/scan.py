@@ -133,7 +133,12 @@ def column_edges(camera: CalibratedCamera, n_columns: int) -> np.ndarray:
     With ``n_columns == width`` these are the pixel edges u - 0.5 and u + 0.5; with fewer columns each scan
     column stands for a group of image columns (as for I2S presets with fewer queries).
     """
-    return np.linspace(-0.5, camera.intrinsics.width - 0.5, n_columns + 1)
+    return _pixel_edges(camera.intrinsics.width, n_columns)
+
+
+def _pixel_edges(width: int, n_columns: int) -> np.ndarray:
+    """:func:`column_edges` of an image ``width`` pixels wide."""
+    return np.linspace(-0.5, width - 0.5, n_columns + 1)
 
 
 def columns_from_prediction(
@@ -263,7 +268,7 @@ def _laser_scan_cells(
 def _column_laterals(width: int, cx: float, fx: float, n_columns: int) -> np.ndarray:
     """(n_columns + 1,) x / z in the optical frame of the scan columns' pixel edges (:func:`column_edges` of a
     camera ``width`` pixels wide, principal point ``cx`` and focal length ``fx``, pixels)."""
-    lateral = (np.linspace(-0.5, width - 0.5, n_columns + 1) - cx) / fx
+    lateral = (_pixel_edges(width, n_columns) - cx) / fx
     lateral.flags.writeable = False
     return lateral
 

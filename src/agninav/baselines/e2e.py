@@ -40,7 +40,7 @@ from agninav.atomic import atomic_write_bytes
 from agninav.config import from_dict, load_yaml, save_yaml
 from agninav.errors import ConfigError, InputError
 from agninav.perception.config import I2SConfig
-from agninav.perception.model import add_encoder
+from agninav.perception.model import add_encoder, encode
 
 MODEL_DIR = Path(__file__).parent / "models"
 """Built-in E2E policies, one folder each (``model.safetensors``, ``config.yaml``, ``MODEL_CARD.md``; with the
@@ -97,7 +97,7 @@ class FrozenI2SEncoder(nn.Module):
         return super().train(False)  # frozen: no dropout, whatever the policy's mode
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.sdt(self.backbone((images - self.mean) / self.std))
+        return encode(self, images)[1]
 
 
 class E2ENet(nn.Module):

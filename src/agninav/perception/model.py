@@ -42,6 +42,13 @@ def add_encoder(module: nn.Module, config: I2SConfig) -> None:
     module.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
 
+def encode(module: nn.Module, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(normalised images, SDT features (B, sdt_dim, H / patch, W / patch)) of (B, 3, H, W) RGB in [0, 1], by the
+    parts :func:`add_encoder` gave ``module``."""
+    x = (images - module.mean) / module.std
+    return x, module.sdt(module.backbone(x))
+
+
 class I2S(nn.Module):
     """image2scan: one RGB image and H_max -> a W_s-column pseudo-scan."""
 
@@ -67,8 +74,7 @@ class I2S(nn.Module):
         history_poses: torch.Tensor | None = None,
         history_valid: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
-        x = (images - self.mean) / self.std
-        features = self.sdt(self.backbone(x))
+        x, features = encode(self, images)
         planes = None
         if isinstance(self.decoder, ColumnDecoder):
             history = None
@@ -121,8 +127,8 @@ class DepthNet(nn.Module):
         self.decoder = DenseDepthDecoder(config)
 
     def forward(self, images: torch.Tensor, h_max: torch.Tensor, camera: torch.Tensor) -> dict[str, torch.Tensor]:
-        x = (images - self.mean) / self.std
-        return {"log_depth": self.decoder(x, self.sdt(self.backbone(x)))}
+        x, features = encode(self, images)
+        return {"log_depth": self.decoder(x, features)}
 
     parameter_groups = I2S.parameter_groups
 
