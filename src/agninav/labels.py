@@ -300,18 +300,16 @@ def _row_bounds(rows, fy, cy, z_cam, h_max, r_min, r_max):  # pragma: no cover
         n_run += 1
     leave_f32 = np.full(rows, np.inf, np.float32)
     leave_key = np.full(rows, -1, np.int32)
+    reached = -1  # the highest running row whose band entry the leave cap reaches (bottom-up the entries grow)
     for i in range(n_run):
         v = rows - 1 - i
         cap = leave_cap_out[v]
         leave_f32[v] = _float32_at_most(cap)
-        lo_i, hi_i = -1, n_run  # bisect the running rows' band entries, non-decreasing bottom-up
-        while hi_i - lo_i > 1:
-            mid = (lo_i + hi_i) // 2
-            if enter_out[rows - 1 - mid] <= cap:
-                lo_i = mid
-            else:
-                hi_i = mid
-        leave_key[v] = 2 * lo_i + (cap >= r_max)
+        while reached >= 0 and enter_out[rows - 1 - reached] > cap:  # from the last row's: caps move little
+            reached -= 1
+        while reached + 1 < n_run and enter_out[rows - 2 - reached] <= cap:
+            reached += 1
+        leave_key[v] = 2 * reached + (cap >= r_max)
     blind_f32 = enter_out.astype(np.float32)
     r_max_f32 = _float32_at_least(r_max)
     return lo_out, hi_out, enter_f32, n_run, leave_f32, leave_key, blind_f32, r_max_f32
