@@ -570,20 +570,20 @@ def _labels_kernel(
     return z_out, x_out, r_out, state, blind_out, any_valid
 
 
-def _kernel_args(depth, camera: CalibratedCamera, h_max: float, r_min: float, r_max: float) -> tuple:
-    """The leading arguments of the compiled kernels for a level frame at one H_max, after the ground mask."""
+def _kernel_args(depth, ground_mask, camera: CalibratedCamera, h_max: float, r_min: float, r_max: float) -> tuple:
+    """The leading arguments of :func:`_column_min_kernel` and :func:`_labels_kernel` for a level frame at one
+    H_max: (depth, divisor, ground, fy, cy, z_cam, h_max, r_min, r_max)."""
     k = camera.intrinsics
-    return np.float32(depth_metres_divisor(depth)), k.fy, k.cy, camera.mount.z_cam, h_max, r_min, r_max
+    divisor = np.float32(depth_metres_divisor(depth))
+    return depth, divisor, ground_mask, k.fy, k.cy, camera.mount.z_cam, h_max, r_min, r_max
 
 
 def _level_frame_labels(depth, ground_mask, camera: CalibratedCamera, h_max: float, params: LabelParams, rows):
     """(ScanLabels, whether any pixel has valid depth) of a level frame whose columns have ``rows`` (W,) measured
     rows."""
-    divisor, *geometry = _kernel_args(depth, camera, h_max, params.r_min, params.r_max)
+    args = _kernel_args(depth, ground_mask, camera, h_max, params.r_min, params.r_max)
     k = camera.intrinsics
-    *arrays, any_valid = _labels_kernel(
-        depth, divisor, ground_mask, *geometry, rows, params.eta_d, params.eta_o, k.cx, k.fx
-    )
+    *arrays, any_valid = _labels_kernel(*args, rows, params.eta_d, params.eta_o, k.cx, k.fx)
     return ScanLabels(*arrays, h_max=h_max), any_valid
 
 
@@ -661,8 +661,7 @@ def column_min_rows(
     _check_frame(depth, ground_mask, camera)
     if not camera.mount.is_level:
         raise InputError("column_min_rows needs a level frame: rectify it first (geometry.rectify_depth)")
-    divisor, *geometry = _kernel_args(depth, camera, h_max, r_min, r_max)
-    *_, rows = _column_min_kernel(depth, divisor, ground_mask, *geometry, True)
+    *_, rows = _column_min_kernel(*_kernel_args(depth, ground_mask, camera, h_max, r_min, r_max), True)
     return rows.astype(np.int64)
 
 
